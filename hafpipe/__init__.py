@@ -1,0 +1,27 @@
+"""hafpipe — planes of a scene from two images via local affine correspondences.
+
+Public API::
+
+    estimate_homography(x1, x2, affines=None, F=None, method="ha", ...)
+    ransac_homography(x1, x2, affines=None, F=None, method="ha", ...)
+    affine_from_homography(H, x1)
+
+Conventions: x2 ≃ H x1; ``affines[i, r, c] = ∂x2_r/∂x1_c``; x2ᵀ F x1 = 0.
+"""
+from .errors import DegenerateConfigurationError, EstimationError, HafpipeError, InputError
+from .estimate import estimate_homography
+from .geometry import affine_from_homography
+from .types import AffineCorrespondences
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "estimate_homography", "affine_from_homography", "AffineCorrespondences",
+    "HafpipeError", "InputError", "DegenerateConfigurationError", "EstimationError",
+]
+
+try:  # RANSAC lives in hafpipe.robust; exported here once present
+    from .robust.ransac import RansacResult, ransac_homography  # noqa: F401
+    __all__ += ["ransac_homography", "RansacResult"]
+except ImportError:  # pragma: no cover
+    pass

@@ -1,0 +1,1 @@
+"""Benchmarks: synthetic accuracy (paper 4.1), robustness and speed."""

@@ -1,0 +1,16 @@
+"""``hafpipe bench …`` — benchmark commands (each defined in its own module)."""
+from __future__ import annotations
+
+from ..cli import LazyGroup
+
+import click
+
+BENCHES = {
+    "synthetic": "hafpipe.bench.synthetic:synthetic_command",
+    "robustness": "hafpipe.bench.robustness:robustness_command",
+}
+
+
+@click.group(cls=LazyGroup, lazy=BENCHES)
+def bench():
+    """Benchmarks that write CSV, markdown tables and plots."""

@@ -1,0 +1,80 @@
+"""The ``hafpipe`` command line: a thin click layer over the stages.
+
+Commands are registered here by name and imported only when used, so that
+``hafpipe --help`` and the light commands stay fast (no VTK import). Each
+command module only parses options and calls a library function.
+"""
+from __future__ import annotations
+
+import importlib
+import logging
+import sys
+
+import click
+
+from .errors import HafpipeError
+
+# name -> "module:attribute" of a click command (or group)
+COMMANDS = {
+    "bench": "hafpipe.bench.cli:bench",
+}
+
+
+class LazyGroup(click.Group):
+    """A click group whose subcommands are imported on first use."""
+
+    def __init__(self, *args, lazy=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.lazy = dict(lazy or {})
+
+    def list_commands(self, ctx):
+        return sorted(set(super().list_commands(ctx)) | set(self.lazy))
+
+    def get_command(self, ctx, name):
+        if name in self.lazy:
+            module, attr = self.lazy[name].split(":")
+            return getattr(importlib.import_module(module), attr)
+        return super().get_command(ctx, name)
+
+
+@click.group(cls=LazyGroup, lazy=COMMANDS,
+             context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("-v", "--verbose", count=True, help="More log output (repeatable).")
+@click.option("-q", "--quiet", is_flag=True, help="Only errors.")
+@click.version_option(package_name="hafpipe")
+@click.pass_context
+def cli(ctx, verbose, quiet):
+    """hafpipe — planes of a scene from two images via local affine correspondences.
+
+    \b
+    Examples:
+      hafpipe run data_samples/corner_1.png data_samples/corner_2.png --out out/corner
+      hafpipe bench synthetic --planes 100 --out docs/bench
+    """
+    level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    ctx.ensure_object(dict)
+    ctx.obj["quiet"] = quiet
+
+
+def main(argv=None):
+    """Entry point: user errors become one line on stderr and exit code 2."""
+    try:
+        cli.main(args=argv, prog_name="hafpipe", standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("hafpipe: aborted", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except HafpipeError as exc:
+        click.echo(f"hafpipe: error: {exc}", err=True)
+        sys.exit(2)
+    except OSError as exc:
+        click.echo(f"hafpipe: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
+                   err=True)
+        sys.exit(2)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,262 @@
+"""Homography estimation from one set of correspondences (no outliers).
+
+:class:`Problem` holds a correspondence set prepared once for a solver —
+normalized, with F reduced to the compatible-homography basis and with row
+weights — so that RANSAC can solve thousands of samples of it without
+redoing any of that. :func:`estimate_homography` is the public one-shot API.
+
+Weighting. The HA/HAF systems mix point rows (pixels) and affine rows
+(unitless). Rows are divided by the expected noise of what they measure:
+``σ_p`` pixels for a point coordinate and ``σ_a,i = σ_rel·‖A_i‖_F / 2`` for
+an entry of the i-th affine (a relative Frobenius error σ_rel spread over four
+entries). With ``affine_sigma=None`` the ratio σ_rel/σ_p is estimated from the
+data: robust (median-based) variance components of the point and affine
+residuals of a points-only fit (DLT, or 3PT with F), so that the affines are
+judged by a fit they did not pull towards. This makes HA degrade towards DLT
+when the affines are poor and gain when they are good. Affines derived from
+the points themselves (Delaunay/3PT, local fits) have errors correlated with
+the point noise that no residual can reveal; callers that know this pass a
+larger ``affine_sigma``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import DegenerateConfigurationError, InputError
+from .geometry import (Normalization, affine_from_homography, apply_homography,
+                       normalize_homography, plane_compatible_basis)
+from .solvers import SOLVERS, Solver, refine_homography
+from .types import as_affines, as_matrix3, as_points
+
+#: relative affine noise assumed when it cannot be estimated from the data
+DEFAULT_AFFINE_SIGMA = 0.05
+_CHI2_1_MEDIAN = 0.454936  # median of a χ²(1) variable
+_RATIO_RANGE = (1e-5, 1e2)  # clamp of σ_rel / σ_p (per pixel)
+
+
+def get_solver(method: str) -> Solver:
+    try:
+        return SOLVERS[method]
+    except KeyError:
+        raise InputError(
+            f"unknown method {method!r}; choose one of {', '.join(SOLVERS)}") from None
+
+
+def rank2(F: np.ndarray) -> np.ndarray:
+    """Closest rank-2 matrix (Frobenius), unit norm."""
+    U, s, Vt = np.linalg.svd(F)
+    F2 = U @ np.diag([s[0], s[1], 0.0]) @ Vt
+    return F2 / np.linalg.norm(F2)
+
+
+class Problem:
+    """A correspondence set prepared for one solver.
+
+    Parameters
+    ----------
+    solver : Solver
+    x1, x2 : (N, 2) pixels; A : (N, 2, 2) or None; F : (3, 3) or None.
+    normalization : Normalization or None — None: identity (the LIN forms).
+    point_sigma : float, pixels.
+    affine_sigma : float (relative) or None (estimate from the data when
+        there is enough redundancy, else DEFAULT_AFFINE_SIGMA).
+    affine_weights : (N,) optional extra per-AC weights (e.g. a quality score
+        in [0, 1]); they multiply the affine rows.
+    """
+
+    def __init__(self, solver, x1, x2, A=None, F=None, normalization=None,
+                 point_sigma=1.0, affine_sigma=None, affine_weights=None):
+        self.solver = solver
+        self.n = x1.shape[0]
+        self.norm = normalization or Normalization.identity()
+        self.x1 = self.norm.points1(x1)
+        self.x2 = self.norm.points2(x2)
+        self.A = None
+        if solver.uses_affines:
+            self.A = self.norm.affines(A)
+        self.basis = None
+        if solver.uses_fundamental:
+            self.basis = plane_compatible_basis(rank2(self.norm.fundamental(F)))
+        self.point_sigma = float(point_sigma)
+        self.affine_weights = affine_weights
+        self.affine_sigma_auto = affine_sigma is None
+        self.set_affine_sigma(DEFAULT_AFFINE_SIGMA if affine_sigma is None else affine_sigma)
+
+    # -- weights ---------------------------------------------------------
+    def set_affine_sigma(self, sigma_rel: float):
+        """Set σ_rel and recompute the row weights (normalized units)."""
+        self.affine_sigma = float(sigma_rel)
+        self.point_w = np.full(self.n, 1.0 / (self.point_sigma * self.norm.k2))
+        if self.A is None:
+            self.affine_w = None
+            return
+        scale = np.linalg.norm(self.A, axis=(1, 2)) / 2.0
+        scale = np.maximum(scale, 1e-12)
+        w = 1.0 / (self.affine_sigma * scale)
+        if self.affine_weights is not None:
+            w = w * self.affine_weights
+        self.affine_w = w
+
+    def estimate_affine_sigma(self, Hn, idx=None) -> float | None:
+        """σ_rel from the residuals of ``Hn`` (robust variance components).
+
+        Returns None when there is too little redundancy to tell.
+        """
+        idx = np.arange(self.n) if idx is None else np.asarray(idx)
+        if self.A is None or idx.size * 6 < 2 * 8 + 6:
+            return None
+        x1, x2, A = self.x1[idx], self.x2[idx], self.A[idx]
+        rp = (apply_homography(Hn, x1) - x2) / self.norm.k2  # pixels
+        ra = (affine_from_homography(Hn, x1) - A) / (
+            np.linalg.norm(A, axis=(1, 2))[:, None, None] / 2.0)
+        sp2 = np.median(rp.ravel() ** 2) / _CHI2_1_MEDIAN
+        sa2 = np.median(ra.ravel() ** 2) / _CHI2_1_MEDIAN
+        if not (np.isfinite(sp2) and np.isfinite(sa2)):
+            return None
+        if sa2 <= 0 and sp2 <= 0:
+            return None
+        ratio = np.sqrt(sa2 / sp2) if sp2 > 0 else _RATIO_RANGE[1]
+        ratio = float(np.clip(ratio, *_RATIO_RANGE))
+        return ratio * self.point_sigma
+
+    # -- solving ---------------------------------------------------------
+    def _take(self, idx):
+        if idx is None:
+            return (self.x1, self.x2, self.A, self.point_w, self.affine_w)
+        return (self.x1[idx], self.x2[idx], None if self.A is None else self.A[idx],
+                self.point_w[idx], None if self.affine_w is None else self.affine_w[idx])
+
+    def solve(self, idx=None):
+        """Linear solve on a subset (k,) or a batch of subsets (B, k).
+
+        Returns H in normalized coordinates (..., 3, 3) and ok (...,).
+        """
+        x1, x2, A, pw, aw = self._take(idx)
+        return self.solver.solve(x1, x2, A, self.basis, pw, aw)
+
+    def fit(self, idx=None, refine=True):
+        """Linear solve, optional σ estimation, optional LM; normalized H or None."""
+        H, ok = self.solve(idx)
+        if not ok:
+            return None
+        if self.affine_sigma_auto and self.A is not None:
+            ref = self.reference_fit(idx)
+            s = None if ref is None else self.estimate_affine_sigma(ref, idx)
+            if s is not None:
+                self.set_affine_sigma(s)
+                H2, ok2 = self.solve(idx)
+                if ok2:
+                    H = H2
+        if refine:
+            x1, x2, A, pw, aw = self._take(idx)
+            H = refine_homography(H, x1, x2, A, self.basis, pw, aw)
+        return H
+
+    def reference_fit(self, idx=None):
+        """A fit from the points alone (DLT, or 3PT with F), or None.
+
+        The affines are judged against it: their residuals then measure their
+        own error, not how far a fit dominated by them could bend towards them.
+        """
+        x1, x2, _, pw, _ = self._take(idx)
+        if self.basis is not None:
+            if x1.shape[0] < 4:
+                return None
+            H, ok = SOLVERS["3pt"].solve(x1, x2, None, self.basis, pw, None)
+        else:
+            if x1.shape[0] < 6:
+                return None
+            H, ok = SOLVERS["dlt"].solve(x1, x2, None, None, pw, None)
+        return H if ok else None
+
+    def to_pixels(self, Hn):
+        """Denormalize (..., 3, 3) and scale to H[2, 2] = 1."""
+        return normalize_homography(self.norm.denormalize_homography(Hn))
+
+
+def prepare(x1, x2, affines=None, F=None, method="ha", normalize=True,
+            point_sigma=1.0, affine_sigma=None, affine_weights=None,
+            normalization=None) -> Problem:
+    """Validate inputs and build a :class:`Problem` (used by the API and RANSAC)."""
+    solver = get_solver(method)
+    x1 = as_points(x1, "x1")
+    x2 = as_points(x2, "x2", n=x1.shape[0])
+    n = x1.shape[0]
+    A = None
+    if solver.uses_affines:
+        if affines is None:
+            raise InputError(f"method {method!r} needs affines (N, 2, 2)")
+        A = as_affines(affines, n)
+    if solver.uses_fundamental:
+        if F is None:
+            raise InputError(f"method {method!r} needs the fundamental matrix F")
+        F = as_matrix3(F, "F")
+    if n < solver.sample_size:
+        raise InputError(
+            f"method {method!r} needs at least {solver.sample_size} correspondences, got {n}")
+    if not (np.isfinite(point_sigma) and point_sigma > 0):
+        raise InputError(f"point_sigma must be positive, got {point_sigma}")
+    if affine_sigma is not None and not (np.isfinite(affine_sigma) and affine_sigma > 0):
+        raise InputError(f"affine_sigma must be positive, got {affine_sigma}")
+    if affine_weights is not None:
+        affine_weights = np.asarray(affine_weights, dtype=np.float64)
+        if affine_weights.shape != (n,) or not np.all(np.isfinite(affine_weights)):
+            raise InputError(f"affine_weights must be a finite ({n},) array")
+    if normalization is None and normalize:
+        normalization = _normalization(x1, x2)
+    return Problem(solver, x1, x2, A, F, normalization, point_sigma, affine_sigma,
+                   affine_weights)
+
+
+def _normalization(x1, x2) -> Normalization:
+    """Hartley normalization; for a single point (HAF's minimal case) a
+    translation to it and a fixed scale, since one point has no spread."""
+    try:
+        return Normalization.from_points(x1, x2)
+    except DegenerateConfigurationError:
+        k = np.sqrt(2.0) / 500.0
+
+        def T(c):
+            return np.array([[k, 0, -k * c[0]], [0, k, -k * c[1]], [0, 0, 1.0]])
+        return Normalization(T(x1.mean(axis=0)), T(x2.mean(axis=0)))
+
+
+def estimate_homography(x1, x2, affines=None, F=None, method="ha", normalize=True,
+                        refine=True, point_sigma=1.0, affine_sigma=None,
+                        affine_weights=None) -> np.ndarray:
+    """Homography from correspondences that are all inliers.
+
+    Parameters
+    ----------
+    x1, x2 : (N, 2) pixel coordinates, x2 ≃ H x1.
+    affines : (N, 2, 2), ``a_ij = ∂x2_i/∂x1_j``; needed by "ha" and "haf".
+    F : (3, 3) with ``x2ᵀ F x1 = 0``; needed by "3pt" and "haf".
+    method : "dlt" (N ≥ 4) | "3pt" (N ≥ 3) | "ha" (N ≥ 2) | "haf" (N ≥ 1).
+    normalize : Hartley-normalize points (and affines, F) first — the paper's
+        "Norm" forms; False gives the "LIN" forms on raw coordinates.
+    refine : Levenberg–Marquardt on the weighted geometric error (see
+        :mod:`hafpipe.solvers.refine`).
+    point_sigma : expected point noise in pixels.
+    affine_sigma : expected relative affine error (‖ΔA‖_F/‖A‖_F); None
+        estimates it from the data (needs N ≥ 4 for HA), else 0.05.
+    affine_weights : optional (N,) per-AC weights multiplying the affine rows.
+
+    Returns
+    -------
+    H : (3, 3) with ``H[2, 2] = 1``.
+
+    Raises
+    ------
+    InputError
+        Wrong shapes, NaN/inf, missing inputs, too few correspondences.
+    DegenerateConfigurationError
+        The data do not determine H (collinear points, singular system).
+    """
+    problem = prepare(x1, x2, affines, F, method, normalize, point_sigma,
+                      affine_sigma, affine_weights)
+    Hn = problem.fit(refine=refine)
+    if Hn is None:
+        raise DegenerateConfigurationError(
+            f"the {problem.n} correspondences do not determine a homography with "
+            f"method {method!r} (collinear points or a singular system)")
+    return problem.to_pixels(Hn)

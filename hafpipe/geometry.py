@@ -1,0 +1,208 @@
+"""Two-view geometry shared by solvers, stages and benchmarks.
+
+Conventions (stated once, used everywhere):
+
+* points are rows, ``x`` of shape (..., N, 2), pixel coordinates;
+* a homography maps image 1 to image 2: ``x2 ≃ H x1``;
+* an affine correspondence ``A`` (2×2) is the Jacobian of x1 → x2,
+  ``A[r, c] = ∂x2_r / ∂x1_c``;
+* the fundamental matrix satisfies ``x2ᵀ F x1 = 0``;
+* camera 2 relative to camera 1: ``X2 = R X1 + t``; a plane is
+  ``nᵀ X1 = d`` in camera-1 coordinates.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import DegenerateConfigurationError
+
+
+def homogeneous(x: np.ndarray) -> np.ndarray:
+    """(..., N, 2) → (..., N, 3) by appending ones."""
+    return np.concatenate([x, np.ones(x.shape[:-1] + (1,))], axis=-1)
+
+
+def apply_homography(H: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Map points through a homography.
+
+    Parameters
+    ----------
+    H : (..., 3, 3)
+    x : (N, 2) or (..., N, 2), broadcast against ``H``'s leading dims.
+
+    Returns
+    -------
+    (..., N, 2) mapped points. Points mapped to infinity become ±inf/NaN.
+    """
+    y = homogeneous(x) @ np.swapaxes(H, -1, -2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return y[..., :2] / y[..., 2:3]
+
+
+def transfer_error(H: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """Forward transfer error ‖x2 − H(x1)‖ in pixels, shape (..., N)."""
+    return np.linalg.norm(apply_homography(H, x1) - x2, axis=-1)
+
+
+def affine_from_homography(H: np.ndarray, x1: np.ndarray) -> np.ndarray:
+    """Local affine transformation of a homography at points of image 1.
+
+    Implements the paper's eqs. 9–13: with ``s = h3ᵀ [u1, v1, 1]ᵀ`` and
+    ``(u2, v2) = H(x1)``::
+
+        a11 = (h11 − h31 u2) / s    a12 = (h12 − h32 u2) / s
+        a21 = (h21 − h31 v2) / s    a22 = (h22 − h32 v2) / s
+
+    Parameters
+    ----------
+    H : (3, 3) or (..., 3, 3)
+    x1 : (N, 2) or (..., N, 2)
+
+    Returns
+    -------
+    A : (..., N, 2, 2) with ``A[..., i, r, c] = ∂x2_r/∂x1_c`` at ``x1[i]``.
+    """
+    H = np.asarray(H, dtype=np.float64)
+    x1 = np.asarray(x1, dtype=np.float64)
+    y = homogeneous(x1) @ np.swapaxes(H, -1, -2)  # (..., N, 3)
+    s = y[..., 2]
+    x2 = y[..., :2] / s[..., None]
+    top = H[..., None, :2, :2]  # (..., 1, 2, 2): h_rc
+    h3 = H[..., None, 2, :2]  # (..., 1, 2): h31, h32
+    return (top - x2[..., :, None] * h3[..., None, :]) / s[..., None, None]
+
+
+def homography_from_plane(K1, K2, R, t, n, d) -> np.ndarray:
+    """Homography induced by the plane ``nᵀ X1 = d``: ``K2 (R + t nᵀ/d) K1⁻¹``.
+
+    Normalized to ``H[2, 2] = 1`` where possible.
+    """
+    n = np.asarray(n, dtype=np.float64).reshape(3)
+    t = np.asarray(t, dtype=np.float64).reshape(3)
+    H = K2 @ (R + np.outer(t, n) / d) @ np.linalg.inv(K1)
+    return normalize_homography(H)
+
+
+def normalize_homography(H: np.ndarray) -> np.ndarray:
+    """Scale so that ``H[..., 2, 2] = 1`` (or unit Frobenius norm if h33≈0)."""
+    H = np.asarray(H, dtype=np.float64)
+    h33 = H[..., 2:3, 2:3]
+    fro = np.linalg.norm(H, axis=(-2, -1), keepdims=True)
+    safe = np.abs(h33) > 1e-12 * fro
+    return np.where(safe, H / np.where(safe, h33, 1.0), H / fro)
+
+
+def skew(v) -> np.ndarray:
+    """Cross-product matrix ``[v]×`` with ``[v]× w = v × w``."""
+    x, y, z = np.asarray(v, dtype=np.float64).reshape(3)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def fundamental_from_pose(K1, K2, R, t) -> np.ndarray:
+    """``F = K2⁻ᵀ [t]× R K1⁻¹`` (unit Frobenius norm)."""
+    F = np.linalg.inv(K2).T @ skew(t) @ R @ np.linalg.inv(K1)
+    return F / np.linalg.norm(F)
+
+
+def epipole2(F: np.ndarray) -> np.ndarray:
+    """Unit-norm epipole of image 2: the left null vector of F (``Fᵀ e2 = 0``)."""
+    _, _, vt = np.linalg.svd(F.T)
+    return vt[-1]
+
+
+def similarity_normalization(x: np.ndarray) -> np.ndarray:
+    """Hartley's isotropic normalization of a point set.
+
+    Returns the 3×3 similarity ``T`` that moves the centroid of ``x`` (N, 2)
+    to the origin and scales the mean distance from it to √2.
+    """
+    c = x.mean(axis=0)
+    dist = np.linalg.norm(x - c, axis=1).mean()
+    if not np.isfinite(dist) or dist <= 1e-12 * max(1.0, np.abs(c).max()):
+        raise DegenerateConfigurationError(
+            "cannot normalize: all points coincide (zero spread)"
+        )
+    k = np.sqrt(2.0) / dist
+    return np.array([[k, 0.0, -k * c[0]], [0.0, k, -k * c[1]], [0.0, 0.0, 1.0]])
+
+
+class Normalization:
+    """A pair of similarity transforms (T1, T2) and the maps they induce.
+
+    Points ``x' = T x``, homographies ``H' = T2 H T1⁻¹``, affines
+    ``A' = S2 A S1⁻¹`` (``S`` the linear part of ``T``: chain rule, see
+    ``NOTES.md``), and ``F' = T2⁻ᵀ F T1⁻¹`` rescaled to unit norm (the scale of
+    F fixes the scale of HAF's particular solution, so it must be fixed too).
+    """
+
+    def __init__(self, T1: np.ndarray, T2: np.ndarray):
+        self.T1 = T1
+        self.T2 = T2
+        self.k1 = T1[0, 0]
+        self.k2 = T2[0, 0]
+
+    @classmethod
+    def from_points(cls, x1: np.ndarray, x2: np.ndarray) -> "Normalization":
+        return cls(similarity_normalization(x1), similarity_normalization(x2))
+
+    @classmethod
+    def identity(cls) -> "Normalization":
+        return cls(np.eye(3), np.eye(3))
+
+    def points1(self, x):
+        return x * self.k1 + self.T1[:2, 2]
+
+    def points2(self, x):
+        return x * self.k2 + self.T2[:2, 2]
+
+    def affines(self, A):
+        return A * (self.k2 / self.k1)
+
+    def fundamental(self, F):
+        Fn = np.linalg.inv(self.T2).T @ F @ np.linalg.inv(self.T1)
+        return Fn / np.linalg.norm(Fn)
+
+    def denormalize_homography(self, Hn):
+        """H = T2⁻¹ H' T1 (batched over leading dims)."""
+        return np.linalg.inv(self.T2) @ Hn @ self.T1
+
+    @property
+    def pixel_scale2(self) -> float:
+        """Normalized units of image 2 per pixel."""
+        return self.k2
+
+    @property
+    def affine_scale(self) -> float:
+        """Factor by which normalization multiplies affine entries."""
+        return self.k2 / self.k1
+
+
+def plane_compatible_basis(F: np.ndarray):
+    """Particular solution and direction of the homographies compatible with F.
+
+    Every homography induced by a plane satisfies ``[e2]× H = λ F`` (eq. 2).
+    With ``e2`` of unit norm and ``M = −[e2]× F`` (so that ``[e2]× M = F``),
+    the compatible homographies are exactly ``H = M + e2 vᵀ`` for a free
+    3-vector ``v`` (Hartley & Zisserman, result 13.3). When ``e2 = (ex, ey, 1)``
+    and ``M = [f2; −f1; 0]`` this is the paper's eq. 4 with ``v = h3``; the
+    form used here stays valid when the epipole is at infinity.
+
+    Returns
+    -------
+    M : (3, 3), e2 : (3,)
+    """
+    e2 = epipole2(F)
+    M = -skew(e2) @ F
+    return M, e2
+
+
+def triangulate(P1, P2, x1, x2) -> np.ndarray:
+    """Linear (DLT) triangulation of matched points; returns (N, 3)."""
+    import cv2
+
+    X = cv2.triangulatePoints(
+        np.asarray(P1, np.float64), np.asarray(P2, np.float64),
+        np.ascontiguousarray(x1.T, dtype=np.float64),
+        np.ascontiguousarray(x2.T, dtype=np.float64),
+    )
+    return (X[:3] / X[3]).T

@@ -1,0 +1,121 @@
+"""Synthetic two-view plane scenes with exact ground truth.
+
+This is the generator of the paper's section 4.1, used by the solver tests
+and the synthetic benchmark: two cameras whose centres lie on a 30×30 square
+60 units from the origin, looking at the origin with a random roll, and a
+random plane through the origin. Ground truth: H, F, the affines (Jacobians
+of H) at the projected points, R, t, K, the plane.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import (affine_from_homography, apply_homography, fundamental_from_pose,
+                       homography_from_plane)
+
+
+@dataclass(frozen=True)
+class PlaneScene:
+    """A calibrated pair observing one plane (camera 1 frame: ``X1 = R1 Xw + t1``)."""
+
+    K1: np.ndarray
+    K2: np.ndarray
+    R: np.ndarray          # camera 2 relative to camera 1: X2 = R X1 + t
+    t: np.ndarray
+    P1: np.ndarray         # 3×4 projection matrices (world → image)
+    P2: np.ndarray
+    normal: np.ndarray     # plane nᵀ X1 = d in camera-1 coordinates, ‖n‖ = 1
+    d: float
+    H: np.ndarray          # x2 ≃ H x1, H[2,2] = 1
+    F: np.ndarray          # x2ᵀ F x1 = 0, unit norm
+    X: np.ndarray          # (N, 3) world points on the plane
+    x1: np.ndarray         # (N, 2) exact projections
+    x2: np.ndarray
+    A: np.ndarray          # (N, 2, 2) exact affines at x1
+
+
+def look_at(centre, target, roll, up=(0.0, 1.0, 0.0)):
+    """Rotation R (world → camera) of a camera at ``centre`` looking at ``target``.
+
+    Camera axes: z forward, x right, y down; ``roll`` in radians about z.
+    """
+    z = np.asarray(target, float) - np.asarray(centre, float)
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-9:
+        x = np.cross(z, (1.0, 0.0, 0.0))
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z])
+    c, s = np.cos(roll), np.sin(roll)
+    Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    return Rz @ R
+
+
+def default_intrinsics(f=800.0, width=800, height=600):
+    return np.array([[f, 0, width / 2.0], [0, f, height / 2.0], [0, 0, 1.0]])
+
+
+def random_plane_scene(rng: np.random.Generator, n_points=50, plane_half_size=12.0,
+                       square=30.0, distance=60.0, K=None, min_obliquity=0.25,
+                       image_size=(800, 600)) -> PlaneScene:
+    """Draw a scene as in the paper's section 4.1.
+
+    Camera centres: uniform on the ``square``×``square`` plane z = ``distance``;
+    each looks at the origin with a uniform random roll. Plane: through the
+    origin with a uniformly random normal, redrawn while it is seen at a
+    grazing angle (|cos| < ``min_obliquity``) by either camera. Points:
+    uniform on a ``2·plane_half_size`` square of the plane, redrawn until all
+    project inside both images.
+    """
+    K = default_intrinsics(width=image_size[0], height=image_size[1]) if K is None else K
+    w, h = image_size
+    for _ in range(1000):
+        Rs, ts, Cs = [], [], []
+        for _cam in range(2):
+            C = np.array([*(rng.uniform(-square / 2, square / 2, 2)), distance])
+            R = look_at(C, np.zeros(3), rng.uniform(0, 2 * np.pi))
+            Rs.append(R), ts.append(-R @ C), Cs.append(C)
+        nw = rng.normal(size=3)
+        nw /= np.linalg.norm(nw)
+        if min(abs(nw @ (C / np.linalg.norm(C))) for C in Cs) < min_obliquity:
+            continue
+        # In-plane basis and points.
+        b1 = np.cross(nw, [1.0, 0, 0] if abs(nw[0]) < 0.9 else [0, 1.0, 0])
+        b1 /= np.linalg.norm(b1)
+        b2 = np.cross(nw, b1)
+        uv = rng.uniform(-plane_half_size, plane_half_size, (n_points, 2))
+        X = uv[:, :1] * b1 + uv[:, 1:] * b2
+        P1 = K @ np.hstack([Rs[0], ts[0][:, None]])
+        P2 = K @ np.hstack([Rs[1], ts[1][:, None]])
+        x1 = project(P1, X)
+        x2 = project(P2, X)
+        inside = all(np.all((x[:, 0] >= 0) & (x[:, 0] < w) & (x[:, 1] >= 0) & (x[:, 1] < h))
+                     for x in (x1, x2))
+        if not inside:
+            continue
+        R = Rs[1] @ Rs[0].T
+        t = ts[1] - R @ ts[0]
+        n1 = Rs[0] @ nw                      # normal in camera-1 frame
+        d = float(n1 @ ts[0])                # plane nwᵀ Xw = 0 → n1ᵀ X1 = n1ᵀ t1
+        if d < 0:
+            n1, d = -n1, -d
+        H = homography_from_plane(K, K, R, t, n1, d)
+        return PlaneScene(K1=K, K2=K, R=R, t=t, P1=P1, P2=P2, normal=n1, d=d, H=H,
+                          F=fundamental_from_pose(K, K, R, t), X=X, x1=x1, x2=x2,
+                          A=affine_from_homography(H, x1))
+    raise RuntimeError("could not draw a valid scene in 1000 attempts")
+
+
+def project(P, X):
+    """Project (N, 3) world points with a 3×4 matrix; returns (N, 2)."""
+    x = np.hstack([X, np.ones((len(X), 1))]) @ P.T
+    return x[:, :2] / x[:, 2:3]
+
+
+def scene_from_homography(rng, H, n_points=50, size=(800, 600)):
+    """Points, images and affines of an arbitrary H (no cameras): for tests."""
+    x1 = rng.uniform([0, 0], size, (n_points, 2))
+    return x1, apply_homography(H, x1), affine_from_homography(H, x1)

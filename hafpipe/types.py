@@ -1,0 +1,89 @@
+"""Typed containers, validated on construction."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+
+
+def as_points(x, name: str, n: int | None = None) -> np.ndarray:
+    """Return ``x`` as a finite float64 array of shape (N, 2)."""
+    try:
+        a = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a numeric (N, 2) array: {exc}") from None
+    if a.ndim != 2 or a.shape[1] != 2:
+        raise InputError(f"{name} must have shape (N, 2), got {a.shape}")
+    if n is not None and a.shape[0] != n:
+        raise InputError(f"{name} has {a.shape[0]} rows, expected {n}")
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{name} contains NaN or inf")
+    return a
+
+
+def as_affines(A, n: int, name: str = "affines") -> np.ndarray:
+    """Return ``A`` as a finite float64 array of shape (N, 2, 2)."""
+    try:
+        a = np.asarray(A, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a numeric (N, 2, 2) array: {exc}") from None
+    if a.shape != (n, 2, 2):
+        raise InputError(f"{name} must have shape ({n}, 2, 2), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{name} contains NaN or inf")
+    return a
+
+
+def as_matrix3(M, name: str) -> np.ndarray:
+    """Return ``M`` as a finite, non-zero float64 (3, 3) array."""
+    try:
+        a = np.asarray(M, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a numeric (3, 3) array: {exc}") from None
+    if a.shape != (3, 3):
+        raise InputError(f"{name} must have shape (3, 3), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{name} contains NaN or inf")
+    if not np.any(a):
+        raise InputError(f"{name} is all zeros")
+    return a
+
+
+@dataclass(frozen=True)
+class AffineCorrespondences:
+    """N point correspondences, optionally with their local affine frames.
+
+    Attributes
+    ----------
+    x1, x2 : (N, 2) float64
+        Pixel coordinates in image 1 and image 2 (x2 ≃ H x1 on a plane).
+    A : (N, 2, 2) float64 or None
+        Local affine transformation at each correspondence, the Jacobian of
+        the map x1 → x2: ``A[i, r, c] = ∂x2_r / ∂x1_c``.
+    """
+
+    x1: np.ndarray
+    x2: np.ndarray
+    A: np.ndarray | None = None
+
+    def __post_init__(self):
+        x1 = as_points(self.x1, "x1")
+        x2 = as_points(self.x2, "x2", n=x1.shape[0])
+        object.__setattr__(self, "x1", x1)
+        object.__setattr__(self, "x2", x2)
+        if self.A is not None:
+            object.__setattr__(self, "A", as_affines(self.A, x1.shape[0]))
+
+    def __len__(self) -> int:
+        return self.x1.shape[0]
+
+    @property
+    def has_affines(self) -> bool:
+        return self.A is not None
+
+    def subset(self, idx) -> "AffineCorrespondences":
+        return AffineCorrespondences(
+            self.x1[idx], self.x2[idx], None if self.A is None else self.A[idx]
+        )
