@@ -15,8 +15,11 @@ residuals of a points-only fit (DLT, or 3PT with F), so that the affines are
 judged by a fit they did not pull towards. This makes HA degrade towards DLT
 when the affines are poor and gain when they are good. Affines derived from
 the points themselves (Delaunay/3PT, local fits) have errors correlated with
-the point noise that no residual can reveal; callers that know this pass a
-larger ``affine_sigma``.
+the point noise that no residual can reveal: each point's noise enters the
+affines of all its neighbours, so they carry less information than their
+scatter suggests. Callers that know their affines are derived pass
+``affine_sigma_scale`` ≈ √(points per affine) (3 for the Delaunay and
+nearest-neighbour sources), which inflates the estimate accordingly.
 """
 from __future__ import annotations
 
@@ -30,7 +33,8 @@ from .types import as_affines, as_matrix3, as_points
 
 #: relative affine noise assumed when it cannot be estimated from the data
 DEFAULT_AFFINE_SIGMA = 0.05
-_CHI2_1_MEDIAN = 0.454936  # median of a χ²(1) variable
+_CHI2_2_MEDIAN = 1.386294  # medians of χ²(2) and χ²(4) variables
+_CHI2_4_MEDIAN = 3.356694
 _RATIO_RANGE = (1e-5, 1e2)  # clamp of σ_rel / σ_p (per pixel)
 
 
@@ -62,10 +66,13 @@ class Problem:
         there is enough redundancy, else DEFAULT_AFFINE_SIGMA).
     affine_weights : (N,) optional extra per-AC weights (e.g. a quality score
         in [0, 1]); they multiply the affine rows.
+    affine_sigma_scale : float — multiplies the σ_rel estimated from the data
+        (see the module docstring: > 1 for affines derived from the points).
     """
 
     def __init__(self, solver, x1, x2, A=None, F=None, normalization=None,
-                 point_sigma=1.0, affine_sigma=None, affine_weights=None):
+                 point_sigma=1.0, affine_sigma=None, affine_weights=None,
+                 affine_sigma_scale=1.0):
         self.solver = solver
         self.n = x1.shape[0]
         self.norm = normalization or Normalization.identity()
@@ -80,6 +87,7 @@ class Problem:
         self.point_sigma = float(point_sigma)
         self.affine_weights = affine_weights
         self.affine_sigma_auto = affine_sigma is None
+        self.affine_sigma_scale = float(affine_sigma_scale)
         self.set_affine_sigma(DEFAULT_AFFINE_SIGMA if affine_sigma is None else affine_sigma)
 
     # -- weights ---------------------------------------------------------
@@ -109,8 +117,9 @@ class Problem:
         rp = (apply_homography(Hn, x1) - x2) / self.norm.k2  # pixels
         ra = (affine_from_homography(Hn, x1) - A) / (
             np.linalg.norm(A, axis=(1, 2))[:, None, None] / 2.0)
-        sp2 = np.median(rp.ravel() ** 2) / _CHI2_1_MEDIAN
-        sa2 = np.median(ra.ravel() ** 2) / _CHI2_1_MEDIAN
+        # Per-correspondence squared norms (rotation invariant): χ²(2), χ²(4).
+        sp2 = np.median(np.sum(rp ** 2, axis=1)) / _CHI2_2_MEDIAN
+        sa2 = np.median(np.sum(ra ** 2, axis=(1, 2))) / _CHI2_4_MEDIAN
         if not (np.isfinite(sp2) and np.isfinite(sa2)):
             return None
         if sa2 <= 0 and sp2 <= 0:
@@ -143,7 +152,7 @@ class Problem:
             ref = self.reference_fit(idx)
             s = None if ref is None else self.estimate_affine_sigma(ref, idx)
             if s is not None:
-                self.set_affine_sigma(s)
+                self.set_affine_sigma(s * self.affine_sigma_scale)
                 H2, ok2 = self.solve(idx)
                 if ok2:
                     H = H2
@@ -176,7 +185,7 @@ class Problem:
 
 def prepare(x1, x2, affines=None, F=None, method="ha", normalize=True,
             point_sigma=1.0, affine_sigma=None, affine_weights=None,
-            normalization=None) -> Problem:
+            normalization=None, affine_sigma_scale=1.0) -> Problem:
     """Validate inputs and build a :class:`Problem` (used by the API and RANSAC)."""
     solver = get_solver(method)
     x1 = as_points(x1, "x1")
@@ -198,6 +207,8 @@ def prepare(x1, x2, affines=None, F=None, method="ha", normalize=True,
         raise InputError(f"point_sigma must be positive, got {point_sigma}")
     if affine_sigma is not None and not (np.isfinite(affine_sigma) and affine_sigma > 0):
         raise InputError(f"affine_sigma must be positive, got {affine_sigma}")
+    if not (np.isfinite(affine_sigma_scale) and affine_sigma_scale > 0):
+        raise InputError(f"affine_sigma_scale must be positive, got {affine_sigma_scale}")
     if affine_weights is not None:
         affine_weights = np.asarray(affine_weights, dtype=np.float64)
         if affine_weights.shape != (n,) or not np.all(np.isfinite(affine_weights)):
@@ -205,7 +216,7 @@ def prepare(x1, x2, affines=None, F=None, method="ha", normalize=True,
     if normalization is None and normalize:
         normalization = _normalization(x1, x2)
     return Problem(solver, x1, x2, A, F, normalization, point_sigma, affine_sigma,
-                   affine_weights)
+                   affine_weights, affine_sigma_scale)
 
 
 def _normalization(x1, x2) -> Normalization:
@@ -223,7 +234,7 @@ def _normalization(x1, x2) -> Normalization:
 
 def estimate_homography(x1, x2, affines=None, F=None, method="ha", normalize=True,
                         refine=True, point_sigma=1.0, affine_sigma=None,
-                        affine_weights=None) -> np.ndarray:
+                        affine_weights=None, affine_sigma_scale=1.0) -> np.ndarray:
     """Homography from correspondences that are all inliers.
 
     Parameters
@@ -240,6 +251,8 @@ def estimate_homography(x1, x2, affines=None, F=None, method="ha", normalize=Tru
     affine_sigma : expected relative affine error (‖ΔA‖_F/‖A‖_F); None
         estimates it from the data (needs N ≥ 4 for HA), else 0.05.
     affine_weights : optional (N,) per-AC weights multiplying the affine rows.
+    affine_sigma_scale : multiplies the σ_rel estimated from the data; ≈ 3 for
+        affines derived from the points themselves (see module docstring).
 
     Returns
     -------
@@ -253,7 +266,7 @@ def estimate_homography(x1, x2, affines=None, F=None, method="ha", normalize=Tru
         The data do not determine H (collinear points, singular system).
     """
     problem = prepare(x1, x2, affines, F, method, normalize, point_sigma,
-                      affine_sigma, affine_weights)
+                      affine_sigma, affine_weights, affine_sigma_scale=affine_sigma_scale)
     Hn = problem.fit(refine=refine)
     if Hn is None:
         raise DegenerateConfigurationError(

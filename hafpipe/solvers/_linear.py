@@ -63,8 +63,15 @@ def flatten_rows(*blocks: np.ndarray) -> np.ndarray:
     return np.concatenate(mats, axis=-2)
 
 
-def homogeneous_solve(B: np.ndarray):
+def homogeneous_solve(B: np.ndarray, x1: np.ndarray | None = None):
     """Minimise ‖B h‖ subject to ‖h‖ = 1 (the smallest right singular vector).
+
+    Parameters
+    ----------
+    B : (..., M, 9) design matrix.
+    x1 : (..., N, 2), optional — the image-1 points of the system; when given,
+        singularity of the result is judged where the data are (see
+        :func:`_nonsingular`), independently of the coordinate frame.
 
     Returns
     -------
@@ -81,17 +88,19 @@ def homogeneous_solve(B: np.ndarray):
     h = vt[..., -1, :]
     H = h.reshape(h.shape[:-1] + (3, 3))
     ok = sv[..., -2] > RANK_TOL * sv[..., 0]
-    ok &= _nonsingular(H)
+    ok &= _nonsingular(H, x1)
     return H, ok
 
 
-def constrained_solve(B: np.ndarray, M: np.ndarray, e: np.ndarray):
+def constrained_solve(B: np.ndarray, M: np.ndarray, e: np.ndarray,
+                      x1: np.ndarray | None = None):
     """Least squares over the homographies compatible with F: ``H = M + e vᵀ``.
 
     Substituting ``h = vec(M) + E v`` (with ``E[3i+j, j] = e_i``) into the
     homogeneous rows ``B h = 0`` gives the inhomogeneous system
     ``(B E) v = −B vec(M)`` in the three unknowns ``v`` (the paper's eq. 8 for
-    the affine rows, and 3PT for the point rows).
+    the affine rows, and 3PT for the point rows). ``x1`` (..., N, 2), optional,
+    as in :func:`homogeneous_solve`.
 
     Returns
     -------
@@ -108,11 +117,29 @@ def constrained_solve(B: np.ndarray, M: np.ndarray, e: np.ndarray):
     coef = np.einsum("...mi,...m->...i", U, d) * inv
     v = np.einsum("...ij,...i->...j", vt, coef)
     H = M + e[:, None] * v[..., None, :]
-    ok &= _nonsingular(H)
+    ok &= _nonsingular(H, x1)
     return H, ok
 
 
-def _nonsingular(H: np.ndarray) -> np.ndarray:
+def _nonsingular(H: np.ndarray, x1: np.ndarray | None = None) -> np.ndarray:
+    """False where H is (numerically) singular, shape (...,).
+
+    With the points ``x1`` (..., N, 2) the test is on the local affine
+    ``J`` of H at their centroid: ``|det J| / ‖J‖_F²`` (= σ1σ2/(σ1²+σ2²) of J),
+    which does not change when either image is translated or scaled. Since
+    ``J = N / s²`` with ``s = h3ᵀx̃`` and ``N = s·H[:2, :2] − H(x̃)[:2] h3[:2]ᵀ``,
+    and ``det J = det H / s³``, it equals ``|det H|·|s| / ‖N‖_F²``. Without
+    points, ``|det H| / ‖H‖_F³``, which is only meaningful in normalized
+    coordinates (large pixel offsets make any H look singular).
+    """
+    if x1 is not None:
+        c = np.asarray(x1, dtype=np.float64).mean(axis=-2)  # (..., 2)
+        y = np.einsum("...ij,...j->...i", H[..., :, :2], c) + H[..., :, 2]
+        s = y[..., 2]
+        N = s[..., None, None] * H[..., :2, :2] - y[..., :2, None] * H[..., None, 2, :2]
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            q = np.abs(np.linalg.det(H)) * np.abs(s) / np.sum(N ** 2, axis=(-2, -1))
+        return np.isfinite(q) & (q > 1e-12)
     fro = np.linalg.norm(H, axis=(-2, -1))
     with np.errstate(invalid="ignore", divide="ignore"):
         det = np.abs(np.linalg.det(H)) / np.where(fro > 0, fro, 1.0) ** 3

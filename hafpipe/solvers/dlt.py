@@ -18,4 +18,4 @@ def dlt(x1, x2, point_weight=None):
     H : (..., 3, 3) with x2 ≃ H x1 (unit Frobenius norm), ok : (...,) bool.
     """
     B = flatten_rows(weighted(point_rows(x1, x2), point_weight))
-    return homogeneous_solve(B)
+    return homogeneous_solve(B, x1)

@@ -27,4 +27,4 @@ def ha(x1, x2, A, point_weight=None, affine_weight=None):
         weighted(point_rows(x1, x2), point_weight),
         weighted(affine_rows(x1, x2, A), affine_weight),
     )
-    return homogeneous_solve(B)
+    return homogeneous_solve(B, x1)

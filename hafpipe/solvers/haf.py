@@ -29,4 +29,4 @@ def haf(x1, x2, A, basis, point_weight=None, affine_weight=None):
         weighted(point_rows(x1, x2), point_weight),
         weighted(affine_rows(x1, x2, A), affine_weight),
     )
-    return constrained_solve(B, M, e)
+    return constrained_solve(B, M, e, x1)

@@ -26,4 +26,4 @@ def three_point(x1, x2, basis, point_weight=None):
     """
     M, e = basis
     B = flatten_rows(weighted(point_rows(x1, x2), point_weight))
-    return constrained_solve(B, M, e)
+    return constrained_solve(B, M, e, x1)

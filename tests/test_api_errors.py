@@ -1,0 +1,149 @@
+"""Bad input raises the documented errors with a message naming the problem:
+InputError (a ValueError) for what the caller got wrong, and
+DegenerateConfigurationError when the data do not determine H — never a
+silently wrong matrix."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import hafpipe
+from hafpipe import DegenerateConfigurationError, InputError, estimate_homography
+from hafpipe.geometry import affine_from_homography, apply_homography
+
+FORMS = {
+    "LIN": dict(normalize=False, refine=False),
+    "Norm": dict(normalize=True, refine=False),
+    "LM": dict(normalize=True, refine=True),
+}
+
+
+@pytest.fixture
+def data(scene):
+    """(x1, x2, A, F) of the exact shared scene, 10 correspondences."""
+    return scene.x1[:10].copy(), scene.x2[:10].copy(), scene.A[:10].copy(), scene.F.copy()
+
+
+def test_error_hierarchy():
+    assert issubclass(InputError, ValueError)
+    assert issubclass(DegenerateConfigurationError, ValueError)
+    assert issubclass(InputError, hafpipe.HafpipeError)
+    assert issubclass(DegenerateConfigurationError, hafpipe.HafpipeError)
+
+
+# -- shapes ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("arg, value, match", [
+    ("x1", np.zeros((10, 3)), r"x1 must have shape \(N, 2\)"),
+    ("x1", np.zeros(20), r"x1 must have shape \(N, 2\)"),
+    ("x1", np.zeros((10, 2, 1)), r"x1 must have shape \(N, 2\)"),
+    ("x2", np.zeros((9, 2)), r"x2 has 9 rows, expected 10"),
+    ("x2", np.zeros((10, 3)), r"x2 must have shape \(N, 2\)"),
+    ("affines", np.zeros((10, 2, 3)), r"affines must have shape \(10, 2, 2\)"),
+    ("affines", np.zeros((9, 2, 2)), r"affines must have shape \(10, 2, 2\)"),
+    ("affines", np.zeros((10, 4)), r"affines must have shape \(10, 2, 2\)"),
+    ("F", np.zeros((3, 4)), r"F must have shape \(3, 3\)"),
+    ("F", np.zeros(9), r"F must have shape \(3, 3\)"),
+])
+def test_wrong_shapes(data, arg, value, match):
+    kw = dict(zip(("x1", "x2", "affines", "F"), data))
+    kw[arg] = value
+    with pytest.raises(InputError, match=match):
+        estimate_homography(**kw, method="haf")
+
+
+def test_non_numeric_input(data):
+    x1, x2, A, F = data
+    with pytest.raises(InputError, match="x1 must be a numeric"):
+        estimate_homography([["a", "b"]] * 10, x2, A, F, method="haf")
+
+
+@pytest.mark.parametrize("arg", ["x1", "x2", "affines", "F"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_values(data, arg, bad):
+    kw = dict(zip(("x1", "x2", "affines", "F"), data))
+    kw[arg].flat[3] = bad
+    with pytest.raises(InputError, match=f"{arg} contains NaN or inf"):
+        estimate_homography(**kw, method="haf")
+
+
+def test_zero_fundamental_matrix(data):
+    x1, x2, A, _ = data
+    with pytest.raises(InputError, match="F is all zeros"):
+        estimate_homography(x1, x2, A, np.zeros((3, 3)), method="3pt")
+
+
+# -- missing inputs, counts, options --------------------------------------------
+
+@pytest.mark.parametrize("method, missing, match", [
+    ("ha", "affines", r"method 'ha' needs affines"),
+    ("haf", "affines", r"method 'haf' needs affines"),
+    ("3pt", "F", r"method '3pt' needs the fundamental matrix F"),
+    ("haf", "F", r"method 'haf' needs the fundamental matrix F"),
+])
+def test_missing_affines_or_F(data, method, missing, match):
+    kw = dict(zip(("x1", "x2", "affines", "F"), data))
+    kw[missing] = None
+    with pytest.raises(InputError, match=match):
+        estimate_homography(**kw, method=method)
+
+
+@pytest.mark.parametrize("method, needed", [("dlt", 4), ("3pt", 3), ("ha", 2), ("haf", 1)])
+def test_too_few_correspondences(data, method, needed):
+    x1, x2, A, F = data
+    n = needed - 1
+    with pytest.raises(InputError, match=f"method '{method}' needs at least {needed} "
+                                         f"correspondences, got {n}"):
+        estimate_homography(x1[:n], x2[:n], A[:n], F, method=method)
+
+
+def test_unknown_method(data):
+    with pytest.raises(InputError, match=r"unknown method 'rhe'.*dlt, 3pt, ha, haf"):
+        estimate_homography(*data, method="rhe")
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(point_sigma=0.0), "point_sigma must be positive"),
+    (dict(point_sigma=np.nan), "point_sigma must be positive"),
+    (dict(affine_sigma=-0.1), "affine_sigma must be positive"),
+    (dict(affine_sigma=np.inf), "affine_sigma must be positive"),
+    (dict(affine_weights=np.ones(9)), r"affine_weights must be a finite \(10,\) array"),
+    (dict(affine_weights=np.full(10, np.nan)), r"affine_weights must be a finite"),
+])
+def test_bad_options(data, kw, match):
+    with pytest.raises(InputError, match=match):
+        estimate_homography(*data, method="ha", **kw)
+
+
+# -- degenerate configurations ------------------------------------------------------
+
+def correspondences(H, x1):
+    return x1, apply_homography(H, x1), affine_from_homography(H, x1)
+
+
+ON_A_LINE = np.array([200.0, 150.0]) + np.outer([0, 7, 19, 33, 40, 52], [3.0, 1.0])
+
+
+@pytest.mark.parametrize("form", FORMS)
+@pytest.mark.parametrize("case, method, x1", [
+    ("dlt: 4 points, 3 collinear", "dlt",
+     np.array([[200.0, 150.0], [230.0, 160.0], [275.0, 175.0], [500.0, 400.0]])),
+    ("dlt: 4 collinear points", "dlt", ON_A_LINE[:4]),
+    ("dlt: 6 collinear points", "dlt", ON_A_LINE),
+    ("dlt: 4 coincident points", "dlt", np.full((4, 2), 321.0)),
+    ("3pt: 3 collinear points", "3pt", ON_A_LINE[:3]),
+    ("3pt: 6 collinear points", "3pt", ON_A_LINE),
+    ("ha: the same AC twice", "ha", np.array([[200.0, 150.0], [200.0, 150.0]])),
+])
+def test_degenerate_configurations_raise(scene, case, method, x1, form):
+    x1, x2, A = correspondences(scene.H, x1)
+    with pytest.raises(DegenerateConfigurationError, match="do not determine a homography"):
+        estimate_homography(x1, x2, A, scene.F, method=method, **FORMS[form])
+
+
+def test_collinear_acs_are_not_degenerate(scene, homography_error):
+    """Affines fix what collinear points leave open: HA and HAF still recover H."""
+    x1, x2, A = correspondences(scene.H, ON_A_LINE)
+    for method in ("ha", "haf"):
+        H = estimate_homography(x1, x2, A, scene.F, method=method)
+        assert homography_error(H, scene.H) < 1e-9
