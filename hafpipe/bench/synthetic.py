@@ -1,0 +1,382 @@
+"""``hafpipe bench synthetic`` — the paper's synthetic benchmark (section 4.1).
+
+Barath & Hajder, Figs. 2–3: planes seen by two random cameras
+(:func:`hafpipe.synthetic.random_plane_scene`: centres on a 30×30 square 60
+units from the origin, looking at it with a random roll, a random plane
+through the origin, 50 points), Gaussian noise of spread σ on the point
+coordinates of both images, 100 planes per σ. Three regimes of affine input:
+
+1. **exact affines** — noisy points, affines the true Jacobians (the paper's
+   "noisy point coordinates");
+2. **noisy affines** — noisy points, each true affine multiplied by a
+   near-identity random factor, ``A (I + N(0, affine_noise))`` (the paper's
+   "noisy affine transformations");
+3. **affines from points** — each affine the least-squares affine map fitted
+   to the point and its :data:`K_NEIGHBOURS` nearest neighbours (in noisy
+   image 1), i.e. derived from the noisy points themselves, as a real
+   pipeline without affine features would. Its errors are correlated with the
+   point noise (and biased by the perspective over the neighbourhood); the
+   automatic weighting cannot see that, so HA is also run "unweighted", and
+   HA/HAF "derived" are told so (``affine_sigma_scale`` = √(k+1), which
+   inflates the estimated affine σ by the number of fits each point enters).
+
+Methods (:data:`METHODS`): OpenCV ``findHomography(x1, x2, 0)`` (all points,
+DLT + its LM), Norm DLT, Norm 3PT, and HA, HAF in their LIN / Norm / LM forms
+(automatic affine weighting), and HA "unweighted" (Norm, LM) with the fixed
+:data:`UNWEIGHTED_AFFINE_SIGMA` to show what the automatic weighting does
+(most of all in regime 3). 3PT and HAF get the true F.
+
+Error: per plane, the mean transfer error ‖H(x1) − x2‖ of the noise-free
+points under the estimated H, in pixels; per σ and method the mean and the
+median over planes. Outputs in ``--out``: ``synthetic.csv`` (one row per
+regime, σ, plane and method), ``synthetic.md`` (tables), and the plots of
+:mod:`hafpipe.bench.plots`. Same seed → byte-identical CSV.
+"""
+from __future__ import annotations
+
+import io
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import click
+import numpy as np
+
+from ..errors import HafpipeError, InputError
+from ..estimate import estimate_homography
+from ..geometry import apply_homography
+from ..synthetic import random_plane_scene
+
+log = logging.getLogger(__name__)
+
+DEFAULT_SIGMAS = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+
+#: Neighbours (besides the point itself) of the local affine fit, regime 3.
+K_NEIGHBOURS = 8
+
+#: Relative affine σ of "HA unweighted" (with point_sigma = 1 px). Trusting an
+#: affine as much as a point means the paper's plain eq. 7 in Hartley
+#: coordinates, where a point row and an affine row weigh the same: the
+#: library's weights 1/(σ_p k2) and 1/(σ_rel ‖A'‖_F/2), with A' = (k2/k1) A,
+#: are equal for σ_rel = 2 k1 σ_p / ‖A‖_F. Over scenes of this generator that
+#: is 0.016–0.025 (5–95 %), median 0.019; fixed here, blind to the data.
+UNWEIGHTED_AFFINE_SIGMA = 0.02
+
+#: Inflation of the estimated affine σ when the affines are known to be derived
+#: from the points (regime 3): each point's noise enters the affines of its
+#: k + 1 = 9 neighbourhoods, so √9 (see :mod:`hafpipe.estimate`).
+DERIVED_SIGMA_SCALE = float(np.sqrt(K_NEIGHBOURS + 1))
+
+REGIMES = {
+    1: "noisy points, exact affines",
+    2: "noisy points, noisy affines",
+    3: "affines fitted to the noisy points",
+}
+
+CSV_HEADER = "regime,sigma,plane,method,error_px\n"
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """One estimator of the benchmark.
+
+    ``method`` is a key of :data:`hafpipe.solvers.SOLVERS`, or None for
+    OpenCV's ``findHomography``; ``regimes`` the regimes it is run in.
+    """
+
+    method: str | None
+    normalize: bool = True
+    refine: bool = False
+    affine_sigma: float | None = None
+    regimes: tuple[int, ...] = (1, 2, 3)
+    affine_sigma_scale: float = 1.0
+
+    def estimate(self, x1, x2, A, F) -> np.ndarray | None:
+        """H (3, 3) from (N, 2) points, (N, 2, 2) affines and F, or None."""
+        if self.method is None:
+            return _opencv(x1, x2)
+        try:
+            return estimate_homography(
+                x1, x2, A, F, method=self.method, normalize=self.normalize,
+                refine=self.refine, point_sigma=1.0, affine_sigma=self.affine_sigma,
+                affine_sigma_scale=self.affine_sigma_scale)
+        except HafpipeError as exc:  # degenerate draw: recorded as a failure
+            log.debug("%s failed: %s", self, exc)
+            return None
+
+
+#: Label → estimator; the order is the order of the tables and legends.
+METHODS: dict[str, MethodSpec] = {
+    "OpenCV": MethodSpec(None),
+    "Norm DLT": MethodSpec("dlt"),
+    "Norm 3PT": MethodSpec("3pt"),
+    "LIN HA": MethodSpec("ha", normalize=False),
+    "Norm HA": MethodSpec("ha"),
+    "LM HA": MethodSpec("ha", refine=True),
+    "Norm HA unweighted": MethodSpec("ha", affine_sigma=UNWEIGHTED_AFFINE_SIGMA),
+    "LM HA unweighted": MethodSpec("ha", refine=True, affine_sigma=UNWEIGHTED_AFFINE_SIGMA),
+    "LIN HAF": MethodSpec("haf", normalize=False),
+    "Norm HAF": MethodSpec("haf"),
+    "LM HAF": MethodSpec("haf", refine=True),
+    # Regime 3 told that its affines are derived from the points (σ × √(k+1)).
+    "LM HA derived": MethodSpec("ha", refine=True, regimes=(3,),
+                                affine_sigma_scale=DERIVED_SIGMA_SCALE),
+    "LM HAF derived": MethodSpec("haf", refine=True, regimes=(3,),
+                                 affine_sigma_scale=DERIVED_SIGMA_SCALE),
+}
+
+
+def _opencv(x1, x2):
+    import cv2
+
+    H, _ = cv2.findHomography(np.ascontiguousarray(x1, np.float64),
+                              np.ascontiguousarray(x2, np.float64), 0)
+    return None if H is None or not np.all(np.isfinite(H)) else H
+
+
+# -- data ------------------------------------------------------------------------
+
+def local_affines(x1: np.ndarray, x2: np.ndarray, k: int = K_NEIGHBOURS) -> np.ndarray:
+    """Affine at each point from a least-squares fit on its neighbourhood.
+
+    For point i, with N_i the point and its ``k`` nearest neighbours in image
+    1, solves ``x2_j ≈ A_i (x1_j − x1_i) + b_i`` (j ∈ N_i) for the 2×2 ``A_i``.
+
+    Parameters
+    ----------
+    x1, x2 : (N, 2) matched points, N > k.
+    k : neighbours besides the point itself (k ≥ 2).
+
+    Returns
+    -------
+    A : (N, 2, 2), ``A[i, r, c] ≈ ∂x2_r/∂x1_c`` at ``x1[i]``.
+    """
+    d2 = np.sum((x1[:, None, :] - x1[None, :, :]) ** 2, axis=-1)
+    nbr = np.argsort(d2, axis=1, kind="stable")[:, :k + 1]  # (N, k+1), self first
+    G = np.concatenate([x1[nbr] - x1[:, None, :], np.ones(nbr.shape + (1,))], axis=-1)
+    Y = x2[nbr]                                              # (N, k+1, 2)
+    coef = np.linalg.solve(np.swapaxes(G, 1, 2) @ G, np.swapaxes(G, 1, 2) @ Y)  # (N, 3, 2)
+    return np.swapaxes(coef[:, :2, :], 1, 2)
+
+
+def mean_transfer_error(H, x1, x2) -> float:
+    """Mean ‖H(x1) − x2‖ over the (noise-free) points; NaN when H is None."""
+    if H is None:
+        return float("nan")
+    e = np.linalg.norm(apply_homography(H, x1) - x2, axis=-1)
+    return float(e.mean()) if np.all(np.isfinite(e)) else float("nan")
+
+
+def plane_inputs(scene, z1, z2, za, sigma, affine_noise):
+    """The estimator inputs of one plane at one σ, per regime.
+
+    ``z1, z2`` (N, 2) and ``za`` (N, 2, 2) are standard normal draws of the
+    plane, shared by all σ (common random numbers: smooth, paired curves).
+
+    Returns
+    -------
+    dict regime → (x1 (N, 2), x2 (N, 2), A (N, 2, 2), F (3, 3))
+    """
+    x1 = scene.x1 + sigma * z1
+    x2 = scene.x2 + sigma * z2
+    return {
+        1: (x1, x2, scene.A, scene.F),
+        2: (x1, x2, scene.A @ (np.eye(2) + affine_noise * za), scene.F),
+        3: (x1, x2, local_affines(x1, x2), scene.F),
+    }
+
+
+# -- the benchmark ---------------------------------------------------------------
+
+def run_benchmark(planes=100, sigmas=DEFAULT_SIGMAS, points=50, affine_noise=0.02, seed=0):
+    """Run every method on every plane, σ and regime.
+
+    Returns
+    -------
+    records : list of (regime, sigma, plane, method label, error px), in the
+        order regime, σ, plane, :data:`METHODS`.
+    """
+    rows = {}
+    for p in range(planes):
+        rng = np.random.default_rng([seed, p])
+        scene = random_plane_scene(rng, n_points=points)
+        z1 = rng.standard_normal((points, 2))
+        z2 = rng.standard_normal((points, 2))
+        za = rng.standard_normal((points, 2, 2))
+        for sigma in sigmas:
+            for regime, (x1, x2, A, F) in plane_inputs(scene, z1, z2, za, sigma,
+                                                      affine_noise).items():
+                for label, spec in METHODS.items():
+                    if regime in spec.regimes:
+                        H = spec.estimate(x1, x2, A, F)
+                        rows[regime, sigma, p, label] = mean_transfer_error(H, scene.x1,
+                                                                            scene.x2)
+    order = {label: i for i, label in enumerate(METHODS)}
+    keys = sorted(rows, key=lambda k: (k[0], k[1], k[2], order[k[3]]))
+    return [(*k, rows[k]) for k in keys]
+
+
+def summarize(records):
+    """Mean, median and failures per (regime, method, σ).
+
+    Returns
+    -------
+    dict (regime, label, sigma) → dict(mean, median, n, failed)
+    """
+    groups: dict = {}
+    for regime, sigma, _, label, err in records:
+        groups.setdefault((regime, label, sigma), []).append(err)
+    out = {}
+    for key, errs in groups.items():
+        e = np.asarray(errs)
+        ok = e[np.isfinite(e)]
+        out[key] = dict(mean=float(ok.mean()) if ok.size else float("nan"),
+                        median=float(np.median(ok)) if ok.size else float("nan"),
+                        n=int(e.size), failed=int(e.size - ok.size))
+    return out
+
+
+# -- outputs ---------------------------------------------------------------------
+
+def _fmt(x: float) -> str:
+    return "nan" if not np.isfinite(x) else f"{x:.9g}"
+
+
+def csv_text(records) -> str:
+    buf = io.StringIO()
+    buf.write(CSV_HEADER)
+    for regime, sigma, plane, label, err in records:
+        buf.write(f"{regime},{sigma:g},{plane},{label},{_fmt(err)}\n")
+    return buf.getvalue()
+
+
+def markdown_text(summary, params: dict) -> str:
+    """Tables per regime: median, mean, and median relative to OpenCV."""
+    sigmas = sorted({k[2] for k in summary})
+    head = "| method | " + " | ".join(f"σ={s:g}" for s in sigmas) + " |\n"
+    rule = "|---|" + "---:|" * len(sigmas) + "\n"
+    lines = [
+        "# Synthetic benchmark (Barath & Hajder, section 4.1)\n\n",
+        f"Command: `hafpipe bench synthetic --planes {params['planes']} "
+        f"--sigmas {','.join(f'{s:g}' for s in params['sigmas'])} --points {params['points']} "
+        f"--affine-noise {params['affine_noise']:g} --seed {params['seed']}`\n\n",
+        f"{params['planes']} planes per σ, {params['points']} points, point noise σ px on "
+        f"both images; regime 2 multiplies each affine by I + N(0, {params['affine_noise']:g}); "
+        f"regime 3 fits each affine to the point and its {K_NEIGHBOURS} nearest neighbours. "
+        "Error: mean transfer error (px) of the noise-free points under the estimated H, "
+        "per plane; the tables give its median and mean over planes. HA/HAF weight the "
+        "affines automatically; \"unweighted\" uses a fixed affine σ of "
+        f"{UNWEIGHTED_AFFINE_SIGMA:g} per px of point σ (a point row and an affine row weigh "
+        "the same in Hartley coordinates, as in the paper's eq. 7). 3PT/HAF get the true F. "
+        "Ratios to OpenCV are left out (—) at σ = 0, where OpenCV's own error is only "
+        "numerical (~1e-5 px; ours ~1e-13 px).\n",
+    ]
+    for regime, title in REGIMES.items():
+        labels = [lab for lab, spec in METHODS.items() if regime in spec.regimes]
+        lines.append(f"\n## Regime {regime}: {title}\n")
+        for what, fn in (("Median error (px)", lambda s: s["median"]),
+                         ("Mean error (px)", lambda s: s["mean"])):
+            lines.append(f"\n{what}\n\n" + head + rule)
+            for lab in labels:
+                vals = [fn(summary[regime, lab, s]) for s in sigmas]
+                lines.append(f"| {lab} | " + " | ".join(f"{v:.3f}" for v in vals) + " |\n")
+        lines.append("\nMedian error relative to OpenCV\n\n" + head + rule)
+        for lab in labels:
+            vals = []
+            for s in sigmas:
+                ref = summary[regime, "OpenCV", s]["median"]
+                v = summary[regime, lab, s]["median"]
+                vals.append("—" if s == 0 or not ref > 0 else f"{v / ref:.2f}")
+            lines.append(f"| {lab} | " + " | ".join(vals) + " |\n")
+        failed = {lab: sum(summary[regime, lab, s]["failed"] for s in sigmas) for lab in labels}
+        if any(failed.values()):
+            lines.append("\nFailures (no H): " + ", ".join(
+                f"{lab} {n}" for lab, n in failed.items() if n) + "\n")
+    return "".join(lines)
+
+
+def run(out_dir, planes=100, sigmas=DEFAULT_SIGMAS, points=50, affine_noise=0.02, seed=0,
+        plots=True) -> Path:
+    """Run the benchmark and write ``synthetic.csv``, ``synthetic.md`` and plots.
+
+    Parameters
+    ----------
+    out_dir : folder (created if missing).
+    planes : planes per σ (≥ 1). sigmas : point noise levels, px (≥ 0).
+    points : points per plane (> :data:`K_NEIGHBOURS`).
+    affine_noise : spread of the regime-2 affine factor I + N(0, ·).
+    seed : seed of every draw. plots : also write the PNG figures.
+
+    Returns
+    -------
+    Path of ``synthetic.md``.
+    """
+    from ..io.atomic import write_text_atomic
+
+    if planes < 1:
+        raise InputError(f"--planes must be at least 1, got {planes}")
+    if points <= K_NEIGHBOURS:
+        raise InputError(f"--points must be more than {K_NEIGHBOURS}, got {points}")
+    sigmas = tuple(float(s) for s in sigmas)
+    if not sigmas or any(not (np.isfinite(s) and s >= 0) for s in sigmas):
+        raise InputError(f"--sigmas must be non-negative numbers, got {sigmas}")
+    if not (np.isfinite(affine_noise) and affine_noise >= 0):
+        raise InputError(f"--affine-noise must be non-negative, got {affine_noise}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+
+    t0 = time.perf_counter()
+    records = run_benchmark(planes, sigmas, points, affine_noise, seed)
+    log.info("synthetic benchmark: %d estimates in %.1f s", len(records),
+             time.perf_counter() - t0)
+    summary = summarize(records)
+    params = dict(planes=planes, sigmas=sigmas, points=points, affine_noise=affine_noise,
+                  seed=seed)
+    write_text_atomic(out / "synthetic.csv", csv_text(records))
+    md = write_text_atomic(out / "synthetic.md", markdown_text(summary, params))
+    if plots:
+        from .plots import write_synthetic_plots
+
+        write_synthetic_plots(summary, out)
+    return md
+
+
+class FloatList(click.ParamType):
+    """Comma-separated non-negative numbers, e.g. ``0,0.5,1``."""
+
+    name = "list"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, (tuple, list)):
+            return tuple(float(v) for v in value)
+        try:
+            vals = tuple(float(v) for v in str(value).split(",") if v.strip())
+        except ValueError:
+            self.fail(f"{value!r} is not a comma-separated list of numbers", param, ctx)
+        if not vals or any(not (np.isfinite(v) and v >= 0) for v in vals):
+            self.fail(f"{value!r}: need one or more non-negative numbers", param, ctx)
+        return vals
+
+
+@click.command("synthetic")
+@click.option("--planes", type=click.IntRange(min=1), default=100, show_default=True,
+              help="Planes per noise level.")
+@click.option("--sigmas", type=FloatList(), default=",".join(f"{s:g}" for s in DEFAULT_SIGMAS),
+              show_default=True, help="Point noise levels σ (px), comma-separated.")
+@click.option("--points", type=click.IntRange(min=K_NEIGHBOURS + 1), default=50,
+              show_default=True, help="Points per plane.")
+@click.option("--affine-noise", type=click.FloatRange(min=0), default=0.02, show_default=True,
+              help="Regime 2: affines multiplied by I + N(0, this).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of every draw.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=Path("docs/bench"), show_default=True, help="Output folder.")
+@click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
+def synthetic_command(planes, sigmas, points, affine_noise, seed, out_dir, no_plots):
+    """Accuracy on synthetic planes, as in the paper's Figs. 2–3.
+
+    Writes synthetic.csv, synthetic.md and PNG plots into --out.
+    """
+    md = run(out_dir, planes=planes, sigmas=sigmas, points=points, affine_noise=affine_noise,
+             seed=seed, plots=not no_plots)
+    click.echo(f"wrote {md}")
