@@ -55,12 +55,13 @@ def test_errors_match_ground_truth(tiny_run):
         err[int(r["regime"]), float(r["sigma"]), r["method"]].append(float(r["error_px"]))
     # Exact points and affines: every method recovers H (OpenCV to its own LM
     # tolerance, ours to round-off).
-    for method in bench.METHODS:
+    regime1 = [m for m, spec in bench.METHODS.items() if 1 in spec.regimes]
+    for method in regime1:
         tol = 1e-4 if method == "OpenCV" else 1e-8
         assert max(err[1, 0.0, method]) < tol, method
     # With 1 px noise the errors are sub-pixel to a few pixels, and knowing F
     # and exact affines helps: HAF beats OpenCV on every plane here.
-    for method in bench.METHODS:
+    for method in regime1:
         assert 0.01 < np.median(err[1, 1.0, method]) < 3.0, method
     assert np.all(np.array(err[1, 1.0, "Norm HAF"]) < np.array(err[1, 1.0, "OpenCV"]))
 

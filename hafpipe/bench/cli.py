@@ -8,6 +8,8 @@ import click
 BENCHES = {
     "synthetic": "hafpipe.bench.synthetic:synthetic_command",
     "robustness": "hafpipe.bench.robustness:robustness_command",
+    "rhe": "hafpipe.bench.rhe_speed:rhe_speed_command",
+    "affine-speed": "hafpipe.bench.affine_speed:affine_speed_command",
 }
 
 

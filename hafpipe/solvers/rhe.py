@@ -57,6 +57,9 @@ __all__ = ["RHEResult", "RHEOptions", "rhe", "rhe_many", "rhe_bruteforce",
 #: Score of an angle whose patches are (mostly) not observable.
 INVALID_SCORE = -1.0
 
+#: cv2.remap needs maps with fewer than SHRT_MAX rows.
+_REMAP_MAX_ROWS = 32000
+
 
 @dataclass(frozen=True)
 class RHEResult:
@@ -298,6 +301,10 @@ class _Scorer:
         # α and α + π are the same plane (n → −n, d → −d): score in [0, π),
         # where d_α > 0 and H_α has the positive scale the masks assume.
         alphas = np.mod(np.atleast_1d(np.asarray(alphas, dtype=np.float64)), np.pi)
+        chunk = max(1, _REMAP_MAX_ROWS // (2 * L.side))
+        if len(alphas) > chunk:           # keep the stacked remap map within limits
+            return np.concatenate([self(alphas[k:k + chunk], level)
+                                   for k in range(0, len(alphas), chunk)])
         K, M = len(alphas), L.M
         cs = np.stack([np.cos(alphas), np.sin(alphas)], axis=1).astype(np.float32)
         Y = (cs @ L.coef).reshape(K, 4, 2, M)
