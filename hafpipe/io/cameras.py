@@ -1,0 +1,136 @@
+"""Camera projection matrices in Oxford VGG ``.P`` files.
+
+A ``.P`` file holds a 3×4 matrix ``P`` with ``x ≃ P X`` (world point X,
+homogeneous pixel x), one row per line, numbers separated by whitespace;
+blank lines are tolerated (some Oxford files end with one). Example,
+``vgg/model_house/3D/house.000.P``::
+
+    -667.13 15.19 -399.12 -64.17
+    0.26 -664.13 -289.01 -0.76
+    -0.000137 0.0340 -1.0006 0.0170
+
+hafpipe writes them in the same layout (no comments) with exact round-trip
+numbers.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from .matrices import read_matrix, write_matrix
+
+__all__ = ["read_camera", "write_camera", "projection_matrix", "decompose_projection",
+           "camera_centre", "check_camera"]
+
+
+def check_camera(P, name: str = "P") -> np.ndarray:
+    """Validate a projection matrix: (3, 4), finite, rank 3.
+
+    Returns
+    -------
+    (3, 4) float64
+
+    Raises
+    ------
+    InputError
+        Wrong shape, NaN/inf, or rank below 3 (no camera projects with it).
+    """
+    try:
+        P = np.asarray(P, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a numeric 3×4 matrix: {exc}") from None
+    if P.shape != (3, 4):
+        raise InputError(f"{name} must have shape (3, 4), got {P.shape}")
+    if not np.all(np.isfinite(P)):
+        raise InputError(f"{name} contains NaN or inf")
+    s = np.linalg.svd(P, compute_uv=False)
+    if s[0] == 0 or s[2] <= 1e-12 * s[0]:
+        raise InputError(f"{name} is rank-deficient (rank < 3): not a camera matrix")
+    return P
+
+
+def read_camera(path) -> np.ndarray:
+    """Read a 3×4 projection matrix from an Oxford-style ``.P`` text file.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    P : (3, 4) float64
+        ``x ≃ P X``.
+
+    Raises
+    ------
+    InputError
+        Missing or empty file, a row without exactly 4 numbers or not exactly
+        3 rows (file and line named), non-numeric tokens, NaN/inf, or a
+        rank-deficient matrix.
+    """
+    path = Path(path)
+    P = read_matrix(path, (3, 4), "camera matrix")
+    return check_camera(P, name=f"camera matrix in {path}")
+
+
+def write_camera(path, P) -> Path:
+    """Write ``P`` (3, 4) as an Oxford-style ``.P`` file, atomically.
+
+    Raises
+    ------
+    InputError
+        ``P`` is not a valid camera (see :func:`check_camera`) or the folder
+        is not writable.
+    """
+    return write_matrix(path, check_camera(P, name=f"camera for {path}"))
+
+
+def projection_matrix(K, R, t) -> np.ndarray:
+    """``P = K [R | t]`` (3, 4) for a camera with ``X_cam = R X + t``."""
+    K = np.asarray(K, dtype=np.float64).reshape(3, 3)
+    R = np.asarray(R, dtype=np.float64).reshape(3, 3)
+    t = np.asarray(t, dtype=np.float64).reshape(3, 1)
+    return K @ np.hstack([R, t])
+
+
+def camera_centre(P) -> np.ndarray:
+    """Centre C (3,) of a finite camera: ``P [C; 1] = 0``."""
+    P = check_camera(P)
+    M = P[:, :3]
+    return -np.linalg.solve(M, P[:, 3])
+
+
+def decompose_projection(P) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split a finite camera ``P = λ K [R | t]``, λ > 0 (RQ decomposition of ``P[:, :3]``).
+
+    K is upper triangular with a positive diagonal and ``K[2, 2] = 1``. The
+    sign of ``P`` is kept (λ > 0), so a point X with ``(P X)₃ > 0`` has
+    positive depth ``R[2] · X + t[2]``. R is orthonormal with
+    ``det R = sign(det P[:, :3])``: a rotation for a world frame of the same
+    handedness as the camera's, a reflection for a mirrored world frame —
+    e.g. the Oxford "model house" cameras, whose points all have
+    ``(P X)₃ > 0`` while ``det P[:, :3] < 0``. (The relative pose of two such
+    cameras, ``R2 R1ᵀ``, is a rotation either way.)
+
+    Returns
+    -------
+    K : (3, 3), R : (3, 3), t : (3,)
+
+    Raises
+    ------
+    InputError
+        Invalid P, or its left 3×3 block is singular (camera at infinity).
+    """
+    from scipy.linalg import rq
+
+    P = check_camera(P)
+    M = P[:, :3]
+    if abs(np.linalg.det(M)) <= 1e-12 * np.linalg.norm(M) ** 3:
+        raise InputError("P[:, :3] is singular: a camera at infinity has no K, R, t")
+    K, R = rq(M)
+    D = np.diag(np.sign(np.diag(K)))
+    K, R = K @ D, D @ R  # D² = I: K's diagonal > 0, so det R = sign(det M)
+    t = np.linalg.solve(K, P[:, 3])  # the scale of P cancels: (sK)⁻¹ (s K t) = t
+    return K / K[2, 2], R, t
