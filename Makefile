@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 HAFPIPE := $(BIN)/hafpipe
 export VTK_DEFAULT_OPENGL_WINDOW ?= vtkEGLRenderWindow
 
-.PHONY: install demo test test-fast bench clean
+.PHONY: install demo test test-fast bench batch clean
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,15 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(HAFPIPE) bench synthetic --out docs/bench
 	$(HAFPIPE) bench robustness --out docs/bench
+
+## batch: every consecutive pair of an Oxford-style sequence, e.g.
+##   make -j2 batch SEQ=../shared/data/vgg/model_house   → out/model_house/<a>-<b>/
+SEQ ?=
+BATCH_OUT = out/$(notdir $(patsubst %/,%,$(SEQ)))
+batch: $(STAMP)
+	@test -n "$(SEQ)" || { echo "usage: make batch SEQ=<sequence dir> [CONFIG=<preset>]"; exit 2; }
+	$(HAFPIPE) batch-makefile $(SEQ) --out $(BATCH_OUT) --hafpipe $(abspath $(HAFPIPE)) $(if $(CONFIG),--config $(CONFIG))
+	$(MAKE) -f $(BATCH_OUT)/batch.mk all
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -16,6 +16,16 @@ from .errors import HafpipeError
 
 # name -> "module:attribute" of a click command (or group)
 COMMANDS = {
+    "match": "hafpipe.commands:match_cmd",
+    "fundamental": "hafpipe.commands:fundamental_cmd",
+    "segment": "hafpipe.commands:segment_cmd",
+    "affine": "hafpipe.commands:affine_cmd",
+    "estimate": "hafpipe.commands:estimate_cmd",
+    "normals": "hafpipe.commands:normals_cmd",
+    "render": "hafpipe.commands:render_cmd",
+    "run": "hafpipe.commands:run_cmd",
+    "summary": "hafpipe.commands:summary_cmd",
+    "batch-makefile": "hafpipe.batch:batch_makefile_cmd",
     "bench": "hafpipe.bench.cli:bench",
 }
 
@@ -53,6 +63,10 @@ def cli(ctx, verbose, quiet):
     """
     level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    if verbose < 2:  # OpenCV's own log lines would break the one-line errors
+        import cv2
+
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
     ctx.ensure_object(dict)
     ctx.obj["quiet"] = quiet
 

@@ -1,0 +1,1 @@
+"""Pipeline stages, one module per CLI command; see :mod:`hafpipe.pipeline`."""

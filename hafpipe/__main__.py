@@ -1,0 +1,4 @@
+"""``python -m hafpipe`` = the ``hafpipe`` command."""
+from .cli import main
+
+main()

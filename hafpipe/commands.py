@@ -1,0 +1,139 @@
+"""Click commands of the pipeline stages: they parse options and call ``run()``.
+
+Every stage command reads and writes the run folder given by ``--out``; the
+first one, ``match``, also takes the images. ``run`` chains them all.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from .config import load_config
+from .pipeline import STAGES, Workspace
+
+IMAGE = click.Path(exists=False, dir_okay=False, path_type=Path)
+
+
+def common(f):
+    """--out, --config, --set, --force: shared by every stage command."""
+    f = click.option("--force", is_flag=True, help="Redo even if the output is up to date.")(f)
+    f = click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
+                     help="Override one config option (repeatable), e.g. --set segment.threshold=2.5")(f)
+    f = click.option("--config", "preset", default=None, metavar="NAME|FILE",
+                     help="Preset in configs/ (e.g. default, fast, accurate) or a TOML file.")(f)
+    f = click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+                     help="Run folder (created if needed).")(f)
+    return f
+
+
+def _progress(ctx, label):
+    quiet = (ctx.obj or {}).get("quiet", False)
+    if quiet:
+        return None
+
+    def report(step):
+        click.echo(f"[{label}] {step}", err=True)
+    return report
+
+
+def _stage_command(name: str, summary: str):
+    @click.command(name=name, help=summary)
+    @common
+    @click.pass_context
+    def cmd(ctx, out_dir, preset, overrides, force):
+        from .stages.run import save_config, stage_module
+        from .stages import summary as summary_mod
+
+        cfg = load_config(preset, list(overrides))
+        ws = Workspace(out_dir)
+        ws.ensure()
+        save_config(ws, cfg)
+        path = stage_module(name).run(cfg, ws, overwrite=force)
+        if ws.exists("estimate") and name in ("estimate", "normals"):
+            summary_mod.write(ws, cfg)
+        click.echo(str(path))
+    return cmd
+
+
+@click.command("match")
+@click.argument("image1", type=IMAGE)
+@click.argument("image2", type=IMAGE)
+@click.option("--cameras", nargs=2, type=click.Path(dir_okay=False, path_type=Path), default=None,
+              metavar="P1 P2", help="Oxford-style 3×4 projection matrices of the two views.")
+@click.option("--matches", "matches_file", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="External correspondences instead of matching.")
+@common
+@click.pass_context
+def match_cmd(ctx, image1, image2, cameras, matches_file, out_dir, preset, overrides, force):
+    """ASIFT matching: matches.npz, each match with its local affine frame.
+
+    \b
+    Example:
+      hafpipe match data_samples/corner_1.png data_samples/corner_2.png --out out/corner
+    """
+    from .stages import match
+    from .stages.run import save_config
+
+    cfg = load_config(preset, list(overrides))
+    ws = Workspace(out_dir)
+    match.record_inputs(ws, image1, image2, cameras, matches_file)
+    save_config(ws, cfg)
+    click.echo(str(match.run(cfg, ws, overwrite=force, progress=_progress(ctx, "match"))))
+
+
+@click.command("run")
+@click.argument("image1", type=IMAGE)
+@click.argument("image2", type=IMAGE)
+@click.option("--cameras", nargs=2, type=click.Path(dir_okay=False, path_type=Path), default=None,
+              metavar="P1 P2", help="Oxford-style 3×4 projection matrices of the two views.")
+@click.option("--matches", "matches_file", type=click.Path(dir_okay=False, path_type=Path),
+              default=None,
+              help="External correspondences (text 'x1 y1 x2 y2 [label]', AdelaideRMF .mat or _pts.txt).")
+@click.option("--until", type=click.Choice(STAGES), default=None, help="Stop after this stage.")
+@common
+@click.pass_context
+def run_cmd(ctx, image1, image2, cameras, matches_file, until, out_dir, preset, overrides, force):
+    """All stages: match → fundamental → segment → affine → estimate → normals → render.
+
+    Stages whose outputs are up to date with their inputs and config are
+    skipped (--force redoes them). Results: DIR/summary.json, pictures in
+    DIR/render/.
+
+    \b
+    Examples:
+      hafpipe run data_samples/corner_1.png data_samples/corner_2.png \\
+          --cameras data_samples/corner_1.P data_samples/corner_2.P --out out/corner
+      hafpipe run A.png B.png --matches A_B_pts.txt --out out/ab --set segment.threshold=4
+    """
+    from .stages.run import run_pipeline
+
+    cfg = load_config(preset, list(overrides))
+    stages = STAGES if until is None else STAGES[: STAGES.index(until) + 1]
+    path = run_pipeline(image1, image2, out_dir, cfg, cameras=cameras, matches_file=matches_file,
+                        overwrite=force, stages=stages, progress=_progress(ctx, "run"))
+    click.echo(str(path))
+
+
+fundamental_cmd = _stage_command(
+    "fundamental", "Fundamental matrix: exact from the cameras, else USAC_MAGSAC (fundamental.npz).")
+segment_cmd = _stage_command(
+    "segment", "Sequential-RANSAC plane segmentation with the HA 2-AC solver (planes.npz).")
+affine_cmd = _stage_command(
+    "affine", "Affine correspondences per plane: Delaunay/3PT, ASIFT, refined (affines.npz).")
+estimate_cmd = _stage_command(
+    "estimate", "H of every plane by every method: OpenCV, MAGSAC, 3PT, HA, HAF (estimates.json).")
+normals_cmd = _stage_command(
+    "normals", "Plane and per-point surface normals, calibrated runs only (normals.json).")
+render_cmd = _stage_command(
+    "render", "Overlay PNGs, PLY/GLB export and an off-screen 3D rendering (render/).")
+
+
+@click.command("summary")
+@common
+def summary_cmd(out_dir, preset, overrides, force):
+    """Collect the run folder's results into DIR/summary.json."""
+    from .stages import summary
+
+    cfg = load_config(preset, list(overrides))
+    click.echo(str(summary.write(Workspace(out_dir), cfg)))

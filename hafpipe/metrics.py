@@ -1,0 +1,59 @@
+"""Evaluation metrics (used by the benchmarks and ``hafpipe eval``)."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from .errors import InputError
+from .geometry import transfer_error
+
+
+def misclassification(true_labels, found_labels) -> float:
+    """Share of points whose label differs after the best matching of labels.
+
+    The literature's multi-model fitting metric (e.g. Progressive-X): true
+    structures are matched one-to-one to found ones so as to maximise the
+    points they share (Hungarian algorithm); outliers (label ≤ 0 in the truth,
+    < 0 in the result … or any label given as ``outlier``) form a class of
+    their own that is always matched to itself.
+
+    Parameters
+    ----------
+    true_labels : (N,) int, 0 = outlier, k ≥ 1 = structure k (AdelaideRMF).
+    found_labels : (N,) int, −1 = outlier, k ≥ 0 = found plane k.
+
+    Returns
+    -------
+    float in [0, 1].
+    """
+    t = np.asarray(true_labels).ravel()
+    f = np.asarray(found_labels).ravel()
+    if t.shape != f.shape or t.size == 0:
+        raise InputError(f"label arrays must have the same non-zero length, got {t.shape} and {f.shape}")
+    t_out = t <= 0
+    f_out = f < 0
+    t_ids = np.unique(t[~t_out])
+    f_ids = np.unique(f[~f_out])
+    # Overlap matrix between true structures and found planes.
+    C = np.zeros((len(t_ids), len(f_ids)), dtype=np.int64)
+    ti = np.searchsorted(t_ids, t)
+    fi = np.searchsorted(f_ids, f)
+    both = ~t_out & ~f_out
+    np.add.at(C, (ti[both], fi[both]), 1)
+    correct = int(np.sum(t_out & f_out))
+    if C.size:
+        r, c = linear_sum_assignment(-C)
+        correct += int(C[r, c].sum())
+    return 1.0 - correct / t.size
+
+
+def rms_transfer_error(H, x1, x2) -> float:
+    """RMS of the forward transfer errors ‖x2 − H(x1)‖ (pixels)."""
+    e = transfer_error(np.asarray(H, float), np.asarray(x1, float), np.asarray(x2, float))
+    return float(np.sqrt(np.mean(e ** 2)))
+
+
+def mean_transfer_error(H, x1, x2) -> float:
+    """Mean forward transfer error (pixels)."""
+    return float(np.mean(transfer_error(np.asarray(H, float), np.asarray(x1, float),
+                                        np.asarray(x2, float))))

@@ -1,0 +1,134 @@
+"""Stage ``affine``: affine correspondences for every plane, from each source.
+
+Sources (``affine.sources``):
+
+* ``delaunay`` — the paper's: Delaunay triangles of each plane's points, the
+  3PT homography of each triangle, its affine at each vertex (one AC per
+  incident triangle, so several per point);
+* ``asift`` — the local affine frames recovered from ASIFT's simulated views
+  (one per match; about 17 % median error);
+* ``refined`` — photometric refinement of the best initial AC of each point
+  (ASIFT frame, else the mean Delaunay affine), with its NCC as quality.
+
+The file lists ACs as rows: the match they belong to, A, the source id and
+a quality score (NCC for refined ACs, 1 − relative spread for Delaunay, NaN
+where none). Each plane's Delaunay triangles are saved for rendering.
+"""
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..features.delaunay import delaunay_affines, delaunay_triangles, mean_per_point
+from ..io import images as img_io
+from ..io import schema
+from ..pipeline import StageTimer, Workspace, skip_or_log
+from . import fundamental as fundamental_stage
+from . import match as match_stage
+from . import segment as segment_stage
+
+log = logging.getLogger(__name__)
+FORMAT_VERSION = 1
+KIND = "hafpipe.affines"
+SOURCES = ("delaunay", "asift", "refined")
+
+
+def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
+    section = cfg["affine"]
+    for s in section["sources"]:
+        if s not in SOURCES:
+            raise InputError(f"affine.sources: unknown source {s!r} (known: {', '.join(SOURCES)})")
+    fp = ws.fingerprint("affine", cfg, ("inputs", "match", "fundamental", "segment"),
+                        FORMAT_VERSION)
+    out = ws.path("affine")
+    if skip_or_log(ws, "affine", fp, overwrite):
+        return out
+    m = match_stage.load(ws)
+    f = fundamental_stage.load(ws)
+    planes = segment_stage.load(ws)
+    labels = planes["labels"]
+    n = len(labels)
+    rows = {"point": [], "A": [], "source": [], "quality": []}
+    tri_all, tri_plane = [], []
+
+    def add(point, A, source, quality):
+        rows["point"].append(np.asarray(point, np.int64))
+        rows["A"].append(np.asarray(A, np.float64).reshape(-1, 2, 2))
+        rows["source"].append(np.full(len(point), SOURCES.index(source), np.int64))
+        rows["quality"].append(np.asarray(quality, np.float64))
+
+    with StageTimer() as timer:
+        dl_mean = np.full((n, 2, 2), np.nan)
+        for k in range(len(planes["H"])):
+            idx = np.nonzero(labels == k)[0]
+            tri = delaunay_triangles(m["x1"][idx], section["max_edge_factor"])
+            tri_all.append(idx[tri])
+            tri_plane.append(np.full(len(tri), k, np.int64))
+            if "delaunay" in section["sources"] or "refined" in section["sources"]:
+                p, A, _ = delaunay_affines(m["x1"][idx], m["x2"][idx], f["F"], tri)
+                mean, count = mean_per_point(len(idx), p, A)
+                dl_mean[idx] = mean
+                if "delaunay" in section["sources"]:
+                    # Quality: agreement of the point's triangles (1 − relative spread).
+                    dev = np.linalg.norm(A - mean[p], axis=(1, 2)) / np.maximum(
+                        np.linalg.norm(mean[p], axis=(1, 2)), 1e-12)
+                    add(idx[p], A, "delaunay", np.clip(1.0 - dev, 0.0, 1.0))
+        on_plane = np.nonzero(labels >= 0)[0]
+        asift_ok = np.all(np.isfinite(m["A"][on_plane]), axis=(1, 2))
+        if "asift" in section["sources"]:
+            add(on_plane[asift_ok], m["A"][on_plane[asift_ok]], "asift",
+                np.full(int(asift_ok.sum()), np.nan))
+        if "refined" in section["sources"]:
+            add(*_refined(ws, m, on_plane, dl_mean, cfg))
+    arrays = {k: (np.concatenate(v) if v else np.empty((0, 2, 2) if k == "A" else 0))
+              for k, v in rows.items()}
+    triangles = np.concatenate(tri_all) if tri_all else np.empty((0, 3), np.int64)
+    triangle_plane = np.concatenate(tri_plane) if tri_plane else np.empty(0, np.int64)
+    counts = {s: int(np.sum(arrays["source"] == i)) for i, s in enumerate(SOURCES)}
+    log.info("affine: %s", ", ".join(f"{s} {c}" for s, c in counts.items() if c))
+    schema.save_npz(out, KIND, FORMAT_VERSION, fingerprint=fp, source_names=np.array(SOURCES),
+                    triangles=triangles, triangle_plane=triangle_plane,
+                    seconds=timer.seconds, **arrays)
+    return out
+
+
+def _refined(ws, m, on_plane, dl_mean, cfg):
+    """Photometric refinement of one initial AC per plane point."""
+    from ..features.refine_affine import refine_affines
+
+    inputs = match_stage.load_inputs(ws)
+    g1, _ = img_io.read_image(inputs["image1"]["path"])
+    g2, _ = img_io.read_image(inputs["image2"]["path"])
+    A0 = m["A"][on_plane].copy()
+    bad = ~np.all(np.isfinite(A0), axis=(1, 2))
+    A0[bad] = dl_mean[on_plane][bad]
+    ok = np.all(np.isfinite(A0), axis=(1, 2))
+    idx = on_plane[ok]
+    r = refine_affines(g1, g2, m["x1"][idx], m["x2"][idx], A0[ok])
+    keep = np.asarray(r.converged, bool)
+    return idx[keep], r.A[keep], "refined", np.asarray(r.ncc)[keep]
+
+
+def load(ws: Workspace) -> dict:
+    return schema.load_npz(ws.require("affine"), KIND, FORMAT_VERSION)
+
+
+def select(aff: dict, source: str, n: int):
+    """Per-match ACs of one source: (A (n,2,2) with NaN where none, quality (n,)).
+
+    Several ACs of one point (Delaunay) are averaged.
+    """
+    sid = SOURCES.index(source)
+    rows = aff["source"] == sid
+    A, _ = mean_per_point(n, aff["point"][rows], aff["A"][rows])
+    q = np.full(n, np.nan)
+    if rows.any():
+        qsum = np.bincount(aff["point"][rows], weights=np.nan_to_num(aff["quality"][rows]),
+                           minlength=n)
+        cnt = np.bincount(aff["point"][rows], minlength=n)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            q = qsum / cnt
+    return A, q

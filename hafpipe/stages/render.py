@@ -1,0 +1,105 @@
+"""Stage ``render``: pictures and 3D files a user looks at.
+
+Writes into ``DIR/render/``:
+
+* ``matches.png`` — the two images side by side, matches coloured by plane;
+* ``planes.png`` — each plane's Delaunay mesh in its colour on image 1
+  (the paper's Fig. 4, top);
+* ``normals.png`` — calibrated runs: the plane normals as arrows at the
+  plane points in both images (Figs. 4–6);
+* ``scene.ply``, ``scene.glb`` — calibrated runs: the triangulated plane
+  points, per-plane patches with their normals (camera-1 coordinates);
+* ``scene.png`` — an off-screen rendering of that scene;
+* ``render.json`` — the list of files written (and the stage fingerprint).
+"""
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..io import images as img_io
+from ..io import schema
+from ..io.atomic import write_image_atomic
+from ..pipeline import Workspace, skip_or_log
+from . import affine as affine_stage
+from . import fundamental as fundamental_stage
+from . import match as match_stage
+from . import segment as segment_stage
+
+log = logging.getLogger(__name__)
+FORMAT_VERSION = 1
+KIND = "hafpipe.render"
+
+
+def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
+    from .. import viz
+
+    section = cfg["render"]
+    upstream = ("inputs", "match", "fundamental", "segment", "affine")
+    if ws.exists("normals"):
+        upstream += ("normals",)
+    fp = ws.fingerprint("render", cfg, upstream, FORMAT_VERSION)
+    out = ws.path("render")
+    if skip_or_log(ws, "render", fp, overwrite):
+        return out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    inputs = match_stage.load_inputs(ws)
+    _, c1 = img_io.read_image(inputs["image1"]["path"])
+    _, c2 = img_io.read_image(inputs["image2"]["path"])
+    m = match_stage.load(ws)
+    f = fundamental_stage.load(ws)
+    labels = segment_stage.load(ws)["labels"]
+    aff = affine_stage.load(ws)
+    files = []
+
+    def save(name, image):
+        write_image_atomic(out.parent / name, image)
+        files.append(name)
+
+    if section["overlays"]:
+        save("matches.png", viz.draw_matches(c1, c2, m["x1"], m["x2"], labels))
+        tris = {int(k): aff["triangles"][aff["triangle_plane"] == k]
+                for k in np.unique(aff["triangle_plane"])}
+        save("planes.png", viz.draw_plane_meshes(c1, m["x1"], labels, tris))
+    normals = _plane_normals(ws)
+    if bool(f["calibrated"]) and normals:
+        from ..cameras import triangulate_optimal
+
+        K1, K2, R, t = f["K1"], f["K2"], f["R"], f["t"]
+        on = labels >= 0
+        X = np.full((len(labels), 3), np.nan)
+        X[on] = triangulate_optimal(K1, K2, R, t, m["x1"][on], m["x2"][on])[0]
+        good = on & np.all(np.isfinite(X), axis=1)
+        if section["overlays"]:
+            save("normals.png", viz.normals_overlay_pair(
+                c1, c2, m["x1"][good], m["x2"][good], normals, K1, R, t=t, X=X[good],
+                labels=labels[good], K2=K2))
+        if section["export_3d"] or section["render_3d"]:
+            scene = viz.build_scene(X[good], labels[good], normals,
+                                    cameras=[(K1, np.eye(3), np.zeros(3)), (K2, R, t)])
+            if section["export_3d"]:
+                for name in ("scene.ply", "scene.glb"):
+                    viz.export_scene(scene, out.parent / name)
+                    files.append(name)
+            if section["render_3d"]:
+                viz.render_scene_png(scene, out.parent / "scene.png",
+                                     size=tuple(section["image_size"]))
+                files.append("scene.png")
+    seconds = time.perf_counter() - t0
+    schema.save_json(out, KIND, FORMAT_VERSION, {"fingerprint": fp, "files": files,
+                                                 "seconds": seconds})
+    log.info("render: %s", ", ".join(files))
+    return out
+
+
+def _plane_normals(ws: Workspace) -> dict:
+    if not ws.exists("normals"):
+        return {}
+    from . import normals as normals_stage
+
+    return {p["id"]: np.array(p["normal"]) for p in normals_stage.load(ws)["planes"]
+            if p.get("normal") is not None}
