@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 HAFPIPE := $(BIN)/hafpipe
 export VTK_DEFAULT_OPENGL_WINDOW ?= vtkEGLRenderWindow
 
-.PHONY: install demo test test-fast bench batch clean
+.PHONY: install demo test test-fast bench eval batch data-samples clean
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
@@ -16,9 +16,11 @@ $(STAMP): pyproject.toml requirements.lock
 
 install: $(STAMP)
 
-## demo: the main job on the bundled default data
+## demo: the whole pipeline on the bundled calibrated sample → out/corner/
 demo: $(STAMP)
-	$(HAFPIPE) bench synthetic --planes 20 --out out/bench-synthetic
+	$(HAFPIPE) run data_samples/corner_1.png data_samples/corner_2.png \
+	    --cameras data_samples/corner_1.P data_samples/corner_2.P --out out/corner
+	@echo "Results: out/corner/summary.json, pictures in out/corner/render/"
 
 ## test: the whole test suite (real-data tests skip where ../shared/data is absent)
 test: $(STAMP)
@@ -27,10 +29,25 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
 
-## bench: accuracy/robustness/speed benchmarks, tables into docs/
+## bench: accuracy/robustness/speed benchmarks, tables into docs/bench/
 bench: $(STAMP)
 	$(HAFPIPE) bench synthetic --out docs/bench
 	$(HAFPIPE) bench robustness --out docs/bench
+	$(HAFPIPE) bench affine --out docs/bench
+	$(HAFPIPE) bench normals --out docs/bench
+	$(HAFPIPE) bench rhe --out docs/bench
+	$(HAFPIPE) bench affine-speed --out docs/bench
+
+## eval: the public benchmarks in ../shared/data → docs/results/
+DATA ?= ../shared/data
+eval: $(STAMP)
+	$(HAFPIPE) eval vgg $(DATA)/vgg/model_house --out docs/results --json docs/results/vgg.json
+	$(HAFPIPE) eval adelaide $(DATA)/adelaidermf_h --out docs/results --json docs/results/adelaide.json
+	$(HAFPIPE) eval homogr $(DATA)/homogr --out docs/results --json docs/results/homogr.json
+
+## data-samples: regenerate data_samples/ (deterministic; --check compares bytes)
+data-samples: $(STAMP)
+	$(BIN)/python scripts/make_data_samples.py
 
 ## batch: every consecutive pair of an Oxford-style sequence, e.g.
 ##   make -j2 batch SEQ=../shared/data/vgg/model_house   → out/model_house/<a>-<b>/

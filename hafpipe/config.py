@@ -57,6 +57,8 @@ DEFAULTS: dict[str, dict] = {
     "affine": {
         "sources": ["delaunay", "asift"],  # delaunay | asift | refined
         "max_edge_factor": 4.0,   # Delaunay: drop triangles with an edge > factor × median
+        "refine_patch_radius": 15.0,  # px, photometric refinement patch half-size
+        "refine_min_ncc": 0.8,    # reject refined ACs below this NCC
     },
     "estimate": {
         "methods": ["opencv", "magsac", "3pt", "ha", "haf"],

@@ -148,18 +148,31 @@ class Problem:
         H, ok = self.solve(idx)
         if not ok:
             return None
-        if self.affine_sigma_auto and self.A is not None:
-            ref = self.reference_fit(idx)
-            s = None if ref is None else self.estimate_affine_sigma(ref, idx)
-            if s is not None:
-                self.set_affine_sigma(s * self.affine_sigma_scale)
-                H2, ok2 = self.solve(idx)
-                if ok2:
-                    H = H2
+        if self.update_affine_sigma(idx):
+            H2, ok2 = self.solve(idx)
+            if ok2:
+                H = H2
         if refine:
             x1, x2, A, pw, aw = self._take(idx)
             H = refine_homography(H, x1, x2, A, self.basis, pw, aw)
         return H
+
+    def update_affine_sigma(self, idx=None) -> bool:
+        """The automatic σ step of :meth:`fit`: re-estimate σ_rel on ``idx``.
+
+        Does nothing (returns False) unless ``affine_sigma`` was None and
+        the solver uses affines; otherwise sets the weights from the
+        estimate (times ``affine_sigma_scale``) and returns True, or returns
+        False when there is too little redundancy to tell.
+        """
+        if not (self.affine_sigma_auto and self.A is not None):
+            return False
+        ref = self.reference_fit(idx)
+        s = None if ref is None else self.estimate_affine_sigma(ref, idx)
+        if s is None:
+            return False
+        self.set_affine_sigma(s * self.affine_sigma_scale)
+        return True
 
     def reference_fit(self, idx=None):
         """A fit from the points alone (DLT, or 3PT with F), or None.

@@ -10,9 +10,10 @@ Sources (``affine.sources``):
 * ``refined`` — photometric refinement of the best initial AC of each point
   (ASIFT frame, else the mean Delaunay affine), with its NCC as quality.
 
-The file lists ACs as rows: the match they belong to, A, the source id and
-a quality score (NCC for refined ACs, 1 − relative spread for Delaunay, NaN
-where none). Each plane's Delaunay triangles are saved for rendering.
+The file lists ACs as rows: the match they belong to, A, the point in image
+2 (photometrically refined for ``refined`` rows, the match's own otherwise:
+the original stays in matches.npz), the source id and a quality score (NCC
+for refined ACs, 1 − relative spread for Delaunay, NaN where none). Each plane's Delaunay triangles are saved for rendering.
 """
 from __future__ import annotations
 
@@ -51,10 +52,11 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
     planes = segment_stage.load(ws)
     labels = planes["labels"]
     n = len(labels)
-    rows = {"point": [], "A": [], "source": [], "quality": []}
+    rows = {"point": [], "A": [], "source": [], "quality": [], "x2": []}
     tri_all, tri_plane = [], []
 
-    def add(point, A, source, quality):
+    def add(point, A, source, quality, x2=None):
+        rows["x2"].append(m["x2"][point] if x2 is None else np.asarray(x2, np.float64))
         rows["point"].append(np.asarray(point, np.int64))
         rows["A"].append(np.asarray(A, np.float64).reshape(-1, 2, 2))
         rows["source"].append(np.full(len(point), SOURCES.index(source), np.int64))
@@ -83,7 +85,8 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
                 np.full(int(asift_ok.sum()), np.nan))
         if "refined" in section["sources"]:
             add(*_refined(ws, m, on_plane, dl_mean, cfg))
-    arrays = {k: (np.concatenate(v) if v else np.empty((0, 2, 2) if k == "A" else 0))
+    empty = {"A": (0, 2, 2), "x2": (0, 2)}
+    arrays = {k: (np.concatenate(v) if v else np.empty(empty.get(k, (0,))))
               for k, v in rows.items()}
     triangles = np.concatenate(tri_all) if tri_all else np.empty((0, 3), np.int64)
     triangle_plane = np.concatenate(tri_plane) if tri_plane else np.empty(0, np.int64)
@@ -107,9 +110,11 @@ def _refined(ws, m, on_plane, dl_mean, cfg):
     A0[bad] = dl_mean[on_plane][bad]
     ok = np.all(np.isfinite(A0), axis=(1, 2))
     idx = on_plane[ok]
-    r = refine_affines(g1, g2, m["x1"][idx], m["x2"][idx], A0[ok])
-    keep = np.asarray(r.converged, bool)
-    return idx[keep], r.A[keep], "refined", np.asarray(r.ncc)[keep]
+    r = refine_affines(g1, g2, m["x1"][idx], m["x2"][idx], A0[ok],
+                       patch_radius=cfg["affine"]["refine_patch_radius"],
+                       min_ncc=cfg["affine"]["refine_min_ncc"])
+    keep = np.asarray(r.accepted, bool)
+    return idx[keep], r.A[keep], "refined", np.asarray(r.ncc)[keep], r.x2[keep]
 
 
 def load(ws: Workspace) -> dict:
@@ -117,13 +122,17 @@ def load(ws: Workspace) -> dict:
 
 
 def select(aff: dict, source: str, n: int):
-    """Per-match ACs of one source: (A (n,2,2) with NaN where none, quality (n,)).
+    """Per-match ACs of one source.
 
+    Returns A (n, 2, 2) with NaN where the source has none, quality (n,) and
+    x2 (n, 2) (refined points for the refined source, NaN where none).
     Several ACs of one point (Delaunay) are averaged.
     """
     sid = SOURCES.index(source)
     rows = aff["source"] == sid
     A, _ = mean_per_point(n, aff["point"][rows], aff["A"][rows])
+    x2 = np.full((n, 2), np.nan)
+    x2[aff["point"][rows]] = aff["x2"][rows]
     q = np.full(n, np.nan)
     if rows.any():
         qsum = np.bincount(aff["point"][rows], weights=np.nan_to_num(aff["quality"][rows]),
@@ -131,4 +140,4 @@ def select(aff: dict, source: str, n: int):
         cnt = np.bincount(aff["point"][rows], minlength=n)
         with np.errstate(invalid="ignore", divide="ignore"):
             q = qsum / cnt
-    return A, q
+    return A, q, x2

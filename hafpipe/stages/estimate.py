@@ -78,8 +78,18 @@ def resolve_source(aff: dict, wanted: str | None, default: str) -> str | None:
     return None
 
 
-def estimate_plane(method, x1, x2, A, F, section):
-    """One method on one plane's points; returns (H, inlier mask)."""
+#: Inflation of the estimated affine σ for ACs derived from the points
+#: (Delaunay/3PT): their errors are correlated with the point noise, see
+#: :mod:`hafpipe.estimate`. √(points per affine), about 3.
+DERIVED_AFFINE_SIGMA_SCALE = 3.0
+
+
+def estimate_plane(method, x1, x2, A, F, section, derived=False):
+    """One method on one plane's points; returns (H, inlier mask).
+
+    ``derived``: the ACs were computed from the points (Delaunay/3PT), so
+    their estimated σ is inflated by :data:`DERIVED_AFFINE_SIGMA_SCALE`.
+    """
     if method in OPENCV:
         H, mask = cv2.findHomography(x1, x2, OPENCV[method], section["threshold"],
                                      maxIters=section["max_iterations"],
@@ -90,7 +100,8 @@ def estimate_plane(method, x1, x2, A, F, section):
     r = ransac_homography(x1, x2, affines=A, F=F, method=method,
                           threshold=section["threshold"], confidence=section["confidence"],
                           max_iterations=section["max_iterations"], seed=section["seed"],
-                          refine=section["refine"])
+                          refine=section["refine"],
+                          affine_sigma_scale=DERIVED_AFFINE_SIGMA_SCALE if derived else 1.0)
     return r.H, np.asarray(r.inliers, bool)
 
 
@@ -126,16 +137,20 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
                     if source is None:
                         raise HafpipeError(f"no {wanted or 'affine'} ACs available")
                     if source not in by_source:
-                        by_source[source] = affine_stage.select(aff, source, n)[0]
-                    A = by_source[source][idx]
+                        by_source[source] = affine_stage.select(aff, source, n)
+                    A, _, x2_src = (a[idx] for a in by_source[source])
                     sel = np.all(np.isfinite(A), axis=(1, 2))
                     A = A[sel]
                     entry["affine_source"] = source
                 if name in RHE:
                     H, inl, extra = rhe_ctx.plane(k, idx, name)
                     entry.update(extra)
+                elif A is not None:
+                    # Refined ACs come with refined points in image 2.
+                    H, inl = estimate_plane(name, x1[sel], x2_src[sel], A, F, section,
+                                            derived=source == "delaunay")
                 else:
-                    H, inl = estimate_plane(name, x1[sel], x2[sel], A, F, section)
+                    H, inl = estimate_plane(name, x1, x2, None, F, section)
                 err = transfer_error(H, x1, x2)
                 entry.update(H=H.tolist(), n_inliers=int(inl.sum()),
                              rms_px=float(np.sqrt(np.mean(err ** 2))),
@@ -150,6 +165,49 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
         "fingerprint": fp, "planes": records,
         "seconds": time.perf_counter() - t_start})
     return out
+
+
+def rhe_edges(x1, idx, max_edges: int, min_edge_px: float, seed=0) -> np.ndarray:
+    """Point pairs for RHE: edges of a Delaunay triangulation of a thinned plane.
+
+    The plane's full Delaunay mesh is too fine for RHE (its edges are a few
+    pixels long and fix the rotation axis poorly): its points are thinned to
+    about ``max_edges / 3`` on a grid first (one point per cell, the first
+    in index order), triangulated, and the edges shorter than
+    ``min_edge_px`` dropped; at most ``max_edges`` of them are kept (a
+    seeded subsample).
+
+    Parameters
+    ----------
+    x1 : (N, 2) points in image 1.
+    idx : (M,) indices of the plane's points into ``x1``.
+    max_edges : int; min_edge_px : float; seed : of the subsample.
+
+    Returns
+    -------
+    (E, 2) int64 indices into ``x1``, each row sorted.
+    """
+    from ..features.delaunay import delaunay_triangles
+
+    idx = np.asarray(idx, dtype=np.int64)
+    if idx.size < 3:
+        return np.empty((0, 2), np.int64)
+    x = x1[idx]
+    target = max(4, max_edges // 3)
+    lo, hi = x.min(axis=0), x.max(axis=0)
+    cell = max(np.sqrt(np.prod(np.maximum(hi - lo, 1.0)) / target), 1.0)
+    keys = np.floor((x - lo) / cell).astype(np.int64)
+    _, first = np.unique(keys[:, 0] * 1_000_003 + keys[:, 1], return_index=True)
+    sub = idx[np.sort(first)]
+    tri = sub[delaunay_triangles(x1[sub], max_edge_factor=3.0)]
+    e = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
+    e = np.unique(np.sort(e, axis=1), axis=0).reshape(-1, 2)
+    length = np.linalg.norm(x1[e[:, 0]] - x1[e[:, 1]], axis=1)
+    e = e[length >= min_edge_px]
+    if len(e) > max_edges:
+        rng = np.random.default_rng(seed)
+        e = e[np.sort(rng.choice(len(e), max_edges, replace=False))]
+    return e
 
 
 class _RHEContext:
@@ -171,31 +229,9 @@ class _RHEContext:
         self.cache = {}
 
     def edges(self, idx):
-        """Edges of a Delaunay triangulation of a thinned subset of the plane.
-
-        The plane's full Delaunay mesh is too fine for RHE (its edges are a
-        few pixels long and fix the rotation axis poorly): its points are
-        thinned to about ``rhe_max_edges / 3`` on a grid first.
-        """
-        from ..features.delaunay import delaunay_triangles
-
-        x = self.x1[idx]
-        target = max(4, self.section["rhe_max_edges"] // 3)
-        lo, hi = x.min(axis=0), x.max(axis=0)
-        cell = max(np.sqrt(np.prod(np.maximum(hi - lo, 1.0)) / target), 1.0)
-        keys = np.floor((x - lo) / cell).astype(np.int64)
-        _, first = np.unique(keys[:, 0] * 1_000_003 + keys[:, 1], return_index=True)
-        sub = idx[np.sort(first)]
-        tri = sub[delaunay_triangles(self.x1[sub], max_edge_factor=3.0)]
-        e = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
-        e = np.unique(np.sort(e, axis=1), axis=0)
-        length = np.linalg.norm(self.x1[e[:, 0]] - self.x1[e[:, 1]], axis=1)
-        e = e[length >= self.section["rhe_min_edge_px"]]
-        cap = self.section["rhe_max_edges"]
-        if len(e) > cap:
-            rng = np.random.default_rng(self.section["seed"])
-            e = e[np.sort(rng.choice(len(e), cap, replace=False))]
-        return e
+        """The plane's RHE edges (:func:`rhe_edges` with this stage's options)."""
+        return rhe_edges(self.x1, idx, self.section["rhe_max_edges"],
+                         self.section["rhe_min_edge_px"], self.section["seed"])
 
     def plane(self, k, idx, name):
         from ..solvers.rhe import rhe_many

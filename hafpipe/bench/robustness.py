@@ -1,0 +1,397 @@
+"""``hafpipe bench robustness`` — RANSAC with each minimal solver vs OpenCV.
+
+Protocol. One synthetic plane per trial (:func:`hafpipe.synthetic.random_plane_scene`:
+cameras on a 30×30 square 60 units away, a random plane through the origin),
+``--points`` correspondences (default 1000), of which a fraction ``ratio`` are
+outliers (default 50, 70, 80, 90 %):
+
+* inliers: points uniform on a 24×24 square of the plane, seen in both
+  800×600 images; Gaussian noise ``σ`` (default 1 px) on the coordinates of
+  both images; affines the true Jacobians times ``I + N(0, affine_noise)``
+  (default 0.02), the paper's "noisy affine transformations";
+* outliers: independent uniform points in both images with random affine
+  frames ``R(θ) diag(s1, s2) R(φ)``, ``log s ~ U(−ln 2, ln 2)`` (orientation
+  preserving, like a mismatched feature's frame).
+
+Methods: hafpipe's LO-MSAC (:func:`hafpipe.ransac_homography`) with the HA,
+HAF, 3PT and DLT minimal solvers (3PT and HAF get the true F) and OpenCV's
+``findHomography`` with ``RANSAC`` and ``USAC_MAGSAC``; all with the same
+threshold (``--threshold``, px), confidence 0.999 and ``--max-iterations``.
+
+A run FAILS when it returns no H or when the mean transfer error of its H on
+the true inliers' noise-free points exceeds ``--fail-px`` (default 5 px).
+Iterations: hafpipe reports the minimal samples it evaluated; OpenCV does not
+report them, so for ``cv2 RANSAC`` the table gives the count implied by its
+own stopping rule (``RANSACUpdateNumIters``) and its returned inlier count —
+the number its loop ran, unless the best model was found after that bound —
+and none for MAGSAC.
+
+Speed: on ``--speed-trials`` data sets of the 50 %-outlier kind, HA-RSC and
+cv2 RANSAC (and MAGSAC, for reference) are timed call by call, interleaved in
+one process; the table gives the median wall and CPU time and the ratio
+HA-RSC / cv2 RANSAC. Small dense linear algebra is much slower with several
+BLAS threads on a busy machine (idle OpenBLAS threads spin between calls and
+slow every other thread, OpenCV's included), so by default the benchmark runs
+OpenBLAS single-threaded (``--blas-threads``, 0 leaves it alone) and says so
+in its output.
+
+Outputs in ``--out``: ``robustness.csv`` (one row per ratio, seed and method),
+``robustness.md`` (failure and iteration tables), ``speed.md`` (the speed
+table, also appended to ``robustness.md``).
+"""
+from __future__ import annotations
+
+import ctypes
+import logging
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import click
+import numpy as np
+
+from ..errors import EstimationError, InputError
+from ..geometry import affine_from_homography, transfer_error
+from ..synthetic import project, random_plane_scene
+
+log = logging.getLogger(__name__)
+
+DEFAULT_RATIOS = (0.5, 0.7, 0.8, 0.9)
+OURS = {"HA-RSC": "ha", "HAF-RSC": "haf", "3PT-RSC": "3pt", "DLT-RSC": "dlt"}
+OPENCV = ("cv2 RANSAC", "cv2 MAGSAC")
+METHODS = tuple(OURS) + OPENCV
+CSV_HEADER = "outlier_ratio,seed,method,found,error_px,failed,iterations,n_inliers,ms\n"
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One data set: correspondences and the truth to score against."""
+
+    x1: np.ndarray       # (N, 2) noisy inliers and outliers, shuffled
+    x2: np.ndarray
+    A: np.ndarray        # (N, 2, 2)
+    F: np.ndarray        # true F
+    H: np.ndarray        # true H
+    clean1: np.ndarray   # (M, 2) noise-free inlier points of image 1 …
+    clean2: np.ndarray   # … and image 2
+
+
+def make_trial(seed: int, outlier_ratio: float, n: int = 1000, sigma: float = 1.0,
+               affine_noise: float = 0.02, image_size=(800, 600)) -> Trial:
+    """Draw one data set (see the module docstring). Deterministic in (seed, ratio)."""
+    rng = np.random.default_rng([seed, int(round(outlier_ratio * 1e6))])
+    n_out = int(round(outlier_ratio * n))
+    n_in = n - n_out
+    w, h = image_size
+    scene = random_plane_scene(rng, n_points=10, image_size=image_size)
+    # More points on the same plane: its in-plane basis from the scene's points.
+    c = scene.X.mean(axis=0)
+    basis = np.linalg.svd(scene.X - c)[2][:2]
+    x1s, x2s = [], []
+    while sum(len(a) for a in x1s) < n_in:
+        uv = rng.uniform(-12.0, 12.0, (2 * n_in, 2))
+        X = uv @ basis
+        p1, p2 = project(scene.P1, X), project(scene.P2, X)
+        ok = np.all((p1 >= 0) & (p1 < [w, h]) & (p2 >= 0) & (p2 < [w, h]), axis=1)
+        x1s.append(p1[ok]), x2s.append(p2[ok])
+    c1, c2 = np.vstack(x1s)[:n_in], np.vstack(x2s)[:n_in]
+    A_in = affine_from_homography(scene.H, c1)
+    A_in = A_in @ (np.eye(2) + rng.normal(0.0, affine_noise, (n_in, 2, 2)))
+    x1_in = c1 + rng.normal(0.0, sigma, c1.shape)
+    x2_in = c2 + rng.normal(0.0, sigma, c2.shape)
+    o1 = rng.uniform([0, 0], [w, h], (n_out, 2))
+    o2 = rng.uniform([0, 0], [w, h], (n_out, 2))
+    th, ph = rng.uniform(0, 2 * np.pi, (2, n_out))
+    s = np.exp(rng.uniform(-np.log(2), np.log(2), (n_out, 2)))
+    A_out = _rot(th) @ (s[:, :, None] * np.eye(2)) @ _rot(ph)
+    order = rng.permutation(n)
+    x1 = np.vstack([x1_in, o1])[order]
+    x2 = np.vstack([x2_in, o2])[order]
+    A = np.concatenate([A_in, A_out])[order]
+    return Trial(x1, x2, A, scene.F, scene.H, c1, c2)
+
+
+def _rot(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def cv2_implied_iterations(n_inliers: int, n: int, confidence: float, max_iters: int) -> int:
+    """OpenCV's ``RANSACUpdateNumIters`` for 4-point samples at the final inlier ratio."""
+    ep = (n - n_inliers) / n
+    num = math.log(max(1.0 - confidence, 1e-300))
+    denom = 1.0 - (1.0 - ep) ** 4
+    if denom < 1e-300:
+        return 0
+    denom = math.log(denom)
+    return max_iters if denom >= 0 or -num >= max_iters * (-denom) else round(num / denom)
+
+
+def run_method(name: str, trial: Trial, threshold: float, max_iterations: int,
+               confidence: float, seed: int):
+    """One estimate: (H or None, iterations or None, n_inliers, wall seconds, CPU seconds)."""
+    import cv2
+
+    from ..robust.ransac import ransac_homography
+
+    w0, c0 = time.perf_counter(), time.process_time()
+    if name in OURS:
+        try:
+            r = ransac_homography(trial.x1, trial.x2, trial.A, trial.F, OURS[name],
+                                  threshold=threshold, confidence=confidence,
+                                  max_iterations=max_iterations, seed=seed)
+            H, its, nin = r.H, r.iterations, r.n_inliers
+        except EstimationError:
+            H, its, nin = None, max_iterations, 0
+    else:
+        flag = cv2.RANSAC if name == "cv2 RANSAC" else cv2.USAC_MAGSAC
+        H, mask = cv2.findHomography(trial.x1, trial.x2, flag, threshold,
+                                     maxIters=max_iterations, confidence=confidence)
+        nin = 0 if mask is None else int(mask.sum())
+        its = None
+        if name == "cv2 RANSAC" and H is not None:
+            its = cv2_implied_iterations(nin, len(trial.x1), confidence, max_iterations)
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    if H is not None and not np.all(np.isfinite(H)):
+        H = None
+    return H, its, nin, wall, cpu
+
+
+def limit_blas_threads(n: int) -> list[str]:
+    """Set the thread count of every OpenBLAS loaded in this process (Linux).
+
+    What threadpoolctl does, without the dependency: find the loaded
+    libraries in ``/proc/self/maps`` and call their ``*set_num_threads*``.
+    Returns the names of the libraries changed (empty if none or unsupported).
+    """
+    try:
+        maps = Path("/proc/self/maps").read_text().splitlines()
+    except OSError:
+        return []
+    libs = sorted({ln.split()[-1] for ln in maps if "openblas" in ln.lower() and "/" in ln})
+    done = []
+    for path in libs:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for sym in ("scipy_openblas_set_num_threads64_", "openblas_set_num_threads64_",
+                    "scipy_openblas_set_num_threads", "openblas_set_num_threads"):
+            fn = getattr(lib, sym, None)
+            if fn is not None:
+                fn(ctypes.c_int(n))
+                done.append(Path(path).name)
+                break
+    return done
+
+
+def run_benchmark(seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
+                  affine_noise=0.02, threshold=3.0, max_iterations=1000,
+                  confidence=0.999, fail_px=5.0, progress=None):
+    """All (ratio, seed, method) runs; a list of dict records."""
+    records = []
+    for ratio in ratios:
+        for seed in range(seeds):
+            trial = make_trial(seed, ratio, points, sigma, affine_noise)
+            for name in METHODS:
+                H, its, nin, wall, _ = run_method(name, trial, threshold, max_iterations,
+                                                  confidence, seed)
+                err = math.inf if H is None else float(
+                    transfer_error(H, trial.clean1, trial.clean2).mean())
+                records.append(dict(ratio=ratio, seed=seed, method=name, found=H is not None,
+                                    error=err, failed=not err <= fail_px, iterations=its,
+                                    n_inliers=nin, ms=wall * 1e3))
+        if progress is not None:
+            progress(ratio)
+    return records
+
+
+def speed_table(trials=30, points=1000, sigma=1.0, affine_noise=0.02, threshold=3.0,
+                max_iterations=1000, confidence=0.999, ratio=0.5):
+    """Median wall / CPU ms per call, interleaved on the same data sets."""
+    names = ("HA-RSC", "cv2 RANSAC", "cv2 MAGSAC")
+    data = [make_trial(10_000 + s, ratio, points, sigma, affine_noise) for s in range(trials)]
+    for name in names:                                  # warm-up: imports, caches
+        run_method(name, data[0], threshold, max_iterations, confidence, 0)
+    wall = {k: [] for k in names}
+    cpu = {k: [] for k in names}
+    for i, trial in enumerate(data):
+        order = names if i % 2 == 0 else names[::-1]    # neither always goes first
+        for name in order:
+            _, _, _, w, c = run_method(name, trial, threshold, max_iterations, confidence, i)
+            wall[name].append(w * 1e3)
+            cpu[name].append(c * 1e3)
+    med = {k: (float(np.median(wall[k])), float(np.median(cpu[k]))) for k in names}
+    ratio_w = med["HA-RSC"][0] / med["cv2 RANSAC"][0]
+    ratio_c = med["HA-RSC"][1] / med["cv2 RANSAC"][1]
+    return med, ratio_w, ratio_c
+
+
+def _summary(records, ratios):
+    out = {}
+    for name in METHODS:
+        for ratio in ratios:
+            rs = [r for r in records if r["method"] == name and r["ratio"] == ratio]
+            its = [r["iterations"] for r in rs if r["iterations"] is not None]
+            ok = [r["error"] for r in rs if not r["failed"]]
+            out[name, ratio] = dict(
+                runs=len(rs), failure=100.0 * np.mean([r["failed"] for r in rs]),
+                iterations=float(np.mean(its)) if its else None,
+                median_error=float(np.median(ok)) if ok else None,
+                median_ms=float(np.median([r["ms"] for r in rs])))
+    return out
+
+
+def csv_text(records) -> str:
+    rows = [CSV_HEADER]
+    for r in records:
+        rows.append(f"{r['ratio']:g},{r['seed']},{r['method']},{int(r['found'])},"
+                    f"{r['error']:.6g},{int(r['failed'])},"
+                    f"{'' if r['iterations'] is None else r['iterations']},"
+                    f"{r['n_inliers']},{r['ms']:.3f}\n")
+    return "".join(rows)
+
+
+def markdown_text(summary, ratios, params) -> str:
+    head = "| method | " + " | ".join(f"{100 * q:g} %" for q in ratios) + " |\n"
+    rule = "|---|" + "---:|" * len(ratios) + "\n"
+
+    def table(title, key, fmt):
+        lines = [f"\n### {title}\n\n", head, rule]
+        for name in METHODS:
+            vals = [summary[name, q][key] for q in ratios]
+            lines.append(f"| {name} | " + " | ".join(fmt(v, name) for v in vals) + " |\n")
+        return "".join(lines)
+
+    def its(v, name):
+        if v is None:
+            return "—"
+        return f"≈{v:.0f}" if name == "cv2 RANSAC" else f"{v:.0f}"
+
+    p = params
+    text = [
+        "# Robustness: RANSAC with each minimal solver vs OpenCV\n\n",
+        f"{p['points']} correspondences on one synthetic plane per run, σ = {p['sigma']:g} px "
+        f"on both images, affines × (I + N(0, {p['affine_noise']:g})), outliers uniform; "
+        f"threshold {p['threshold']:g} px, confidence {p['confidence']:g}, at most "
+        f"{p['max_iterations']} iterations, {p['seeds']} seeds per outlier ratio. A run fails "
+        f"when it finds no H or its mean transfer error on the true inliers' noise-free "
+        f"points exceeds {p['fail_px']:g} px. 3PT and HAF get the true F.\n",
+        table("Failure rate (%)", "failure", lambda v, n: f"{v:.0f}"),
+        table("Mean iterations (minimal samples evaluated)", "iterations", its),
+        "\n≈: OpenCV does not report its iterations; the count its stopping rule implies "
+        "from its final inlier ratio. —: not available.\n",
+        table("Median transfer error of the successful runs (px)", "median_error",
+              lambda v, n: "—" if v is None else f"{v:.3f}"),
+        table("Median wall time per run (ms)", "median_ms", lambda v, n: f"{v:.1f}"),
+        f"\nBLAS: {p['blas']}. OpenCV threads: {p['cv2_threads']}. "
+        f"Benchmark wall time {p['seconds']:.0f} s.\n",
+    ]
+    return "".join(text)
+
+
+def speed_markdown(med, ratio_w, ratio_c, params) -> str:
+    lines = [
+        "\n## Speed at 50 % outliers\n\n",
+        f"{params['speed_trials']} data sets of {params['points']} correspondences, each "
+        "method called once per data set, interleaved in one process; median per call.\n\n",
+        "| method | wall (ms) | CPU (ms) |\n|---|---:|---:|\n",
+    ]
+    for name, (w, c) in med.items():
+        lines.append(f"| {name} | {w:.2f} | {c:.2f} |\n")
+    lines.append(f"\nHA-RSC / cv2 RANSAC: **{ratio_w:.2f}×** wall, {ratio_c:.2f}× CPU "
+                 f"(< 1: HA-RSC faster). BLAS: {params['blas']}.\n")
+    return "".join(lines)
+
+
+def run(out_dir, seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
+        affine_noise=0.02, threshold=3.0, max_iterations=1000, confidence=0.999,
+        fail_px=5.0, speed_trials=30, blas_threads=1) -> Path:
+    """Run the benchmark, write robustness.csv, robustness.md, speed.md; return the .md path."""
+    import cv2
+
+    from ..io.atomic import write_text_atomic
+
+    if seeds < 1 or points < 10 or speed_trials < 1:
+        raise InputError("seeds and speed trials must be ≥ 1 and points ≥ 10")
+    ratios = tuple(float(q) for q in ratios)
+    if not ratios or any(not 0 <= q < 1 for q in ratios):
+        raise InputError(f"outlier ratios must be in [0, 1), got {ratios}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    blas = "left as is"
+    if blas_threads > 0:
+        libs = limit_blas_threads(blas_threads)
+        blas = (f"{blas_threads} thread(s) set for {', '.join(libs)}" if libs
+                else "thread count not settable (no OpenBLAS found)")
+    t0 = time.perf_counter()
+    records = run_benchmark(seeds, ratios, points, sigma, affine_noise, threshold,
+                            max_iterations, confidence, fail_px,
+                            progress=lambda q: log.info("outlier ratio %g done", q))
+    seconds = time.perf_counter() - t0
+    params = dict(seeds=seeds, points=points, sigma=sigma, affine_noise=affine_noise,
+                  threshold=threshold, max_iterations=max_iterations, confidence=confidence,
+                  fail_px=fail_px, blas=blas, cv2_threads=cv2.getNumThreads(),
+                  seconds=seconds, speed_trials=speed_trials)
+    med, rw, rc = speed_table(speed_trials, points, sigma, affine_noise, threshold,
+                              max_iterations, confidence)
+    speed = speed_markdown(med, rw, rc, params)
+    write_text_atomic(out / "robustness.csv", csv_text(records))
+    write_text_atomic(out / "speed.md", speed.lstrip("\n").replace("## ", "# ", 1))
+    md = write_text_atomic(out / "robustness.md",
+                           markdown_text(_summary(records, ratios), ratios, params) + speed)
+    return md
+
+
+class RatioList(click.ParamType):
+    """Comma-separated outlier ratios in percent, e.g. ``50,70,80,90``."""
+
+    name = "percent list"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, (tuple, list)):
+            return tuple(float(v) for v in value)
+        try:
+            vals = tuple(float(v) / 100.0 for v in str(value).split(",") if v.strip())
+        except ValueError:
+            self.fail(f"{value!r} is not a comma-separated list of numbers", param, ctx)
+        if not vals or any(not 0 <= v < 1 for v in vals):
+            self.fail(f"{value!r}: outlier percentages must be in [0, 100)", param, ctx)
+        return vals
+
+
+@click.command("robustness")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=Path("docs/bench"), show_default=True, help="Output folder.")
+@click.option("--seeds", type=click.IntRange(min=1), default=100, show_default=True,
+              help="Data sets per outlier ratio.")
+@click.option("--max-iterations", type=click.IntRange(min=1), default=1000, show_default=True,
+              help="Iteration cap of every RANSAC (hafpipe and OpenCV).")
+@click.option("--outliers", "ratios", type=RatioList(), default="50,70,80,90",
+              show_default=True, help="Outlier percentages.")
+@click.option("--points", type=click.IntRange(min=10), default=1000, show_default=True,
+              help="Correspondences per data set.")
+@click.option("--sigma", type=click.FloatRange(min=0), default=1.0, show_default=True,
+              help="Point noise (px) on both images.")
+@click.option("--affine-noise", type=click.FloatRange(min=0), default=0.02, show_default=True,
+              help="Affines multiplied by I + N(0, this).")
+@click.option("--threshold", type=click.FloatRange(min=0, min_open=True), default=3.0,
+              show_default=True, help="Inlier threshold on the transfer error (px).")
+@click.option("--fail-px", type=click.FloatRange(min=0, min_open=True), default=5.0,
+              show_default=True, help="Failure: mean error on the true points above this (px).")
+@click.option("--speed-trials", type=click.IntRange(min=1), default=30, show_default=True,
+              help="Data sets of the speed table.")
+@click.option("--blas-threads", type=click.IntRange(min=0), default=1, show_default=True,
+              help="OpenBLAS threads during the benchmark (0: leave as is).")
+def robustness_command(out_dir, seeds, max_iterations, ratios, points, sigma, affine_noise,
+                       threshold, fail_px, speed_trials, blas_threads):
+    """Failure rate and iterations vs outlier ratio; speed vs OpenCV.
+
+    Writes robustness.csv, robustness.md and speed.md into --out.
+    """
+    md = run(out_dir, seeds=seeds, ratios=ratios, points=points, sigma=sigma,
+             affine_noise=affine_noise, threshold=threshold, max_iterations=max_iterations,
+             fail_px=fail_px, speed_trials=speed_trials, blas_threads=blas_threads)
+    click.echo(Path(md).read_text(encoding="utf-8"))
+    click.echo(f"wrote {md}")

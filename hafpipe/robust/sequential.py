@@ -1,0 +1,241 @@
+"""Sequential RANSAC: several planes from one set of correspondences.
+
+A loop around :func:`hafpipe.robust.ransac.ransac` with the same
+:class:`~hafpipe.robust.ransac.HomographyEstimator` restricted to the
+correspondences not yet explained (Vincent & Laganière 2001; the paper's
+section 4.2 finds its planes this way): find the dominant plane, remove its
+inliers, repeat. The greedy order lets an early plane take points that fit a
+later one better, so at the end every correspondence is reassigned to the
+plane with the smallest transfer error below the threshold, planes that fall
+below ``min_support`` are dropped (and their points reassigned), planes whose
+point set changed are refitted on it, and assignment and refit alternate
+until the labels are stable (at most a few rounds).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..errors import InputError
+from ..estimate import prepare
+from .ransac import HomographyEstimator, RansacResult, _check_parameters, ransac
+
+__all__ = ["Plane", "SegmentationResult", "segment_planes"]
+
+
+@dataclass(frozen=True, eq=False)
+class Plane:
+    """One plane of a segmentation.
+
+    Attributes
+    ----------
+    H : (3, 3) homography in pixels, x2 ≃ H x1, ``H[2, 2] = 1``.
+    inliers : (M,) int — indices of the correspondences labelled with this
+        plane (after reassignment).
+    support : int — inliers when RANSAC found the plane (before reassignment).
+    iterations : int — RANSAC iterations of the run that found it.
+    """
+
+    H: np.ndarray
+    inliers: np.ndarray
+    support: int
+    iterations: int
+
+    def __post_init__(self):
+        self.H.setflags(write=False)
+        self.inliers.setflags(write=False)
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentationResult:
+    """Planes found by :func:`segment_planes`.
+
+    Attributes
+    ----------
+    planes : tuple of :class:`Plane`, in the order they were found.
+    labels : (N,) int — ``-1`` outlier, ``k`` the index of the plane in
+        ``planes``; each correspondence has at most one plane.
+    attempts : int — RANSAC runs (successful or not).
+    stop_reason : str — which stopping rule ended the search.
+    threshold : float — inlier threshold in pixels.
+    """
+
+    planes: tuple
+    labels: np.ndarray
+    attempts: int
+    stop_reason: str
+    threshold: float
+
+    def __post_init__(self):
+        self.labels.setflags(write=False)
+
+    @property
+    def n_planes(self) -> int:
+        return len(self.planes)
+
+    @property
+    def homographies(self) -> np.ndarray:
+        """(K, 3, 3) the planes' homographies in pixels."""
+        return np.array([p.H for p in self.planes]).reshape(-1, 3, 3)
+
+
+ProgressCallback = Callable[[int, RansacResult, int], None]
+
+
+def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
+                   min_support=20, max_planes=8, seed=0, *, confidence=0.999,
+                   max_iterations=10000, refine=True, point_sigma=None, affine_sigma=None,
+                   affine_weights=None, affine_sigma_scale=1.0, max_failures=2,
+                   progress: ProgressCallback | None = None) -> SegmentationResult:
+    """Multi-plane segmentation by sequential RANSAC.
+
+    Parameters
+    ----------
+    x1, x2 : (N, 2) pixel coordinates.
+    affines : (N, 2, 2) ``∂x2/∂x1``, for "ha" and "haf".
+    F : (3, 3) with ``x2ᵀ F x1 = 0``, for "3pt" and "haf".
+    method : minimal solver, "dlt" | "3pt" | "ha" | "haf".
+    threshold : inlier threshold on the transfer error in pixels.
+    min_support : correspondences a plane needs (found and after
+        reassignment).
+    max_planes : stop after this many planes.
+    seed : the RANSAC runs use independent streams spawned from it.
+    confidence, max_iterations, refine, point_sigma, affine_sigma,
+    affine_weights, affine_sigma_scale : as in :func:`~hafpipe.robust.ransac.ransac_homography`
+        (``point_sigma`` defaults to ``threshold / 2``).
+    max_failures : stop after this many consecutive RANSAC runs without a
+        plane of ``min_support``.
+    progress : optional ``progress(attempt, result, n_remaining)`` called
+        after each RANSAC run (``result`` masks refer to the remaining
+        correspondences of that run).
+
+    Returns
+    -------
+    SegmentationResult
+
+    Notes
+    -----
+    Stopping rules, checked before each run: ``max_planes`` planes found;
+    fewer than ``min_support`` correspondences left; ``max_failures``
+    consecutive failures. Normalization and weights are computed once from
+    all correspondences; the automatic affine-σ estimate of one plane's
+    final fit carries over to the next runs' local optimisation.
+
+    Raises
+    ------
+    InputError
+        Bad inputs or parameters (see ``ransac_homography``).
+    """
+    _check_parameters(threshold, confidence, max_iterations)
+    for name, v in (("min_support", min_support), ("max_planes", max_planes),
+                    ("max_failures", max_failures)):
+        if int(v) != v or v < 1:
+            raise InputError(f"{name} must be a positive integer, got {v}")
+    if point_sigma is None:
+        point_sigma = threshold / 2.0
+    problem = prepare(x1, x2, affines, F, method, True, point_sigma, affine_sigma,
+                      affine_weights, affine_sigma_scale=affine_sigma_scale)
+    n = problem.n
+    t2 = float(threshold) ** 2
+    # one independent stream per possible run (successes + allowed failures)
+    n_runs = max_planes + max_failures * (max_planes + 1)
+    streams = iter(np.random.SeedSequence(seed).spawn(n_runs))
+
+    found = []       # (normalized H, global inlier indices, support, iterations)
+    remaining = np.arange(n)
+    failures = attempts = 0
+    while True:
+        if len(found) >= max_planes:
+            stop = f"max_planes ({max_planes}) reached"
+            break
+        if remaining.size < min_support:
+            stop = f"{remaining.size} correspondences left, fewer than min_support ({min_support})"
+            break
+        if failures >= max_failures:
+            stop = f"{failures} consecutive RANSAC runs found no plane"
+            break
+        est = HomographyEstimator(problem, active=remaining, lm=refine)
+        res = ransac(est, threshold, confidence, max_iterations, next(streams),
+                     min_support=min_support)
+        attempts += 1
+        if progress is not None:
+            progress(attempts, res, int(remaining.size))
+        if not res.success:
+            failures += 1
+            continue
+        failures = 0
+        found.append((res.model, remaining[res.inliers], res.n_inliers, res.iterations))
+        remaining = remaining[~res.inliers]
+
+    labels = np.full(n, -1)
+    planes = []
+    if found:
+        est_all = HomographyEstimator(problem, lm=refine)
+        models = np.array([f[0] for f in found])
+        sets = [np.sort(f[1]) for f in found]
+        labels, keep = _reassign(est_all, models, sets, t2, min_support, max_rounds=5)
+        for k in keep:
+            planes.append(Plane(H=est_all.to_pixels(models[k]),
+                                inliers=np.flatnonzero(labels == k),
+                                support=int(found[k][2]), iterations=int(found[k][3])))
+        relabel = np.full(len(found) + 1, -1)
+        relabel[np.asarray(keep, dtype=int)] = np.arange(len(keep))
+        labels = relabel[labels]          # -1 indexes the last entry, which stays -1
+    return SegmentationResult(planes=tuple(planes), labels=labels, attempts=attempts,
+                              stop_reason=stop, threshold=float(threshold))
+
+
+def _reassign(est, models, sets, t2, min_support, max_rounds):
+    """Alternate assignment (:func:`_assign`) and refits until labels are stable.
+
+    ``models`` (K, 3, 3) normalized, updated in place; ``sets`` the point
+    sets the models were last fitted to. A plane whose set changed is
+    refitted on exactly its new set (``refine(final=True)``), which can move
+    points near plane intersections again, hence the rounds.
+    """
+    labels, keep = None, []
+    for _ in range(max_rounds):
+        r2 = est.residuals(models)
+        r2 = np.where(np.isfinite(r2), r2, np.inf)
+        new_labels, keep = _assign(r2, t2, min_support)
+        if labels is not None and np.array_equal(new_labels, labels):
+            break
+        labels = new_labels
+        changed = False
+        for k in keep:
+            members = np.flatnonzero(labels == k)
+            if np.array_equal(members, sets[k]):
+                continue
+            H2 = est.refine(labels == k, models[k], final=True)
+            if H2 is not None:
+                models[k] = H2
+            sets[k] = members
+            changed = True
+        if not changed:
+            break
+    return labels, keep
+
+
+def _assign(r2, t2, min_support):
+    """Labels from the squared residuals (K, N) of K planes.
+
+    Each point goes to the plane with the smallest residual if it is below
+    ``t2``; planes with fewer than ``min_support`` points are dropped, and
+    the assignment is repeated until every kept plane has enough support.
+    Returns (labels (N,) with original plane ids or -1, kept plane ids).
+    """
+    keep = list(range(r2.shape[0]))
+    while True:
+        sub = r2[keep]
+        best = np.argmin(sub, axis=0)
+        val = sub[best, np.arange(sub.shape[1])]
+        labels = np.where(val < t2, np.asarray(keep)[best], -1)
+        counts = np.bincount(labels[labels >= 0], minlength=r2.shape[0])
+        weak = [k for k in keep if counts[k] < min_support]
+        if not weak:
+            return labels, keep
+        keep = [k for k in keep if k not in weak]
+        if not keep:
+            return np.full(r2.shape[1], -1), keep
