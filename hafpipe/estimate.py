@@ -35,6 +35,7 @@ from .types import as_affines, as_matrix3, as_points
 DEFAULT_AFFINE_SIGMA = 0.05
 _CHI2_2_MEDIAN = 1.386294  # medians of χ²(2) and χ²(4) variables
 _CHI2_4_MEDIAN = 3.356694
+_CHI2_4_Q99 = 13.276704   # 99 % quantile of χ²(4)
 _RATIO_RANGE = (1e-5, 1e2)  # clamp of σ_rel / σ_p (per pixel)
 
 
@@ -87,6 +88,8 @@ class Problem:
         self.point_sigma = float(point_sigma)
         self.affine_weights = affine_weights
         self.affine_sigma_auto = affine_sigma is None
+        # 0 for ACs whose affine contradicts the points (their point rows stay).
+        self.affine_gate = np.ones(self.n)
         self.affine_sigma_scale = float(affine_sigma_scale)
         self.set_affine_sigma(DEFAULT_AFFINE_SIGMA if affine_sigma is None else affine_sigma)
 
@@ -103,7 +106,7 @@ class Problem:
         w = 1.0 / (self.affine_sigma * scale)
         if self.affine_weights is not None:
             w = w * self.affine_weights
-        self.affine_w = w
+        self.affine_w = w * self.affine_gate
 
     def estimate_affine_sigma(self, Hn, idx=None) -> float | None:
         """σ_rel from the residuals of ``Hn`` (robust variance components).
@@ -113,13 +116,10 @@ class Problem:
         idx = np.arange(self.n) if idx is None else np.asarray(idx)
         if self.A is None or idx.size * 6 < 2 * 8 + 6:
             return None
-        x1, x2, A = self.x1[idx], self.x2[idx], self.A[idx]
-        rp = (apply_homography(Hn, x1) - x2) / self.norm.k2  # pixels
-        ra = (affine_from_homography(Hn, x1) - A) / (
-            np.linalg.norm(A, axis=(1, 2))[:, None, None] / 2.0)
+        rp = (apply_homography(Hn, self.x1[idx]) - self.x2[idx]) / self.norm.k2  # pixels
         # Per-correspondence squared norms (rotation invariant): χ²(2), χ²(4).
         sp2 = np.median(np.sum(rp ** 2, axis=1)) / _CHI2_2_MEDIAN
-        sa2 = np.median(np.sum(ra ** 2, axis=(1, 2))) / _CHI2_4_MEDIAN
+        sa2 = np.median(self._affine_residuals2(Hn, idx)) / _CHI2_4_MEDIAN
         if not (np.isfinite(sp2) and np.isfinite(sa2)):
             return None
         if sa2 <= 0 and sp2 <= 0:
@@ -171,8 +171,33 @@ class Problem:
         s = None if ref is None else self.estimate_affine_sigma(ref, idx)
         if s is None:
             return False
+        self.gate_affine_outliers(ref, idx)
         self.set_affine_sigma(s * self.affine_sigma_scale)
         return True
+
+    def _affine_residuals2(self, Hn, idx):
+        """Squared relative affine residuals Σ_rc ((A(H) − A)_rc / (‖A‖_F/2))², (len(idx),)."""
+        A = self.A[idx]
+        ra = (affine_from_homography(Hn, self.x1[idx]) - A) / (
+            np.linalg.norm(A, axis=(1, 2))[:, None, None] / 2.0)
+        return np.sum(ra ** 2, axis=(1, 2))
+
+    def gate_affine_outliers(self, Hn, idx=None):
+        """Switch off the affine rows of ACs inconsistent with ``Hn``.
+
+        A RANSAC inlier is judged by its point only; its affine can still be
+        grossly wrong (a photometric refinement stuck on repeated texture, an
+        ASIFT frame from the wrong view). Affine errors have heavy tails, and
+        a least-squares fit is not robust to them: the affine rows of ACs
+        whose relative residual against the points-only fit ``Hn`` exceeds
+        the 99 % quantile of χ²(4) at the robust (median) σ of all of them get
+        weight 0; their point rows stay.
+        """
+        idx = np.arange(self.n) if idx is None else np.asarray(idx)
+        r2 = self._affine_residuals2(Hn, idx)
+        s2 = np.median(r2) / _CHI2_4_MEDIAN
+        if s2 > 0:
+            self.affine_gate[idx] = (r2 <= _CHI2_4_Q99 * s2).astype(np.float64)
 
     def reference_fit(self, idx=None):
         """A fit from the points alone (DLT, or 3PT with F), or None.
