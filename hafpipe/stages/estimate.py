@@ -238,8 +238,11 @@ class _RHEContext:
 
         if k not in self.cache:
             e = self.edges(idx)
-            res = rhe_many(self.g1, self.g2, self.K1, self.K2, self.R, self.t, self.x1, self.x2,
-                           e, patch_size=self.section["rhe_patch_size"])
+            # Only the edges' end points need triangulating: pass those alone.
+            ends, local = np.unique(e, return_inverse=True)
+            res = rhe_many(self.g1, self.g2, self.K1, self.K2, self.R, self.t,
+                           self.x1[ends], self.x2[ends], local.reshape(e.shape),
+                           patch_size=self.section["rhe_patch_size"])
             ok = [r for r in res if r.ok]
             if not ok:
                 raise HafpipeError(f"RHE: none of the {len(e)} edges gave a plane")
@@ -260,10 +263,19 @@ def load(ws: Workspace) -> dict:
     return schema.load_json(ws.require("estimate"), KIND, FORMAT_VERSION)
 
 
-def best_method(rec: dict, prefer=("haf", "ha", "3pt", "magsac", "opencv", "dlt")) -> str | None:
-    """The method whose H a downstream stage uses by default for a plane."""
+def best_method(rec: dict, prefer=("haf", "ha", "3pt", "magsac", "opencv", "dlt", "rhe-min"),
+                sources=("refined", "asift", "delaunay")) -> str | None:
+    """The method whose H a downstream stage uses by default for a plane.
+
+    The first method of ``prefer`` that produced an H; among its AC-source
+    variants the one whose ACs were the best available (``sources`` order,
+    judged by the source actually used).
+    """
+    rank = {s: i for i, s in enumerate(sources)}
     for p in prefer:
-        for spec, e in rec["methods"].items():
-            if spec.split("@")[0] == p and e.get("H") is not None:
-                return spec
+        cands = [(rank.get(e.get("affine_source"), len(rank)), spec)
+                 for spec, e in rec["methods"].items()
+                 if spec.split("@")[0] == p and e.get("H") is not None]
+        if cands:
+            return min(cands)[1]
     return None
