@@ -27,6 +27,7 @@ COMMANDS = {
     "summary": "hafpipe.commands:summary_cmd",
     "batch-makefile": "hafpipe.batch:batch_makefile_cmd",
     "bench": "hafpipe.bench.cli:bench",
+    "eval": "hafpipe.eval.cli:eval_group",
 }
 
 

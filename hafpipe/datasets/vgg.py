@@ -9,8 +9,9 @@ A sequence directory holds, per view ``NNN``:
 * optionally Harris corners ``*.NNN.corners`` (``x y`` per line);
 
 and, optionally, ``*.nview-corners`` (one row per 3D point, one column per
-view: a corner index, or ``*`` / ``-1`` where unseen) and ``*.p3d`` (one
-``X Y Z`` per line, row k is the k-th row of nview-corners).
+view: a corner index, or ``*`` / ``-1`` where unseen; the original
+distribution's ``*.nview-corners~`` is used when it is the only one) and
+``*.p3d`` (one ``X Y Z`` per line, row k is the k-th row of nview-corners).
 """
 from __future__ import annotations
 
@@ -50,8 +51,16 @@ class Sequence:
 
     def pairs(self):
         """Consecutive view pairs that both have an image (and P if any view has one)."""
-        usable = [v for v in self.views if v.image is not None]
+        need_P = any(v.P is not None for v in self.views)
+        usable = [v for v in self.views
+                  if v.image is not None and (v.P is not None or not need_P)]
         return list(zip(usable[:-1], usable[1:]))
+
+    def projection(self, view: View) -> np.ndarray:
+        """(3, 4) projection matrix of ``view`` (x ≃ P X)."""
+        if view.P is None:
+            raise InputError(f"{self.root}: no projection matrix (.P) for view {view.id}")
+        return read_P(view.P)
 
     def corners(self, view: View) -> np.ndarray:
         if view.corners is None:
@@ -75,12 +84,31 @@ class Sequence:
                 rows.append([-1 if tok == "*" else int(tok) for tok in line.split()])
             except ValueError:
                 raise InputError(f"{self.nview}:{ln}: not a row of corner indices") from None
+        if not rows:
+            raise InputError(f"{self.nview}: empty nview-corners file")
         width = max(len(r) for r in rows)
         return np.array([r + [-1] * (width - len(r)) for r in rows], dtype=np.int64)
 
     def view_column(self, view: View) -> int:
         """Column of ``view`` in the nview table (views are numbered from 000)."""
         return int(view.id) - min(int(v.id) for v in self.all_ids())
+
+    def corner_tracks(self, view: View, table: np.ndarray | None = None) -> np.ndarray:
+        """(n_points,) corner index of every 3D point in ``view``, −1 where unseen.
+
+        Raises :class:`InputError` when the nview table has no column for the
+        view or names a corner that the view's ``.corners`` file lacks.
+        """
+        table = self.track_table() if table is None else table
+        col = self.view_column(view)
+        if col >= table.shape[1]:
+            raise InputError(f"{self.nview}: {table.shape[1]} columns, none for view {view.id}")
+        idx = table[:, col]
+        n = len(self.corners(view))
+        if idx.max(initial=-1) >= n:
+            raise InputError(f"{self.nview}: corner {int(idx.max())} of view {view.id} "
+                             f"is beyond the {n} corners of {view.corners}")
+        return idx
 
     def all_ids(self):
         return self.views
@@ -103,7 +131,7 @@ def read_sequence(root) -> Sequence:
         raise InputError(f"sequence directory not found: {root}")
     search = [root, root / "3D", root / "2D", root / "images"]
     images, Ps, corners = {}, {}, {}
-    nview = p3d = None
+    nview = nview_backup = p3d = None
     for d in search:
         if not d.is_dir():
             continue
@@ -117,10 +145,13 @@ def read_sequence(root) -> Sequence:
                 corners.setdefault(vid, p)
             elif p.name.endswith(".nview-corners"):
                 nview = nview or p
+            elif p.name.endswith(".nview-corners~"):
+                nview_backup = nview_backup or p
             elif p.suffix == ".p3d":
                 p3d = p3d or p
     if not images:
         raise InputError(f"{root}: no images ({', '.join(IMAGE_EXTS)}) found")
+    nview = nview or nview_backup
     ids = sorted(set(images) | set(Ps), key=int)
     views = [View(i, images.get(i), Ps.get(i), corners.get(i)) for i in ids]
     seq = Sequence(root, root.name, views, nview, p3d)

@@ -1,0 +1,117 @@
+"""Writing an evaluation's outputs: markdown, long-format CSV and JSON, atomically.
+
+Every ``hafpipe eval …`` command ends with :func:`write_report`; the small
+formatting helpers keep the tables of all evaluations alike.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import platform
+from datetime import datetime, timezone
+from pathlib import Path
+
+from ..io.atomic import write_json_atomic, write_text_atomic
+
+__all__ = ["write_report", "csv_text", "markdown_table", "fmt", "json_safe", "run_header"]
+
+
+def fmt(value, digits: int = 3) -> str:
+    """A number for a table: fixed ``digits`` decimals, "—" for None/NaN, "∞" for inf."""
+    if value is None:
+        return "—"
+    value = float(value)
+    if math.isnan(value):
+        return "—"
+    if math.isinf(value):
+        return "∞"
+    return f"{value:.{digits}f}"
+
+
+def markdown_table(header, rows, align=None) -> str:
+    """A GitHub markdown table.
+
+    Parameters
+    ----------
+    header : sequence of str, the column titles.
+    rows : sequence of sequences of cells (converted with ``str``).
+    align : str of ``l``/``r`` per column, optional (default: first column
+        left, the others right).
+    """
+    header = [str(h) for h in header]
+    align = align or "l" + "r" * (len(header) - 1)
+    rule = ["---" if a == "l" else "---:" for a in align]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(rule) + "|"]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def csv_text(rows) -> str:
+    """Long-format CSV of a list of dicts (columns in first-seen order; None/NaN → empty)."""
+    columns: list[str] = []
+    for r in rows:
+        columns += [k for k in r if k not in columns]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: _csv_cell(r.get(k)) for k in columns})
+    return buf.getvalue()
+
+
+def _csv_cell(v):
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    return v
+
+
+def json_safe(obj):
+    """``obj`` with NaN/inf floats replaced by None (JSON has no such numbers)."""
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def run_header(command: str) -> str:
+    """Markdown lines stating the command, the date (UTC) and the machine."""
+    now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    return (f"Command: `{command}`\n\n"
+            f"Run: {now} on {platform.machine()} with {os.cpu_count()} cores "
+            f"(Python {platform.python_version()}).\n")
+
+
+def write_report(out_dir, name: str, markdown: str, rows_for_csv, json_obj=None,
+                 json_path=None) -> dict[str, Path]:
+    """Write ``<out_dir>/<name>.md`` and ``<name>.csv``, and the JSON, atomically.
+
+    Parameters
+    ----------
+    out_dir : folder (created if missing).
+    name : base name of the files, e.g. ``"vgg"``.
+    markdown : the report text.
+    rows_for_csv : list of dicts, one per measurement (long format).
+    json_obj : JSON-ready object, optional; NaN/inf become null.
+    json_path : where to write it (default ``<out_dir>/<name>.json``).
+
+    Returns
+    -------
+    dict with the paths written under ``"md"``, ``"csv"`` and ``"json"``.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"md": write_text_atomic(out / f"{name}.md", markdown),
+             "csv": write_text_atomic(out / f"{name}.csv", csv_text(rows_for_csv))}
+    if json_obj is not None:
+        jp = Path(json_path) if json_path is not None else out / f"{name}.json"
+        if jp.parent != Path(""):
+            jp.parent.mkdir(parents=True, exist_ok=True)
+        paths["json"] = write_json_atomic(jp, json_safe(json_obj))
+    return paths
