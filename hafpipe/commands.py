@@ -37,15 +37,31 @@ def _progress(ctx, label):
     return report
 
 
-def _stage_command(name: str, summary: str):
-    @click.command(name=name, help=summary)
+EXAMPLES = {
+    "fundamental": "hafpipe fundamental --out out/corner --set fundamental.method=ransac8",
+    "segment": "hafpipe segment --out out/corner --set segment.threshold=2.5 --set segment.max_planes=4",
+    "affine": "hafpipe affine --out out/corner --source delaunay --source refined",
+    "estimate": "hafpipe estimate --out out/corner --set 'estimate.methods=[\"opencv\",\"ha@refined\",\"rhe-min\"]'",
+    "normals": "hafpipe normals --out out/corner",
+    "render": "hafpipe render --out out/corner --set render.render_3d=false",
+}
+
+
+def _stage_command(name: str, summary: str, extra_options=()):
+    help_text = (f"{summary}\n\nReads the earlier stages' files in the run folder DIR (--out) and "
+                 f"writes its own; skipped when up to date.\n\n\b\nExample:\n  {EXAMPLES[name]}")
+
+    @click.command(name=name, help=help_text)
     @common
     @click.pass_context
-    def cmd(ctx, out_dir, preset, overrides, force):
+    def cmd(ctx, out_dir, preset, overrides, force, **extra):
         from .stages.run import save_config, stage_module
         from .stages import summary as summary_mod
 
-        cfg = load_config(preset, list(overrides))
+        overrides = list(overrides)
+        if extra.get("sources"):  # affine --source …: shorthand for affine.sources
+            overrides.append("affine.sources=[" + ",".join(f'"{s}"' for s in extra["sources"]) + "]")
+        cfg = load_config(preset, overrides)
         ws = Workspace(out_dir)
         ws.ensure()
         save_config(ws, cfg)
@@ -53,6 +69,8 @@ def _stage_command(name: str, summary: str):
         if ws.exists("estimate") and name in ("estimate", "normals"):
             summary_mod.write(ws, cfg)
         click.echo(str(path))
+    for opt in extra_options:
+        cmd = opt(cmd)
     return cmd
 
 
@@ -120,7 +138,10 @@ fundamental_cmd = _stage_command(
 segment_cmd = _stage_command(
     "segment", "Sequential-RANSAC plane segmentation with the HA 2-AC solver (planes.npz).")
 affine_cmd = _stage_command(
-    "affine", "Affine correspondences per plane: Delaunay/3PT, ASIFT, refined (affines.npz).")
+    "affine", "Affine correspondences per plane: Delaunay/3PT, ASIFT, refined (affines.npz).",
+    extra_options=(click.option("--source", "sources", multiple=True,
+                                type=click.Choice(["delaunay", "asift", "refined"]),
+                                help="AC source (repeatable); default: affine.sources."),))
 estimate_cmd = _stage_command(
     "estimate", "H of every plane by every method: OpenCV, MAGSAC, 3PT, HA, HAF (estimates.json).")
 normals_cmd = _stage_command(

@@ -57,8 +57,12 @@ DEFAULTS: dict[str, dict] = {
     "affine": {
         "sources": ["delaunay", "asift"],  # delaunay | asift | refined
         "max_edge_factor": 4.0,   # Delaunay: drop triangles with an edge > factor × median
-        "refine_patch_radius": 15.0,  # px, photometric refinement patch half-size
+        "refine_patch_radius": 15.0,  # px, refinement patch half-size when the scale is unknown
+        "refine_radius_scale": 4.0,   # patch half-size = this × keypoint diameter (0: fixed)
+        "refine_radius_min": 10.0,    # px, clip of the scaled half-size
+        "refine_radius_max": 25.0,
         "refine_min_ncc": 0.8,    # reject refined ACs below this NCC
+        "epipolar": True,         # make refined ACs consistent with F
     },
     "estimate": {
         "methods": ["opencv", "magsac", "3pt", "ha", "haf"],
@@ -68,6 +72,7 @@ DEFAULTS: dict[str, dict] = {
         "max_iterations": 5000,
         "normalize": True,
         "refine": True,
+        "quality_weights": False,  # weight each AC's rows by its quality (NCC of refined ACs)
         "rhe_patch_size": 61,     # px, RHE photo-consistency patch (paper: 60–120)
         "rhe_max_edges": 200,     # RHE: Delaunay edges tried per plane (seeded subsample)
         "rhe_min_edge_px": 20.0,  # RHE: shortest edge used (short ones fix the plane poorly)

@@ -257,10 +257,12 @@ def write_npz_atomic(path, /, **arrays) -> Path:
     return write_bytes_atomic(path, _npz_bytes(clean))
 
 
-def encode_image(image: np.ndarray, ext: str = ".png") -> bytes:
+def encode_image(image: np.ndarray, ext: str = ".png", png_compression: int = 9) -> bytes:
     """Encode an 8-bit image (H, W) or BGR (H, W, 3) with OpenCV.
 
-    PNG is written at maximum compression (lossless, deterministic).
+    PNG is lossless and deterministic; ``png_compression`` 0–9 trades size
+    for time (9, the default, for committed data; pictures a run writes use
+    a faster level).
 
     Raises
     ------
@@ -275,7 +277,7 @@ def encode_image(image: np.ndarray, ext: str = ".png") -> bytes:
     if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (1, 3, 4)) \
             or image.size == 0:
         raise InputError(f"images must have shape (H, W) or (H, W, 3), got {image.shape}")
-    params = {".png": [cv2.IMWRITE_PNG_COMPRESSION, 9],
+    params = {".png": [cv2.IMWRITE_PNG_COMPRESSION, int(png_compression)],
               ".jpg": [cv2.IMWRITE_JPEG_QUALITY, 95],
               ".jpeg": [cv2.IMWRITE_JPEG_QUALITY, 95],
               ".pgm": [], ".ppm": []}
@@ -288,7 +290,7 @@ def encode_image(image: np.ndarray, ext: str = ".png") -> bytes:
     return buf.tobytes()
 
 
-def write_image_atomic(path, image: np.ndarray) -> Path:
+def write_image_atomic(path, image: np.ndarray, png_compression: int = 9) -> Path:
     """Write an image atomically; the format follows the extension of ``path``.
 
     Parameters
@@ -303,4 +305,4 @@ def write_image_atomic(path, image: np.ndarray) -> Path:
         Unsupported extension, bad image array, or unwritable folder.
     """
     path = Path(path)
-    return write_bytes_atomic(path, encode_image(image, path.suffix))
+    return write_bytes_atomic(path, encode_image(image, path.suffix, png_compression))

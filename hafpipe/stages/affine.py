@@ -8,7 +8,9 @@ Sources (``affine.sources``):
 * ``asift`` — the local affine frames recovered from ASIFT's simulated views
   (one per match; about 17 % median error);
 * ``refined`` — photometric refinement of the best initial AC of each point
-  (ASIFT frame, else the mean Delaunay affine), with its NCC as quality.
+  (ASIFT frame, else the mean Delaunay affine) on a patch sized from the
+  keypoint's scale, with its NCC as quality; then (``affine.epipolar``) the
+  closest AC consistent with F (Barath, Matas & Hajder, BMVC 2016).
 
 The file lists ACs as rows: the match they belong to, A, the point in image
 2 (photometrically refined for ``refined`` rows, the match's own otherwise:
@@ -110,11 +112,32 @@ def _refined(ws, m, on_plane, dl_mean, cfg):
     A0[bad] = dl_mean[on_plane][bad]
     ok = np.all(np.isfinite(A0), axis=(1, 2))
     idx = on_plane[ok]
-    r = refine_affines(g1, g2, m["x1"][idx], m["x2"][idx], A0[ok],
-                       patch_radius=cfg["affine"]["refine_patch_radius"],
-                       min_ncc=cfg["affine"]["refine_min_ncc"])
+    section = cfg["affine"]
+    radius = patch_radius(m["size1"][idx] if "size1" in m else np.full(len(idx), np.nan), section)
+    r = refine_affines(g1, g2, m["x1"][idx], m["x2"][idx], A0[ok], patch_radius=radius,
+                       min_ncc=section["refine_min_ncc"])
     keep = np.asarray(r.accepted, bool)
-    return idx[keep], r.A[keep], "refined", np.asarray(r.ncc)[keep], r.x2[keep]
+    idx, A, x2, ncc = idx[keep], r.A[keep], r.x2[keep], np.asarray(r.ncc)[keep]
+    if section["epipolar"] and len(idx):
+        # Closest ACs consistent with F at the (refined) pairs (BMVC 2016).
+        from ..features.epipolar import correct_affines
+
+        A = correct_affines(fundamental_stage.load(ws)["F"], m["x1"][idx], x2, A,
+                            points=False)[2]
+    return idx, A, "refined", ncc, x2
+
+
+def patch_radius(size1: np.ndarray, section: dict) -> np.ndarray:
+    """Refinement patch half-size per AC: ``refine_radius_scale`` × the
+    keypoint diameter, clipped to [refine_radius_min, refine_radius_max];
+    ``refine_patch_radius`` where the scale is unknown or the factor is 0."""
+    r = np.full(len(size1), float(section["refine_patch_radius"]))
+    k = section["refine_radius_scale"]
+    known = np.isfinite(size1) & (size1 > 0)
+    if k > 0:
+        r[known] = np.clip(k * size1[known], section["refine_radius_min"],
+                           section["refine_radius_max"])
+    return r
 
 
 def load(ws: Workspace) -> dict:

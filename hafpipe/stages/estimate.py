@@ -84,11 +84,12 @@ def resolve_source(aff: dict, wanted: str | None, default: str) -> str | None:
 DERIVED_AFFINE_SIGMA_SCALE = 3.0
 
 
-def estimate_plane(method, x1, x2, A, F, section, derived=False):
+def estimate_plane(method, x1, x2, A, F, section, derived=False, quality=None):
     """One method on one plane's points; returns (H, inlier mask).
 
     ``derived``: the ACs were computed from the points (Delaunay/3PT), so
     their estimated σ is inflated by :data:`DERIVED_AFFINE_SIGMA_SCALE`.
+    ``quality``: (N,) per-AC weights of the affine rows, or None.
     """
     if method in OPENCV:
         H, mask = cv2.findHomography(x1, x2, OPENCV[method], section["threshold"],
@@ -100,7 +101,7 @@ def estimate_plane(method, x1, x2, A, F, section, derived=False):
     r = ransac_homography(x1, x2, affines=A, F=F, method=method,
                           threshold=section["threshold"], confidence=section["confidence"],
                           max_iterations=section["max_iterations"], seed=section["seed"],
-                          refine=section["refine"],
+                          refine=section["refine"], affine_weights=quality,
                           affine_sigma_scale=DERIVED_AFFINE_SIGMA_SCALE if derived else 1.0)
     return r.H, np.asarray(r.inliers, bool)
 
@@ -138,9 +139,13 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
                         raise HafpipeError(f"no {wanted or 'affine'} ACs available")
                     if source not in by_source:
                         by_source[source] = affine_stage.select(aff, source, n)
-                    A, _, x2_src = (a[idx] for a in by_source[source])
+                    A, quality, x2_src = (a[idx] for a in by_source[source])
                     sel = np.all(np.isfinite(A), axis=(1, 2))
                     A = A[sel]
+                    quality = None
+                    if section["quality_weights"]:
+                        q = by_source[source][1][idx][sel]
+                        quality = np.where(np.isfinite(q), np.clip(q, 0.0, 1.0), 1.0)
                     entry["affine_source"] = source
                 if name in RHE:
                     H, inl, extra = rhe_ctx.plane(k, idx, name)
@@ -148,7 +153,7 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
                 elif A is not None:
                     # Refined ACs come with refined points in image 2.
                     H, inl = estimate_plane(name, x1[sel], x2_src[sel], A, F, section,
-                                            derived=source == "delaunay")
+                                            derived=source == "delaunay", quality=quality)
                 else:
                     H, inl = estimate_plane(name, x1, x2, None, F, section)
                 err = transfer_error(H, x1, x2)

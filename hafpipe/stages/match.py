@@ -73,8 +73,9 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False, progress=None) -> Pat
             m = match_io.read_matches(inputs["matches_file"]["path"])
             n = len(m.x1)
             data = dict(x1=m.x1, x2=m.x2, A=np.full((n, 2, 2), np.nan),
-                        ratio=np.zeros(n), labels=(m.labels if m.labels is not None
-                                                   else np.full(n, -1)).astype(np.int64))
+                        ratio=np.zeros(n), size1=np.full(n, np.nan),
+                        labels=(m.labels if m.labels is not None
+                                else np.full(n, -1)).astype(np.int64))
             source = "file"
         else:
             from ..features import asift
@@ -83,7 +84,7 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False, progress=None) -> Pat
             g2, _ = img_io.read_image(inputs["image2"]["path"])
             m = asift.match(g1, g2, asift_config(cfg["match"]), progress=progress)
             n = len(m.x1)
-            data = dict(x1=m.x1, x2=m.x2, A=m.A, ratio=m.ratio,
+            data = dict(x1=m.x1, x2=m.x2, A=m.A, ratio=m.ratio, size1=m.size1,
                         labels=np.full(n, -1, dtype=np.int64))
             source = cfg["match"]["method"]
     if n < 4:
@@ -100,5 +101,5 @@ def asift_config(section: dict) -> dict:
 
 
 def load(ws: Workspace) -> dict:
-    """matches.npz as a dict of arrays (x1, x2, A, ratio, labels, source, seconds)."""
+    """matches.npz as a dict of arrays (x1, x2, A, ratio, size1, labels, source, seconds)."""
     return schema.load_npz(ws.require("match"), KIND, FORMAT_VERSION)

@@ -32,6 +32,7 @@ from . import segment as segment_stage
 log = logging.getLogger(__name__)
 FORMAT_VERSION = 1
 KIND = "hafpipe.render"
+PNG_COMPRESSION = 2  # fast: these pictures are for looking at, not for committing
 
 
 def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
@@ -57,7 +58,7 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
     files = []
 
     def save(name, image):
-        write_image_atomic(out.parent / name, image)
+        write_image_atomic(out.parent / name, image, png_compression=PNG_COMPRESSION)
         files.append(name)
 
     if section["overlays"]:
@@ -79,7 +80,15 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
                 c1, c2, m["x1"][good], m["x2"][good], normals, K1, R, t=t, X=X[good],
                 labels=labels[good], K2=K2))
         if section["export_3d"] or section["render_3d"]:
-            scene = viz.build_scene(X[good], labels[good], normals,
+            from . import normals as normals_stage
+
+            pn = normals_stage.load_points(ws)["normals"][good].copy()
+            # Points without their own AC normal show their plane's.
+            for k, nk in normals.items():
+                missing = (labels[good] == k) & ~np.all(np.isfinite(pn), axis=1)
+                pn[missing] = nk
+            pn[~np.all(np.isfinite(pn), axis=1)] = 0.0
+            scene = viz.build_scene(X[good], labels[good], normals, point_normals=pn,
                                     cameras=[(K1, np.eye(3), np.zeros(3)), (K2, R, t)])
             if section["export_3d"]:
                 for name in ("scene.ply", "scene.glb"):

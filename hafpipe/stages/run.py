@@ -40,7 +40,7 @@ def run_pipeline(image1, image2, out_dir, cfg: dict, cameras=None, matches_file=
             progress(name)
         t0 = time.perf_counter()
         mod = stage_module(name)
-        kwargs = {"progress": None} if name in ("match", "segment") else {}
+        kwargs = {"progress": progress} if name in ("match", "segment") else {}
         mod.run(cfg, ws, overwrite=overwrite, **kwargs)
         wall[name] = time.perf_counter() - t0
     return summary.write(ws, cfg, wall)

@@ -653,5 +653,6 @@ def render_scene_png(scene_or_arrays, path, size=(1024, 768), view="camera1",
         raise HafpipeError("3D rendering failed: the off-screen render came back blank")
     from ..io.atomic import write_image_atomic
 
-    write_image_atomic(path, cv2.cvtColor(np.ascontiguousarray(img[:, :, :3]), cv2.COLOR_RGB2BGR))
+    write_image_atomic(path, cv2.cvtColor(np.ascontiguousarray(img[:, :, :3]), cv2.COLOR_RGB2BGR),
+                       png_compression=2)
     return path
