@@ -196,3 +196,29 @@ def test_help_on_every_command():
                 "render", "summary", "batch-makefile", "bench"):
         r = hafpipe(cmd, "--help")
         assert r.returncode == 0 and "Usage" in r.stdout
+
+
+@pytest.mark.parametrize("with_pose", [True, False])
+def test_calibration_from_config_intrinsics(run_dir, samples, tmp_path, with_pose):
+    """[cameras] K1, K2 (and R, t) in a TOML file instead of .P files."""
+    t = truth()
+    m = np.load(run_dir / "matches.npz")
+    txt = tmp_path / "m.txt"
+    np.savetxt(txt, np.hstack([m["x1"], m["x2"]]))
+    lines = ["[cameras]", f"K1 = {t['K1']}", f"K2 = {t['K2']}"]
+    if with_pose:
+        lines += [f"R = {t['R']}", f"t = {t['t']}"]
+    lines += ["[match]", "max_tilt = 2.0", "[render]", "render_3d = false"]
+    cfg = tmp_path / "calib.toml"
+    cfg.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "calib"
+    r = hafpipe("-q", "run", samples / "corner_1.png", samples / "corner_2.png",
+                "--matches", txt, "--out", out, "--config", cfg, "--until", "normals")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["calibrated"]
+    truth_normals = [np.array(p["normal"]) for p in t["planes"]]
+    for p in s["planes"]:
+        err = min(np.degrees(np.arccos(np.clip(abs(np.array(p["normal"]) @ n), 0, 1)))
+                  for n in truth_normals)
+        assert err < 2.0
