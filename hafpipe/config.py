@@ -52,6 +52,9 @@ DEFAULTS: dict[str, dict] = {
         "max_iterations": 5000,
         "confidence": 0.999,
         "use_fundamental_inliers": True,  # segment only F-consistent matches
+        "merge": True,            # reassign to the nearest plane, merge planes split in two
+        "assign_threshold": 0.0,  # px for the reassignment (0 = threshold)
+        "merge_min_mixing": 0.5,  # merge two planes one H explains if this interleaved
         "seed": 0,
     },
     "affine": {

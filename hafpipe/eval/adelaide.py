@@ -18,7 +18,7 @@ it, started twice — from the identity and from a local affine fit on its
 (:func:`hafpipe.features.delaunay.neighbour_affines`) — keeping the accepted
 result with the higher NCC. Neighbour fits alone are useless here: with
 50–70 % gross outliers most neighbourhoods mix outliers and planes (their
-median relative error against the ground-truth planes' Jacobians is 100–200
+median relative error against the ground-truth planes' Jacobians is 90–220
 % on 7 of the 10 sequences), while the refined ACs of the inliers have a 1–6
 % median error and most outliers fail the refinement. Points whose AC was
 not accepted keep a placeholder AC with affine weight 0 (their point rows
@@ -43,8 +43,11 @@ Segmentation (method ``ha``, the default)
    assignment threshold **and** their points are spatially interleaved (the
    normalized k-NN label-mixing index :func:`mixing_index` is at least
    ``merge_min_mixing``). Distinct planes occupy separate image regions (an
-   index of 0–0.3 measured here); the two halves of one plane that a greedy
-   search split apart interleave (0.6–0.9). Then step 2 again.
+   index of 0–0.4 measured here, and at 10 px one H often explains two
+   distinct planes, so the loss test alone would merge them); the two
+   halves of one plane that a greedy search split apart interleave
+   (0.66–0.91: physics, whose windows sit a little behind the wall). Then
+   step 2 again.
 
 Baselines and ablations (same run, same options): ``dlt`` — the same
 three steps with the 4-point solver and no ACs; ``dlt-plain`` — sequential
@@ -71,11 +74,10 @@ from pathlib import Path
 
 import click
 import numpy as np
-from scipy.spatial import cKDTree
 
-from ..errors import HafpipeError, InputError
-from ..geometry import transfer_error
+from ..errors import InputError
 from ..metrics import misclassification
+from ..robust.merge import merge_interleaved, mixing_index, reassign_and_refit  # noqa: F401
 from . import report
 
 log = logging.getLogger(__name__)
@@ -277,153 +279,6 @@ def sequence_affines(grey1, grey2, x1, x2, options: AdelaideOptions = AdelaideOp
 # --------------------------------------------------------------------------
 # reassignment, refit, merging
 # --------------------------------------------------------------------------
-def _residuals(Hs, x1, x2) -> np.ndarray:
-    """(K, N) transfer errors, +inf where not finite."""
-    if not len(Hs):
-        return np.empty((0, len(x1)))
-    R = np.stack([transfer_error(H, x1, x2) for H in Hs])
-    return np.where(np.isfinite(R), R, np.inf)
-
-
-def _fit(x1, x2, H0=None):
-    """DLT + LM on all given points; ``H0`` if that fails."""
-    from ..estimate import estimate_homography
-
-    try:
-        return estimate_homography(x1, x2, method="dlt", refine=True)
-    except HafpipeError:
-        return H0
-
-
-def _assign(R, threshold, min_support):
-    """Labels (N,) in 0…K−1 or −1 and the kept plane ids, weakest dropped first."""
-    keep = list(range(R.shape[0]))
-    n = R.shape[1]
-    while keep:
-        sub = R[keep]
-        best = np.argmin(sub, axis=0)
-        val = sub[best, np.arange(n)]
-        labels = np.where(val < threshold, np.asarray(keep)[best], -1)
-        counts = np.bincount(labels[labels >= 0], minlength=R.shape[0])
-        weak = [k for k in keep if counts[k] < min_support]
-        if not weak:
-            return labels, keep
-        keep.remove(min(weak, key=lambda k: counts[k]))
-    return np.full(n, -1), []
-
-
-def reassign_and_refit(x1, x2, homographies, threshold, min_support, max_rounds=20):
-    """Assign each point to its nearest plane, refit the planes, repeat.
-
-    Parameters
-    ----------
-    x1, x2 : (N, 2) correspondences.
-    homographies : sequence of (3, 3), x2 ≃ H x1.
-    threshold : px — a point is an outlier if no plane maps it this close.
-    min_support : planes with fewer points are dropped (the weakest first,
-        its points reassigned).
-    max_rounds : cap on the rounds.
-
-    Returns
-    -------
-    homographies : list of (3, 3) — the kept, refitted planes.
-    labels : (N,) int — −1 outlier, k = index into ``homographies``.
-    """
-    Hs = [np.asarray(H, np.float64) for H in homographies]
-    labels = np.full(len(x1), -1)
-    for _ in range(max_rounds):
-        new, keep = _assign(_residuals(Hs, x1, x2), threshold, min_support)
-        remap = np.full(len(Hs) + 1, -1)
-        remap[keep] = np.arange(len(keep))
-        new = remap[new]                       # −1 stays −1 (last entry)
-        Hs = [_fit(x1[new == j], x2[new == j], Hs[k]) for j, k in enumerate(keep)]
-        if np.array_equal(new, labels):
-            break
-        labels = new
-    return Hs, labels
-
-
-def mixing_index(x, labels, k=6) -> float:
-    """How interleaved two point sets of an image are (0 = apart, ≈ 1 = random).
-
-    The share of k-nearest-neighbour pairs (among the union's own points)
-    with different labels, divided by ``2 p (1 − p)`` — its expectation if
-    the labels were shuffled (p = share of the first label).
-
-    Parameters
-    ----------
-    x : (M, 2) image positions of the union of two planes.
-    labels : (M,) the two labels.
-    k : neighbours per point.
-    """
-    x = np.asarray(x, np.float64)
-    labels = np.asarray(labels)
-    k = min(int(k), len(x) - 1)
-    if k < 1:
-        return 0.0
-    _, nb = cKDTree(x).query(x, k + 1)
-    mixed = np.mean(labels[nb[:, 1:]] != labels[:, None])
-    p = np.mean(labels == labels[0])
-    expected = 2.0 * p * (1.0 - p)
-    return float(mixed / expected) if expected > 0 else 0.0
-
-
-def _robust_fit(x1, x2, threshold, rounds=3):
-    """LS fit on the union, then refits on the points within ``threshold``."""
-    H = _fit(x1, x2)
-    for _ in range(rounds):
-        if H is None:
-            return None
-        inl = transfer_error(H, x1, x2) < threshold
-        if inl.sum() < 4:
-            break
-        H = _fit(x1[inl], x2[inl], H)
-    return H
-
-
-def merge_interleaved(x1, x2, homographies, labels, options: AdelaideOptions = AdelaideOptions()):
-    """Merge pairs of planes that one homography explains and that interleave.
-
-    A pair (a, b) qualifies when the homography fitted to their union
-    (:func:`_robust_fit`) leaves at most ``merge_max_lost`` of it beyond
-    ``assign_threshold`` and :func:`mixing_index` of the union is at least
-    ``merge_min_mixing``. The most interleaved qualifying pair is merged,
-    the labels are reassigned (:func:`reassign_and_refit`), and the search
-    repeats until no pair qualifies.
-
-    Returns
-    -------
-    homographies : list of (3, 3); labels : (N,) int (−1 outlier).
-    """
-    Hs = list(homographies)
-    labels = np.asarray(labels)
-    t = options.assign_threshold
-    while len(Hs) > 1:
-        best = None
-        for a in range(len(Hs)):
-            for b in range(a + 1, len(Hs)):
-                u = np.flatnonzero((labels == a) | (labels == b))
-                if len(u) < 4:
-                    continue
-                H = _robust_fit(x1[u], x2[u], t)
-                if H is None:
-                    continue
-                lost = np.mean(~(transfer_error(H, x1[u], x2[u]) < t))
-                if lost > options.merge_max_lost:
-                    continue
-                mix = mixing_index(x1[u], labels[u], options.mixing_neighbours)
-                if mix >= options.merge_min_mixing and (best is None or mix > best[0]):
-                    best = (mix, a, b, H)
-        if best is None:
-            break
-        _, a, b, H = best
-        log.debug("merging planes %d and %d (mixing %.2f)", a, b, best[0])
-        Hs = [h for j, h in enumerate(Hs) if j not in (a, b)] + [H]
-        Hs, labels = reassign_and_refit(x1, x2, Hs, t, options.min_support,
-                                        options.reassign_iterations)
-    return Hs, labels
-
-
 @dataclass(frozen=True, eq=False)
 class Segmentation:
     """One segmentation of a sequence.
@@ -490,7 +345,10 @@ def segment(x1, x2, acs: SequenceACs | None, method: str = DEFAULT_METHOD,
     if spec.post and Hs:
         Hs, labels = reassign_and_refit(x1, x2, Hs, options.assign_threshold,
                                         options.min_support, options.reassign_iterations)
-        Hs, labels = merge_interleaved(x1, x2, Hs, labels, options)
+        Hs, labels = merge_interleaved(
+            x1, x2, Hs, labels, options.assign_threshold, options.min_support,
+            max_lost=options.merge_max_lost, min_mixing=options.merge_min_mixing,
+            neighbours=options.mixing_neighbours, reassign_rounds=options.reassign_iterations)
     seconds = time.perf_counter() - t0
     H = np.array(Hs, np.float64).reshape(-1, 3, 3)
     return Segmentation(labels=np.asarray(labels, np.int64), homographies=H,
@@ -777,7 +635,6 @@ def run(directory, out_dir="docs/results", methods=None, seeds=5, repeats=1,
     dict of the paths written (``md``, ``csv``, ``json``).
     """
     options = options or AdelaideOptions()
-    methods = _check_methods(methods)
     cmd = command_line(directory, out_dir, methods, seeds, repeats, options, sequences,
                        json_path)
     result = evaluate(directory, methods, seeds, repeats, options, sequences, cmd, progress)

@@ -4,6 +4,10 @@ Each match is assigned to one plane or to the outliers (label −1). Plane
 hypotheses come from the HA 2-AC solver by default (fewest samples, so the
 most robust to outliers); the ACs are the matcher's (ASIFT frames), or, when
 the matches carry none, local affine fits on each point's neighbours.
+Then (``segment.merge``) every match is reassigned to its nearest plane
+within ``assign_threshold`` (0: the search threshold), planes are refitted
+until stable, and planes that one homography explains and whose points
+interleave (a plane split in two) are merged (:mod:`hafpipe.robust.merge`).
 Planes are numbered by decreasing support.
 """
 from __future__ import annotations
@@ -17,6 +21,7 @@ from ..errors import EstimationError
 from ..features.delaunay import neighbour_affines
 from ..io import schema
 from ..pipeline import StageTimer, Workspace, skip_or_log
+from ..robust.merge import merge_interleaved, reassign_and_refit
 from ..robust.sequential import segment_planes
 from ..solvers import SOLVERS
 from . import fundamental as fundamental_stage
@@ -71,14 +76,24 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False, progress=None) -> Pat
             seed=section["seed"],
             progress=None if progress is None else
             (lambda attempt, r, left: progress(f"plane search {attempt}: {left} matches left")))
+        Hs, lab = list(result.homographies), np.asarray(result.labels)
+        if section["merge"] and Hs:
+            # Nearest-plane reassignment (at assign_threshold) and merging of
+            # planes split in two (see hafpipe.robust.merge).
+            xc1, xc2 = m["x1"][candidates], m["x2"][candidates]
+            t_assign = section["assign_threshold"] or section["threshold"]
+            Hs, lab = reassign_and_refit(xc1, xc2, Hs, t_assign, min_support)
+            Hs, lab = merge_interleaved(xc1, xc2, Hs, lab, t_assign, min_support,
+                                        min_mixing=section["merge_min_mixing"])
         # Renumber planes by decreasing support.
-        sizes = np.bincount(result.labels[result.labels >= 0], minlength=result.n_planes)
+        H_all = np.asarray(Hs, dtype=np.float64).reshape(-1, 3, 3)
+        sizes = np.bincount(lab[lab >= 0], minlength=len(H_all))
         order = np.argsort(-sizes, kind="stable")
         rank = np.empty_like(order)
         rank[order] = np.arange(len(order))
         labels = np.full(n, -1, dtype=np.int64)
-        labels[candidates] = np.where(result.labels >= 0, rank[np.maximum(result.labels, 0)], -1)
-        H = result.homographies[order]
+        labels[candidates] = np.where(lab >= 0, rank[np.maximum(lab, 0)], -1)
+        H = H_all[order]
     if len(H) == 0:
         raise EstimationError("no plane found: no hypothesis reached the minimum support "
                               f"of {min_support} matches")

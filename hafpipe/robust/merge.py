@@ -1,0 +1,172 @@
+"""Post-processing of a multi-plane segmentation: reassignment and merging.
+
+Sequential RANSAC (:mod:`hafpipe.robust.sequential`) finds planes greedily.
+These steps make the final labelling cleaner: every point goes to its
+nearest plane (within an assignment threshold that may be looser than the
+search threshold), planes are refitted on their points until the labels are
+stable, and planes that one homography explains and whose points interleave
+(one plane split in two) are merged. Fits are DLT + LM on all points of a
+plane (they are inliers by construction).
+"""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..errors import HafpipeError
+from ..geometry import transfer_error
+
+log = logging.getLogger(__name__)
+
+
+def _residuals(Hs, x1, x2) -> np.ndarray:
+    """(K, N) transfer errors, +inf where not finite."""
+    if not len(Hs):
+        return np.empty((0, len(x1)))
+    R = np.stack([transfer_error(H, x1, x2) for H in Hs])
+    return np.where(np.isfinite(R), R, np.inf)
+
+
+def _fit(x1, x2, H0=None):
+    """DLT + LM on all given points; ``H0`` if that fails."""
+    from ..estimate import estimate_homography
+
+    try:
+        return estimate_homography(x1, x2, method="dlt", refine=True)
+    except HafpipeError:
+        return H0
+
+
+def _assign(R, threshold, min_support):
+    """Labels (N,) in 0…K−1 or −1 and the kept plane ids, weakest dropped first."""
+    keep = list(range(R.shape[0]))
+    n = R.shape[1]
+    while keep:
+        sub = R[keep]
+        best = np.argmin(sub, axis=0)
+        val = sub[best, np.arange(n)]
+        labels = np.where(val < threshold, np.asarray(keep)[best], -1)
+        counts = np.bincount(labels[labels >= 0], minlength=R.shape[0])
+        weak = [k for k in keep if counts[k] < min_support]
+        if not weak:
+            return labels, keep
+        keep.remove(min(weak, key=lambda k: counts[k]))
+    return np.full(n, -1), []
+
+
+def reassign_and_refit(x1, x2, homographies, threshold, min_support, max_rounds=20):
+    """Assign each point to its nearest plane, refit the planes, repeat.
+
+    Parameters
+    ----------
+    x1, x2 : (N, 2) correspondences.
+    homographies : sequence of (3, 3), x2 ≃ H x1.
+    threshold : px — a point is an outlier if no plane maps it this close.
+    min_support : planes with fewer points are dropped (the weakest first,
+        its points reassigned).
+    max_rounds : cap on the rounds.
+
+    Returns
+    -------
+    homographies : list of (3, 3) — the kept, refitted planes.
+    labels : (N,) int — −1 outlier, k = index into ``homographies``.
+    """
+    Hs = [np.asarray(H, np.float64) for H in homographies]
+    labels = np.full(len(x1), -1)
+    for _ in range(max_rounds):
+        new, keep = _assign(_residuals(Hs, x1, x2), threshold, min_support)
+        remap = np.full(len(Hs) + 1, -1)
+        remap[keep] = np.arange(len(keep))
+        new = remap[new]                       # −1 stays −1 (last entry)
+        Hs = [_fit(x1[new == j], x2[new == j], Hs[k]) for j, k in enumerate(keep)]
+        if np.array_equal(new, labels):
+            break
+        labels = new
+    return Hs, labels
+
+
+def mixing_index(x, labels, k=6) -> float:
+    """How interleaved two point sets of an image are (0 = apart, ≈ 1 = random).
+
+    The share of k-nearest-neighbour pairs (among the union's own points)
+    with different labels, divided by ``2 p (1 − p)`` — its expectation if
+    the labels were shuffled (p = share of the first label).
+
+    Parameters
+    ----------
+    x : (M, 2) image positions of the union of two planes.
+    labels : (M,) the two labels.
+    k : neighbours per point.
+    """
+    x = np.asarray(x, np.float64)
+    labels = np.asarray(labels)
+    k = min(int(k), len(x) - 1)
+    if k < 1:
+        return 0.0
+    _, nb = cKDTree(x).query(x, k + 1)
+    mixed = np.mean(labels[nb[:, 1:]] != labels[:, None])
+    p = np.mean(labels == labels[0])
+    expected = 2.0 * p * (1.0 - p)
+    return float(mixed / expected) if expected > 0 else 0.0
+
+
+def _robust_fit(x1, x2, threshold, rounds=3):
+    """LS fit on the union, then refits on the points within ``threshold``."""
+    H = _fit(x1, x2)
+    for _ in range(rounds):
+        if H is None:
+            return None
+        inl = transfer_error(H, x1, x2) < threshold
+        if inl.sum() < 4:
+            break
+        H = _fit(x1[inl], x2[inl], H)
+    return H
+
+
+def merge_interleaved(x1, x2, homographies, labels, threshold, min_support,
+                      max_lost=0.05, min_mixing=0.5, neighbours=6, reassign_rounds=20):
+    """Merge pairs of planes that one homography explains and that interleave.
+
+    Sequential RANSAC can split one plane in two (e.g. a facade and its
+    recessed windows at a tight threshold): two "planes" that a single H
+    explains and whose points are spatially interleaved. A pair (a, b)
+    qualifies when the homography fitted to their union (:func:`_robust_fit`)
+    leaves at most ``max_lost`` of it beyond ``threshold`` and
+    :func:`mixing_index` of the union is at least ``min_mixing``. The most
+    interleaved qualifying pair is merged, the labels are reassigned
+    (:func:`reassign_and_refit`), and the search repeats until no pair
+    qualifies. Distinct planes that meet along a line are not interleaved
+    (mixing near 0) and stay apart.
+
+    Returns
+    -------
+    homographies : list of (3, 3); labels : (N,) int (−1 outlier).
+    """
+    Hs = list(homographies)
+    labels = np.asarray(labels)
+    t = threshold
+    while len(Hs) > 1:
+        best = None
+        for a in range(len(Hs)):
+            for b in range(a + 1, len(Hs)):
+                u = np.flatnonzero((labels == a) | (labels == b))
+                if len(u) < 4:
+                    continue
+                H = _robust_fit(x1[u], x2[u], t)
+                if H is None:
+                    continue
+                lost = np.mean(~(transfer_error(H, x1[u], x2[u]) < t))
+                if lost > max_lost:
+                    continue
+                mix = mixing_index(x1[u], labels[u], neighbours)
+                if mix >= min_mixing and (best is None or mix > best[0]):
+                    best = (mix, a, b, H)
+        if best is None:
+            break
+        _, a, b, H = best
+        log.debug("merging planes %d and %d (mixing %.2f)", a, b, best[0])
+        Hs = [h for j, h in enumerate(Hs) if j not in (a, b)] + [H]
+        Hs, labels = reassign_and_refit(x1, x2, Hs, t, min_support, reassign_rounds)
+    return Hs, labels
