@@ -520,6 +520,8 @@ def json_summary(result: HomogrResult) -> dict:
         "sweep": sweep,
         "seeds": result.seeds,
         "seconds": result.seconds,
+        "time_per_estimate": {m: {"median_seconds": t, "ratio_to_opencv": r}
+                              for m, (t, r) in _timing(result).items()},
     }
 
 
@@ -530,6 +532,25 @@ def csv_rows(result: HomogrResult) -> list[dict]:
 
 def _label(m: str) -> str:
     return f"{m} †" if m in FLAGGED else (f"{m} ‡" if m in PEERS_REFINED else m)
+
+
+def _timing(result) -> dict:
+    """method → (median seconds, median over pairs of its time / OpenCV's), at the reported threshold."""
+    runs = [r for r in result.runs if r["threshold_px"] == result.threshold]
+    if not runs or "opencv" not in result.methods:
+        return {}
+    by = {}
+    for r in runs:
+        by.setdefault((r["method"], r["pair"]), []).append(r["seconds"])
+    out = {}
+    for m in result.methods:
+        times = [t for (mm, _), ts in by.items() if mm == m for t in ts]
+        ratios = [np.median(by[m, p]) / np.median(by["opencv", p])
+                  for (mm, p) in by if mm == m and ("opencv", p) in by
+                  and np.median(by["opencv", p]) > 0]
+        if times:
+            out[m] = (float(np.median(times)), float(np.median(ratios)) if ratios else math.nan)
+    return out
 
 
 def markdown(result: HomogrResult) -> str:
@@ -575,6 +596,15 @@ def markdown(result: HomogrResult) -> str:
                      "refinement accepted, with the refined points): an ablation, not a peer.\n")
     if any(m in FLAGGED for m in result.methods):
         lines.append(f"† {FLAG_NOTE}.\n")
+    timing = _timing(result)
+    if timing:
+        lines.append("\n## Time per estimate (same run, same data)\n")
+        lines.append("Median over pairs × seeds of the wall time of one estimate, and the median "
+                     "over pairs of its ratio to OpenCV RANSAC's median on the same pair.\n")
+        lines.append(report.markdown_table(
+            ["method", "median ms", "× OpenCV RANSAC"],
+            [[_label(m), f(1e3 * timing[m][0], 2), f(timing[m][1], 2)] for m in result.methods
+             if m in timing]))
     if result.sweep:
         lines.append("\n## Threshold sensitivity: mean (median) over the pairs, px\n")
         rows = []
