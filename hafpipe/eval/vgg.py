@@ -797,12 +797,14 @@ def evaluate(directory, config=None, pairs: int | None = None, methods=None,
                     continue
                 rec = {"pair": truth.name, "plane": plane.name, "method": spec,
                        "label": DENSE_LABELS[spec], "n_fit": len(fit)}
+                t1 = time.perf_counter()
                 try:
                     rec["rms_px"], rec["n_inliers"], rec["n_used"] = _dense_one(
                         spec, corr, fit, truth, plane, section, max_edge_factor)
                 except HafpipeError as exc:
                     rec["rms_px"], rec["error"] = math.nan, str(exc)
                     log.warning("pair %s, %s, %s: %s", truth.name, plane.name, spec, exc)
+                rec["seconds"] = time.perf_counter() - t1
                 result.dense.append(rec)
             timing["dense"] += time.perf_counter() - t0
             rhe_specs = [s for s in dense_specs if s.startswith("rhe")]
@@ -866,6 +868,20 @@ def _sparse_plane(specs, corr, idx, truth, plane, options, seed, max_edge_factor
 # --------------------------------------------------------------------------
 # summaries and report
 # --------------------------------------------------------------------------
+def dense_timing(result) -> dict:
+    """method → (median seconds, median over planes of its time / OpenCV RSC's)."""
+    t = {(r["pair"], r["plane"], r["method"]): r["seconds"] for r in result.dense
+         if "seconds" in r}
+    out = {}
+    for m in result.dense_methods:
+        times = [v for (p, q, mm), v in t.items() if mm == m]
+        ratios = [v / t[p, q, "opencv"] for (p, q, mm), v in t.items()
+                  if mm == m and t.get((p, q, "opencv"), 0) > 0]
+        if times:
+            out[m] = (float(np.median(times)), float(np.median(ratios)) if ratios else math.nan)
+    return out
+
+
 def _dense_by_plane(result: VGGResult) -> dict:
     """{(pair, plane): {method: rms}}."""
     out: dict = {}
@@ -1030,6 +1046,15 @@ def markdown(result: VGGResult) -> str:
         lines.append("\n\"vs\" columns: mean over planes of the per-plane ratio (the paper's "
                      "Table 3: 3PT 79 %, HA 67 %, HAF 66 %, RHE AVG 119 %, RHE MIN 57 % of "
                      "OpenCV).\n")
+        timing = dense_timing(result)
+        if timing:
+            lines.append("\n## Dense: time per estimate (same run, same data)\n")
+            lines.append("Median over planes of one estimate's wall time, and the median over "
+                         "planes of its ratio to OpenCV RSC on the same plane (RHE, timed per "
+                         "plane for all its edges at once, is left out).\n")
+            lines.append(report.markdown_table(
+                ["method", "median ms", "× OpenCV RSC"],
+                [[DENSE_LABELS[m], f(1e3 * t, 2), f(r, 2)] for m, (t, r) in timing.items()]))
     med, fails = sparse_medians(result)
     if med:
         lines.append(f"\n## Sparse: median RMS error (px) from k correspondences "
