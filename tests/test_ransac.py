@@ -8,7 +8,8 @@ import hafpipe
 from hafpipe.errors import EstimationError, InputError
 from hafpipe.estimate import prepare
 from hafpipe.geometry import transfer_error
-from hafpipe.robust.ransac import (HomographyEstimator, RansacResult, _terms, lm_refine,
+from hafpipe.solvers.refine import _terms, lm_refine
+from hafpipe.robust.ransac import (HomographyEstimator, RansacResult,
                                    ransac, ransac_homography, required_iterations)
 from hafpipe.solvers.refine import _residuals, refine_homography
 from hafpipe.synthetic import random_plane_scene

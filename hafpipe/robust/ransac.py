@@ -21,7 +21,6 @@ entry point.
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass, replace
 from typing import Any, Protocol, runtime_checkable
 
@@ -29,6 +28,8 @@ import numpy as np
 
 from ..errors import EstimationError, InputError
 from ..estimate import Problem, prepare
+from ..scratch import scratch
+from ..solvers.refine import lm_refine
 
 __all__ = ["Estimator", "RansacResult", "ransac", "required_iterations",
            "HomographyEstimator", "ransac_homography"]
@@ -39,36 +40,6 @@ MAX_BATCH_ELEMENTS = 1 << 20
 #: Size of the first batch (then doubling up to ``batch_size``).
 INITIAL_BATCH = 16
 
-# --------------------------------------------------------------------------
-# scratch memory
-# --------------------------------------------------------------------------
-class _Scratch(threading.local):
-    """Per-thread reusable float64 buffers for the hot loop.
-
-    A fresh large numpy array costs a page fault per 4 KiB page on first
-    touch, which on a small VM is as expensive as scoring it; RANSAC calls
-    (and sequential RANSAC's many calls) reuse these instead. Buffers are
-    plain work space: valid until the next request of the same name in the
-    same thread, never returned to callers. Buffers above ``cap`` elements
-    are not kept.
-    """
-
-    cap = 1 << 21
-
-    def __init__(self):
-        self.pool = {}
-
-    def get(self, name, shape):
-        size = math.prod(shape)
-        buf = self.pool.get(name)
-        if buf is None or buf.size < size:
-            buf = np.empty(size)
-            if size <= self.cap:
-                self.pool[name] = buf
-        return buf[:size].reshape(shape)
-
-
-_scratch = _Scratch()
 
 
 # --------------------------------------------------------------------------
@@ -318,7 +289,7 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
             pos = np.flatnonzero(valid)[ok]
             models = models[ok]
             if pos.size:
-                r2 = estimator.residuals(models, out=_scratch.get("r2", (pos.size, n)))
+                r2 = estimator.residuals(models, out=scratch.get("r2", (pos.size, n)))
                 # MSAC truncation in place: r < t ⇔ min(r², t²) < t², and NaN → t².
                 np.fmin(r2, t2, out=r2)
                 cost[pos] = r2.sum(axis=1)
@@ -468,7 +439,7 @@ class HomographyEstimator:
         """
         models = np.asarray(models, dtype=np.float64)
         b = models.shape[0]
-        Y = _scratch.get("transfer", (3 * b, self.n))
+        Y = scratch.get("transfer", (3 * b, self.n))
         np.matmul(models.reshape(3 * b, 3), self._X1, out=Y)
         Y = Y.reshape(b, 3, self.n)
         u, v, w = Y[:, 0], Y[:, 1], Y[:, 2]
@@ -550,137 +521,6 @@ def _orient(a, b, c):
     """Signed doubled area of triangles (a, b, c), each (B, 2)."""
     return ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1])
             - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
-
-
-# --------------------------------------------------------------------------
-# Levenberg–Marquardt with an analytic Jacobian
-# --------------------------------------------------------------------------
-def _terms(H, X, x2, A, pw, aw, r=None, J=None):
-    """Weighted residuals r (n, R) and their Jacobian J (n, R, 9) w.r.t. vec(H).
-
-    The cost of :mod:`hafpipe.solvers.refine` (R = 2 point + 4 affine terms
-    per correspondence). With ``q = H x``, ``s = q3``, ``p = (q1, q2)/s``:
-    ``∂p_r/∂h_r = x/s``, ``∂p_r/∂h_3 = −p_r x/s``, and for the Jacobian entry
-    ``a_rc = (h_rc − h_3c p_r)/s`` (eqs. 9–13)::
-
-        ∂a_rc/∂h_r  = −h_3c x/s² + e_c/s
-        ∂a_rc/∂h_3  = (h_3c p_r/s − a_rc) x/s − p_r e_c/s
-
-    ``r``, ``J``: optional output buffers; only the structurally non-zero
-    entries of ``J`` are written, so a buffer must start zeroed (and keeps
-    its zeros from call to call).
-    """
-    n = X.shape[0]
-    R = 2 if A is None else 6
-    if r is None:
-        r, J = np.empty((n, R)), np.zeros((n, R, 9))
-    q = X @ H.T
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        inv_s = 1.0 / q[:, 2]
-        p = q[:, :2] * inv_s[:, None]                      # (n, 2) mapped points
-        Xs = X * inv_s[:, None]                            # x / s
-        np.subtract(p, x2, out=r[:, :2])
-        r[:, :2] *= pw[:, None]
-        Xw = Xs * pw[:, None]
-        for k in range(2):
-            J[:, k, 3 * k:3 * k + 3] = Xw
-            np.multiply(-p[:, k:k + 1], Xw, out=J[:, k, 6:9])
-        if A is not None:
-            for k, (rr, c) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
-                a = (H[rr, c] - H[2, c] * p[:, rr]) * inv_s
-                r[:, 2 + k] = (a - A[:, rr, c]) * aw
-                Jk = J[:, 2 + k]
-                f = aw * inv_s
-                np.multiply((-H[2, c] * f)[:, None], Xs, out=Jk[:, 3 * rr:3 * rr + 3])
-                Jk[:, 3 * rr + c] += f
-                np.multiply(((H[2, c] * p[:, rr] * inv_s - a) * aw)[:, None], Xs,
-                            out=Jk[:, 6:9])
-                Jk[:, 6 + c] -= p[:, rr] * f
-    bad = ~np.isfinite(r)
-    if bad.any():  # as in refine._residuals: a point at infinity costs 1e6
-        r[bad] = 1e6
-        J[bad] = 0.0
-    return r, J
-
-
-def lm_refine(H0, x1, x2, A=None, basis=None, point_weight=1.0, affine_weight=None,
-              max_iterations=30, rtol=1e-10):
-    """Levenberg–Marquardt on the cost of :func:`hafpipe.solvers.refine_homography`.
-
-    Same cost, parametrisation (an 8-dof chart orthogonal to ``H0``, or
-    ``H = M + e2 vᵀ`` with ``basis``) and contract (returns ``H0`` unless
-    the cost drops) as ``refine_homography``, with an analytic Jacobian and
-    no scipy overhead: a few iterations on hundreds of ACs take about a
-    millisecond instead of several.
-
-    Parameters
-    ----------
-    H0 : (3, 3); x1, x2 : (n, 2); A : (n, 2, 2) or None.
-    basis : (M, e2) or None.
-    point_weight, affine_weight : scalar or (n,) — 1/σ of each term.
-    max_iterations : int
-    rtol : converged when the decrease a Gauss–Newton step predicts (from
-        the current Jacobian) is below ``rtol·cost``.
-
-    Returns
-    -------
-    H : (3, 3)
-    """
-    n = x1.shape[0]
-    X = np.column_stack([x1, np.ones(n)])
-    pw = np.broadcast_to(np.asarray(point_weight, dtype=np.float64), (n,))
-    aw = None if A is None else np.broadcast_to(
-        np.asarray(1.0 if affine_weight is None else affine_weight, dtype=np.float64), (n,))
-    if basis is None:
-        h0 = H0.ravel() / np.linalg.norm(H0)
-        P = np.linalg.svd(h0[None, :])[2][1:].T          # (9, 8) ⟂ h0
-        base = h0
-    else:
-        M, e = basis
-        E = np.kron(e[:, None], np.eye(3))               # vec(e vᵀ) = E v
-        G = np.concatenate([H0.reshape(9, 1), -E], axis=1)
-        v0 = np.linalg.lstsq(G, M.reshape(9), rcond=None)[0][1:]
-        P = E
-        base = M.reshape(9) + E @ v0
-    R = 2 if A is None else 6
-    r = _scratch.get("lm_r", (n, R))
-    J = _scratch.get("lm_J", (n, R, 9))
-    J[...] = 0.0
-
-    Jm, rv = J.reshape(-1, 9), r.reshape(-1)
-
-    def evaluate(x):
-        _terms((base + P @ x).reshape(3, 3), X, x2, A, pw, aw, r, J)
-        # normal equations in h (9×9), then in the parameters: Pᵀ JᵀJ P, Pᵀ Jᵀr
-        return float(rv @ rv), P.T @ (Jm.T @ Jm) @ P, P.T @ (Jm.T @ rv)
-
-    x = np.zeros(P.shape[1])
-    cost0, JtJ, g = evaluate(x)
-    if not np.isfinite(cost0):
-        return H0
-    cost, lam = cost0, 1e-3
-    for _ in range(max_iterations):
-        D = np.diag(np.maximum(np.diag(JtJ), 1e-12 * max(1.0, JtJ.trace())))
-        try:
-            step = np.linalg.solve(JtJ + lam * D, -g)
-        except np.linalg.LinAlgError:
-            break
-        # decrease the quadratic model predicts for this step
-        predicted = -(g @ step) - 0.5 * (step @ JtJ @ step)
-        if not predicted > rtol * cost:
-            break
-        c_new, JtJ_new, g_new = evaluate(x + step)
-        if np.isfinite(c_new) and c_new < cost:
-            x, cost, JtJ, g = x + step, c_new, JtJ_new, g_new
-            lam = max(lam / 10.0, 1e-12)
-        else:
-            lam *= 10.0
-            if lam > 1e8:
-                break
-    if not cost < cost0:
-        return H0
-    H = (base + P @ x).reshape(3, 3)
-    return H if np.all(np.isfinite(H)) else H0
 
 
 def default_min_inliers(sample_size: int) -> int:

@@ -13,7 +13,7 @@ from typing import Callable
 from .dlt import dlt
 from .ha import ha
 from .haf import haf
-from .refine import refine_homography
+from .refine import lm_refine, refine_homography
 from .three_point import three_point
 
 
@@ -47,4 +47,4 @@ SOLVERS: dict[str, Solver] = {
                   "homography from ≥1 affine correspondence and F (eq. 8)"),
 }
 
-__all__ = ["SOLVERS", "Solver", "dlt", "ha", "haf", "three_point", "refine_homography"]
+__all__ = ["SOLVERS", "Solver", "dlt", "ha", "haf", "three_point", "refine_homography", "lm_refine"]
