@@ -330,3 +330,15 @@ def test_robustness_bench_command_writes_tables(tmp_path):
     assert len(rows) == 1 + 2 * 2 * 6
     md = (out / "robustness.md").read_text()
     assert "| HA-RSC |" in md and "HA-RSC / cv2 RANSAC" in (out / "speed.md").read_text()
+
+
+def test_min_iterations_floor_overrides_adaptive_stop():
+    """Clean data stops after a few samples, unless a floor is asked for."""
+    from hafpipe.robust.ransac import ransac
+
+    s = random_plane_scene(np.random.default_rng(3), n_points=60)
+    est = HomographyEstimator(prepare(s.x1, s.x2, s.A, None, "ha"))
+    quick = ransac(est, 2.0, seed=0)
+    floored = ransac(est, 2.0, seed=0, min_iterations=120)
+    assert quick.iterations < 120 <= floored.iterations
+    assert floored.n_inliers == quick.n_inliers == 60

@@ -200,7 +200,7 @@ def _failed(n, iterations, refinements, threshold, reason):
 def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
            max_iterations: int = 10000, seed=0, min_support: int | None = None,
            batch_size: int = 64, lo_iterations: int = 3, lo_sample_size: int | None = None,
-           final_refine: bool = True) -> RansacResult:
+           final_refine: bool = True, min_iterations: int = 0) -> RansacResult:
     """LO-MSAC over an :class:`Estimator`.
 
     Parameters
@@ -232,6 +232,9 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
         Each LO fit uses at most this many inliers, drawn at random (the
         non-minimal inner sample of LO-RANSAC); default ``7·sample_size``
         (Lebeda et al. 2012). The final refinement uses all inliers.
+    min_iterations : int
+        Samples drawn at least, whatever the adaptive rule says (0: none);
+        capped by ``max_iterations``.
     final_refine : bool
         Refit the best model on its inliers with ``refine(final=True)``;
         the inliers are then those of the refit. The refit is trusted (it is
@@ -302,7 +305,8 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
         for i, e in enumerate(events):
             batch_best = e
             cnt = int(np.count_nonzero(r2[rows[e]] < t2))
-            needed = required_iterations(cnt, n, k, confidence, max_iterations)
+            needed = max(required_iterations(cnt, n, k, confidence, max_iterations),
+                         min(min_iterations, max_iterations))
             next_event = events[i + 1] if i + 1 < events.size else b
             j = max(e, needed - done - 1)
             if j < next_event:
@@ -317,7 +321,8 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
                     estimator, model, row, c, t2, lo_rng, lo_iterations, lo_cap, k)
                 refinements += nref
             best_model, best_r2, best_cost, best_count = model, row, c, cnt
-            needed = required_iterations(best_count, n, k, confidence, max_iterations)
+            needed = max(required_iterations(best_count, n, k, confidence, max_iterations),
+                         min(min_iterations, max_iterations))
         done += stop + 1
 
     if best_model is None or best_count < min_support:
