@@ -60,6 +60,7 @@ DEFAULTS: dict[str, dict] = {
     "affine": {
         "sources": ["delaunay", "asift"],  # delaunay | asift | refined
         "max_edge_factor": 4.0,   # Delaunay: drop triangles with an edge > factor × median
+        "delaunay_grid_px": 0.0,  # > 0: Delaunay on points thinned to this grid (0 = paper's)
         "refine_patch_radius": 15.0,  # px, refinement patch half-size when the scale is unknown
         "refine_radius_scale": 4.0,   # patch half-size = this × keypoint diameter (0: fixed)
         "refine_radius_min": 10.0,    # px, clip of the scaled half-size

@@ -222,3 +222,12 @@ def test_haf_affine_part_equals_eq8_least_squares_on_noisy_affines(scene, rng,
     assert ok
     assert homography_error(H_lib, H_paper) < 1e-9
     assert homography_error(H_paper, scene.H) > 1e-4  # the noise did matter
+
+
+def test_grid_delaunay_affines_exact_on_a_plane(scene):
+    """Each point gets its coarse triangle's 3PT affine: exact on exact data."""
+    from hafpipe.features.delaunay import grid_delaunay_affines
+
+    p, A, tri = grid_delaunay_affines(scene.x1, scene.x2, scene.F, cell=60.0)
+    assert len(p) > 0.5 * len(scene.x1) and len(np.unique(p)) == len(p)
+    np.testing.assert_allclose(A, scene.A[p], rtol=0, atol=1e-9 * np.abs(scene.A).max())

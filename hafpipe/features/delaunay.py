@@ -4,6 +4,12 @@
   plane's points in image 1 (Delaunay), fit the 3PT homography of each
   triangle (its three vertices and F), and take that homography's affine
   (eqs. 9–13) at each vertex: every incident triangle gives one AC.
+* :func:`grid_delaunay_affines` — the same on a mesh of the plane's points
+  thinned to one per grid cell: every point gets the affine, at the point,
+  of the 3PT homography of the coarse triangle that contains it. On dense
+  ASIFT matches the paper's triangles are a few pixels across and their
+  affines err by 10–40 %; on a 32 px grid by 0.5–3 % (``hafpipe bench
+  affine``).
 * :func:`neighbour_affines` — a local affine least-squares fit on each
   point's k nearest neighbours (no F needed); a starting point for
   segmentation and photometric refinement when a matcher gave no frames.
@@ -38,6 +44,57 @@ def delaunay_triangles(x: np.ndarray, max_edge_factor: float = 4.0) -> np.ndarra
     return tri[keep]
 
 
+def grid_thin(x: np.ndarray, cell: float) -> np.ndarray:
+    """Indices (sorted) of one point per ``cell``×``cell`` square (the first in order)."""
+    keys = np.floor((x - x.min(axis=0)) / max(float(cell), 1e-9)).astype(np.int64)
+    _, first = np.unique(keys[:, 0] * 1_000_003 + keys[:, 1], return_index=True)
+    return np.sort(first)
+
+
+def _three_point_homographies(x1, x2, F, tri):
+    """3PT homography (pixels) of each triangle (T, 3) and its ok flag."""
+    norm = Normalization.from_points(x1, x2)
+    basis = plane_compatible_basis(rank2(norm.fundamental(F)))
+    Hn, ok = three_point(norm.points1(x1)[tri], norm.points2(x2)[tri], basis)
+    return norm.denormalize_homography(Hn), ok
+
+
+def grid_delaunay_affines(x1, x2, F, cell: float, max_edge_factor=4.0):
+    """One AC per point from the 3PT homographies of a thinned Delaunay mesh.
+
+    Parameters
+    ----------
+    x1, x2 : (N, 2) the plane's correspondences; F : (3, 3).
+    cell : grid cell (px) of the thinning.
+
+    Returns
+    -------
+    point : (M,) indices of the points inside the coarse mesh, A : (M, 2, 2),
+    triangle : (M,) index of the coarse triangle.
+    """
+    empty = (np.empty(0, np.int64), np.empty((0, 2, 2)), np.empty(0, np.int64))
+    sub = grid_thin(x1, cell)
+    if len(sub) < 3:
+        return empty
+    try:
+        mesh = Delaunay(x1[sub])
+    except Exception:  # qhull: collinear or coincident points
+        return empty
+    tri = mesh.simplices.astype(np.int64)
+    e = np.stack([np.linalg.norm(x1[sub][tri[:, i]] - x1[sub][tri[:, (i + 1) % 3]], axis=1)
+                  for i in range(3)], axis=1)
+    usable = e.max(axis=1) <= max_edge_factor * np.median(e)
+    H, ok = _three_point_homographies(x1, x2, F, sub[tri])
+    usable &= ok
+    s = mesh.find_simplex(x1)
+    inside = s >= 0
+    inside[inside] &= usable[s[inside]]
+    point = np.nonzero(inside)[0]
+    A = affine_from_homography(H[s[point]], x1[point][:, None, :])[:, 0]
+    good = np.all(np.isfinite(A), axis=(1, 2))
+    return point[good], A[good], s[point][good]
+
+
 def delaunay_affines(x1, x2, F, triangles=None, max_edge_factor=4.0):
     """The paper's Delaunay/3PT affines of one plane.
 
@@ -56,11 +113,7 @@ def delaunay_affines(x1, x2, F, triangles=None, max_edge_factor=4.0):
     tri = delaunay_triangles(x1, max_edge_factor) if triangles is None else triangles
     if len(tri) == 0:
         return np.empty(0, np.int64), np.empty((0, 2, 2)), np.empty(0, np.int64)
-    norm = Normalization.from_points(x1, x2)
-    basis = plane_compatible_basis(rank2(norm.fundamental(F)))
-    y1, y2 = norm.points1(x1), norm.points2(x2)
-    Hn, ok = three_point(y1[tri], y2[tri], basis)  # (T, 3, 3), batched
-    H = norm.denormalize_homography(Hn)
+    H, ok = _three_point_homographies(x1, x2, F, tri)  # (T, 3, 3), batched
     tri_ids = np.nonzero(ok)[0]
     point = tri[tri_ids].ravel()
     triangle = np.repeat(tri_ids, 3)

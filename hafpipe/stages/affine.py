@@ -4,7 +4,10 @@ Sources (``affine.sources``):
 
 * ``delaunay`` — the paper's: Delaunay triangles of each plane's points, the
   3PT homography of each triangle, its affine at each vertex (one AC per
-  incident triangle, so several per point);
+  incident triangle, so several per point); with ``affine.delaunay_grid_px``
+  > 0 the mesh is built on the points thinned to that grid instead, and each
+  point gets the affine of its coarse triangle's homography (far more
+  accurate on dense matches);
 * ``asift`` — the local affine frames recovered from ASIFT's simulated views
   (one per match; about 17 % median error);
 * ``refined`` — photometric refinement of the best initial AC of each point
@@ -25,7 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..features.delaunay import delaunay_affines, delaunay_triangles, mean_per_point
+from ..features.delaunay import (delaunay_affines, delaunay_triangles, grid_delaunay_affines,
+                                 mean_per_point)
 from ..io import images as img_io
 from ..io import schema
 from ..pipeline import StageTimer, Workspace, skip_or_log
@@ -72,7 +76,12 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
             tri_all.append(idx[tri])
             tri_plane.append(np.full(len(tri), k, np.int64))
             if "delaunay" in section["sources"] or "refined" in section["sources"]:
-                p, A, _ = delaunay_affines(m["x1"][idx], m["x2"][idx], f["F"], tri)
+                if section["delaunay_grid_px"] > 0:
+                    p, A, _ = grid_delaunay_affines(m["x1"][idx], m["x2"][idx], f["F"],
+                                                    section["delaunay_grid_px"],
+                                                    section["max_edge_factor"])
+                else:
+                    p, A, _ = delaunay_affines(m["x1"][idx], m["x2"][idx], f["F"], tri)
                 mean, count = mean_per_point(len(idx), p, A)
                 dl_mean[idx] = mean
                 if "delaunay" in section["sources"]:

@@ -192,7 +192,7 @@ def rhe_edges(x1, idx, max_edges: int, min_edge_px: float, seed=0) -> np.ndarray
     -------
     (E, 2) int64 indices into ``x1``, each row sorted.
     """
-    from ..features.delaunay import delaunay_triangles
+    from ..features.delaunay import delaunay_triangles, grid_thin
 
     idx = np.asarray(idx, dtype=np.int64)
     if idx.size < 3:
@@ -201,9 +201,7 @@ def rhe_edges(x1, idx, max_edges: int, min_edge_px: float, seed=0) -> np.ndarray
     target = max(4, max_edges // 3)
     lo, hi = x.min(axis=0), x.max(axis=0)
     cell = max(np.sqrt(np.prod(np.maximum(hi - lo, 1.0)) / target), 1.0)
-    keys = np.floor((x - lo) / cell).astype(np.int64)
-    _, first = np.unique(keys[:, 0] * 1_000_003 + keys[:, 1], return_index=True)
-    sub = idx[np.sort(first)]
+    sub = idx[grid_thin(x, cell)]
     tri = sub[delaunay_triangles(x1[sub], max_edge_factor=3.0)]
     e = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
     e = np.unique(np.sort(e, axis=1), axis=0).reshape(-1, 2)
