@@ -311,8 +311,8 @@ def test_evaluate_exact_data_all_methods_reach_the_floor(synth, tmp_path):
     assert doc["floor_px"] < 1e-6
     dense = {(r["plane"], r["method"]): r["rms_px"] for r in doc["per_plane"]}
     assert {p for p, _ in dense} == {"P0", "P1", "P2"}
-    assert {m for _, m in dense} == {"opencv", "magsac", "3pt", "ha@delaunay", "ha@asift",
-                                     "ha@refined", "haf@delaunay", "haf@asift", "haf@refined"}
+    assert {m for _, m in dense} == {"opencv", "magsac", "3pt"} | {
+        f"{m}@{s}" for m in ("ha", "haf") for s in vgg.SOURCES}
     ours = [v for (p, m), v in dense.items() if m not in ("opencv", "magsac")]
     assert max(ours) < 1e-6                      # hafpipe's solvers: exact
     assert max(dense.values()) < 1e-3            # OpenCV: exact up to its own tolerance
@@ -327,8 +327,9 @@ def test_evaluate_exact_data_all_methods_reach_the_floor(synth, tmp_path):
     csv_lines = (md.parent / "vgg.csv").read_text().splitlines()
     assert csv_lines[0] == "protocol,pair,plane,method,k,draw,rms_px,n"
     n_sparse = sum(line.startswith("sparse,") for line in csv_lines)
-    # 3 planes × 3 draws × (k=2: 3 ha + 3 haf; k=4, 10: + 2 dlt + 2 3pt) = 3·3·(6+10+10)
-    assert n_sparse == 3 * 3 * 26
+    # 3 planes × 3 draws × (k=2: S ha + S haf; k=4, 10: + 2 dlt + 2 3pt), S sources
+    S = len(vgg.SOURCES)
+    assert n_sparse == 3 * 3 * (2 * S + 2 * (2 * S + 4))
 
 
 def test_rhe_edges():
@@ -380,7 +381,8 @@ def test_cli_real_matcher_on_rendered_sequence(synth, tmp_path, capsys):
     doc = json.loads(js.read_text())
     assert doc["floor_px"] < 1e-6
     vals = [r["rms_px"] for r in doc["per_plane"]]
-    assert len(vals) == 3 * 8 and all(v is not None for v in vals)
+    # 3 planes × (opencv, magsac, and ha, haf with every AC source)
+    assert len(vals) == 3 * (2 + 2 * len(vgg.SOURCES)) and all(v is not None for v in vals)
     best = {}
     for r in doc["per_plane"]:
         best[r["plane"]] = min(best.get(r["plane"], np.inf), r["rms_px"])

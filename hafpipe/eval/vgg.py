@@ -97,7 +97,9 @@ REFINED_KIND = "hafpipe.eval.vgg.refined"
 CONSISTENCY_TOL_PX = 1e-6
 
 #: AC sources for HA/HAF.
-SOURCES = ("delaunay", "asift", "refined")
+SOURCES = ("delaunay", "delaunay-grid", "asift", "refined")
+#: Grid (px) of the thinned mesh of the ``delaunay-grid`` source.
+DELAUNAY_GRID_PX = 32.0
 
 #: Dense methods: spec → table label. ``ha``/``haf`` get one entry per source.
 DENSE_LABELS = {
@@ -620,8 +622,12 @@ def expand_methods(families) -> tuple[list[str], list[str]]:
 
 def _affines(source, corr: PairCorrespondences, idx, F, max_edge_factor):
     """(x2, A) of the correspondences ``idx`` for an AC source; NaN rows where none."""
-    from ..features.delaunay import delaunay_affines, mean_per_point
+    from ..features.delaunay import delaunay_affines, grid_delaunay_affines, mean_per_point
 
+    if source == "delaunay-grid":
+        p, A, _ = grid_delaunay_affines(corr.x1[idx], corr.x2[idx], F, DELAUNAY_GRID_PX,
+                                        max_edge_factor)
+        return corr.x2[idx], mean_per_point(len(idx), p, A)[0]
     if source == "asift":
         return corr.x2[idx], corr.A[idx]
     if source == "refined":
@@ -644,7 +650,8 @@ def _dense_one(spec, corr, fit, truth, plane, section, max_edge_factor):
         x1, x2, A = x1[ok], x2[ok], A[ok]
         if name not in ("ha", "haf"):
             A = None
-    H, inl = estimate_plane(name, x1, x2, A, truth.F, section, derived=source == "delaunay")
+    H, inl = estimate_plane(name, x1, x2, A, truth.F, section,
+                            derived=source.startswith("delaunay"))
     return rms_transfer_error(H, plane.x1, plane.x2), int(np.sum(inl)), len(x1)
 
 
@@ -677,7 +684,7 @@ def _sparse_one(spec, x1, x2s, As, F, k, plane):
     A = As.get(source) if name in ("ha", "haf") else None
     try:
         H = estimate_homography(x1, x2, A, F if name in ("3pt", "haf") else None, method=name,
-                                affine_sigma_scale=3.0 if source == "delaunay" else 1.0)
+                                affine_sigma_scale=3.0 if source.startswith("delaunay") else 1.0)
     except HafpipeError:
         return math.inf
     e = rms_transfer_error(H, plane.x1, plane.x2)
