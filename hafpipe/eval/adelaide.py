@@ -79,6 +79,7 @@ from ..errors import InputError
 from ..metrics import misclassification
 from ..robust.merge import merge_interleaved, mixing_index, reassign_and_refit  # noqa: F401
 from . import report
+from .cli import NameList
 
 log = logging.getLogger(__name__)
 
@@ -642,42 +643,20 @@ def run(directory, out_dir="docs/results", methods=None, seeds=5, repeats=1,
                                json_summary(result), json_path)
 
 
-class _NameList(click.ParamType):
-    """Comma-separated names."""
-
-    name = "names"
-
-    def __init__(self, choices=None):
-        self.choices = choices
-
-    def convert(self, value, param, ctx):
-        if isinstance(value, (list, tuple)):
-            return list(value)
-        items = [v.strip() for v in str(value).split(",") if v.strip()]
-        if not items:
-            self.fail("expected a comma-separated list", param, ctx)
-        if self.choices is not None:
-            bad = [v for v in items if v not in self.choices]
-            if bad:
-                self.fail(f"unknown {', '.join(bad)} (choose from {', '.join(self.choices)})",
-                          param, ctx)
-        return items
-
-
 @click.command("adelaide")
 @click.argument("directory", type=click.Path(path_type=Path))
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               default=Path("docs/results"), show_default=True, help="Output folder.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Write the JSON here [default: OUT/adelaide.json].")
-@click.option("--methods", type=_NameList(list(METHODS)), default=None,
+@click.option("--methods", type=NameList(list(METHODS)), default=None,
               help=f"Comma-separated, the first is the reported default "
                    f"({', '.join(METHODS)}) [default: all].")
 @click.option("--seeds", type=click.IntRange(min=1), default=5, show_default=True,
               help="RANSAC seeds 0…N−1 per method; errors are means over them.")
 @click.option("--repeats", type=click.IntRange(min=1), default=1, show_default=True,
               help="Timed repetitions of each run (median time reported).")
-@click.option("--sequences", type=_NameList(), default=None,
+@click.option("--sequences", type=NameList(), default=None,
               help="Comma-separated subset of the sequences.")
 @click.option("--find-threshold", type=click.FloatRange(min=0, min_open=True),
               default=AdelaideOptions.find_threshold, show_default=True,

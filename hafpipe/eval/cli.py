@@ -1,8 +1,6 @@
 """``hafpipe eval …`` — evaluations on real data (each defined in its own module)."""
 from __future__ import annotations
 
-import importlib
-
 import click
 
 from ..cli import LazyGroup
@@ -14,29 +12,28 @@ EVALS = {
 }
 
 
-class _EvalGroup(LazyGroup):
-    """A :class:`LazyGroup` that leaves out commands whose module is not installed.
+class NameList(click.ParamType):
+    """A comma-separated list of names, optionally from a fixed set of choices."""
 
-    ``hafpipe eval --help`` then lists what is there instead of failing with
-    a traceback; running a missing command gives click's "No such command".
-    Any other import error (a bug inside a present module) still propagates.
-    """
+    name = "names"
 
-    def get_command(self, ctx, name):
-        if name in self.lazy:
-            module = self.lazy[name].split(":")[0]
-            try:
-                importlib.import_module(module)
-            except ModuleNotFoundError as exc:
-                if exc.name == module:
-                    return None
-                raise
-        return super().get_command(ctx, name)
+    def __init__(self, choices=None):
+        self.choices = choices
 
-    def list_commands(self, ctx):
-        return [n for n in super().list_commands(ctx) if self.get_command(ctx, n) is not None]
+    def convert(self, value, param, ctx):
+        if isinstance(value, (list, tuple)):
+            return list(value)
+        items = [v.strip() for v in str(value).split(",") if v.strip()]
+        if not items:
+            self.fail("expected a comma-separated list", param, ctx)
+        if self.choices is not None:
+            bad = [v for v in items if v not in self.choices]
+            if bad:
+                self.fail(f"unknown {', '.join(bad)} (choose from {', '.join(self.choices)})",
+                          param, ctx)
+        return items
 
 
-@click.group("eval", cls=_EvalGroup, lazy=EVALS)
+@click.group("eval", cls=LazyGroup, lazy=EVALS)
 def eval_group():
     """Accuracy on real data sets with ground truth; markdown, CSV and JSON reports."""

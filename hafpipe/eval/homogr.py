@@ -54,6 +54,7 @@ import numpy as np
 from ..errors import HafpipeError, InputError
 from ..metrics import mean_transfer_error
 from . import report
+from .cli import NameList
 
 log = logging.getLogger(__name__)
 
@@ -677,28 +678,6 @@ def run(directory, out_dir="docs/results", config=None, methods=None, seeds=1, p
                                json_summary(result), json_path)
 
 
-class _NameList(click.ParamType):
-    """Comma-separated names, optionally from a fixed set."""
-
-    name = "names"
-
-    def __init__(self, choices=None):
-        self.choices = choices
-
-    def convert(self, value, param, ctx):
-        if isinstance(value, (list, tuple)):
-            return list(value)
-        items = [v.strip() for v in str(value).split(",") if v.strip()]
-        if not items:
-            self.fail("expected a comma-separated list", param, ctx)
-        if self.choices is not None:
-            bad = [v for v in items if v not in self.choices]
-            if bad:
-                self.fail(f"unknown {', '.join(bad)} (choose from {', '.join(self.choices)})",
-                          param, ctx)
-        return items
-
-
 @click.command("homogr")
 @click.argument("directory", type=click.Path(path_type=Path))
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
@@ -707,12 +686,12 @@ class _NameList(click.ParamType):
               default=None, help="Write the JSON here [default: OUT/homogr.json].")
 @click.option("--config", "config", default=None,
               help="Config preset name (configs/NAME.toml) or TOML file.")
-@click.option("--methods", type=_NameList(list(METHODS)), default=None,
+@click.option("--methods", type=NameList(list(METHODS)), default=None,
               help=f"Comma-separated ({', '.join(METHODS)}) [default: all; peers only "
                    "where installed].")
 @click.option("--seeds", type=click.IntRange(min=1), default=3, show_default=True,
               help="Seeds 0…N−1 per method; errors are means over them.")
-@click.option("--pairs", type=_NameList(), default=None, help="Comma-separated subset of pairs.")
+@click.option("--pairs", type=NameList(), default=None, help="Comma-separated subset of pairs.")
 @click.option("--threshold", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Inlier threshold (px) of every method [default: estimate.threshold].")
 @click.option("--sweep", type=str, default=None,
