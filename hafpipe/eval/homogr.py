@@ -55,6 +55,7 @@ from ..errors import HafpipeError, InputError
 from ..metrics import mean_transfer_error
 from . import report
 from .cli import NameList
+from .pairs import PairMatches, pair_matches
 
 log = logging.getLogger(__name__)
 
@@ -62,9 +63,6 @@ __all__ = ["METHODS", "PEERS", "OURS", "FLAGGED", "DEFAULT_METHODS", "PairData",
            "pair_data", "estimate", "available_methods", "HomogrResult", "evaluate",
            "json_summary", "csv_rows", "markdown", "run", "homogr_command"]
 
-FORMAT_VERSION = 1
-MATCHES_KIND = "hafpipe.eval.homogr.matches"
-REFINED_KIND = "hafpipe.eval.homogr.refined"
 
 PEERS = ("opencv", "magsac", "poselib", "gcransac")
 OURS = ("dlt", "dlt@refined", "ha@asift", "ha@refined")
@@ -112,135 +110,16 @@ def available_methods(methods=None) -> tuple[list[str], dict[str, str]]:
 # --------------------------------------------------------------------------
 # correspondences (cached)
 # --------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
-class PairData:
-    """The pipeline's correspondences of a pair (image A = 1, image B = 2).
-
-    Attributes
-    ----------
-    x1, x2 : (N, 2) ASIFT matches; A : (N, 2, 2) their ASIFT affines.
-    A_refined, x2_refined : (N, 2, 2), (N, 2) refined ACs, NaN where the
-        refinement rejected them; None when refinement is unavailable.
-    shapes : ((h1, w1), (h2, w2)) image sizes.
-    seconds : {"match": s, "refine": s} — 0 when read from the cache.
-    """
-
-    x1: np.ndarray
-    x2: np.ndarray
-    A: np.ndarray
-    A_refined: np.ndarray | None
-    x2_refined: np.ndarray | None
-    shapes: tuple
-    seconds: dict = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return len(self.x1)
-
-    @property
-    def refined_ok(self) -> np.ndarray:
-        """(N,) bool: the refinement accepted the AC."""
-        if self.A_refined is None:
-            return np.zeros(len(self), bool)
-        return np.all(np.isfinite(self.A_refined), axis=(1, 2)) & np.all(
-            np.isfinite(self.x2_refined), axis=1)
-
-
-def _load_cached(path: Path, kind: str, fingerprint: str):
-    from ..io import schema
-
-    if not path.is_file():
-        return None
-    try:
-        doc = schema.load_npz(path, kind, FORMAT_VERSION)
-    except InputError as exc:
-        log.warning("ignoring cache %s: %s", path, exc)
-        return None
-    return doc if str(doc.get("fingerprint", "")) == fingerprint else None
+#: The correspondences of a pair (image A = 1, image B = 2).
+PairData = PairMatches
 
 
 def pair_data(pair, match_config: dict, cache_dir=None, refine: bool = True,
               progress=None) -> PairData:
-    """ASIFT matches of a homogr pair and their refined ACs, cached as npz.
-
-    Parameters
-    ----------
-    pair : :class:`hafpipe.datasets.homogr.HomogrPair`.
-    match_config : the ``[match]`` config section.
-    cache_dir : folder of the caches (None: no caching).
-    refine : also compute/load the refined ACs (skipped when the refinement
-        module cannot be imported).
-    progress : optional ``progress(message)``.
-
-    Returns
-    -------
-    PairData
-    """
-    from ..features import asift
-    from ..io import images as img_io
-    from ..io import schema
-    from ..pipeline import file_digest, stable_hash
-
-    fp = stable_hash({"match": dict(match_config), "imageA": file_digest(pair.image_a),
-                      "imageB": file_digest(pair.image_b), "version": FORMAT_VERSION})
-    cache = None if cache_dir is None else Path(cache_dir)
-    if cache is not None:
-        cache.mkdir(parents=True, exist_ok=True)
-    grey = None
-    seconds = {"match": 0.0, "refine": 0.0}
-
-    def images():
-        nonlocal grey
-        if grey is None:
-            grey = (img_io.read_image(pair.image_a)[0], img_io.read_image(pair.image_b)[0])
-        return grey
-
-    doc = None if cache is None else _load_cached(cache / f"{pair.name}.matches.npz",
-                                                  MATCHES_KIND, fp)
-    if doc is None:
-        g = images()
-        t0 = time.perf_counter()
-        m = asift.match(g[0], g[1], match_config)
-        seconds["match"] = time.perf_counter() - t0
-        if progress is not None:
-            progress(f"{pair.name}: {len(m)} matches ({seconds['match']:.1f} s)")
-        doc = {"x1": m.x1, "x2": m.x2, "A": m.A,
-               "shapes": np.array([g[0].shape[:2], g[1].shape[:2]], np.int64)}
-        if cache is not None:
-            schema.save_npz(cache / f"{pair.name}.matches.npz", MATCHES_KIND, FORMAT_VERSION,
-                            fingerprint=fp, seconds=seconds["match"], **doc)
-    x1, x2, A = (np.asarray(doc[k], np.float64) for k in ("x1", "x2", "A"))
-    shapes = tuple(tuple(int(v) for v in s) for s in np.asarray(doc["shapes"]))
-    A_ref = x2_ref = None
-    if refine:
-        try:
-            from ..features.refine_affine import refine_affines
-        except ImportError:
-            refine_affines = None
-            log.warning("hafpipe.features.refine_affine unavailable: no refined ACs")
-        if refine_affines is not None:
-            rfp = stable_hash({"matches": fp, "refine": "defaults", "version": FORMAT_VERSION})
-            rdoc = None if cache is None else _load_cached(cache / f"{pair.name}.refined.npz",
-                                                           REFINED_KIND, rfp)
-            if rdoc is None:
-                g = images()
-                t0 = time.perf_counter()
-                A_ref = np.full((len(x1), 2, 2), np.nan)
-                x2_ref = np.full((len(x1), 2), np.nan)
-                ok = np.all(np.isfinite(A), axis=(1, 2))
-                if ok.any():
-                    r = refine_affines(g[0], g[1], x1[ok], x2[ok], A[ok])
-                    acc = np.asarray(getattr(r, "accepted", r.converged), bool)
-                    idx = np.flatnonzero(ok)[acc]
-                    A_ref[idx] = np.asarray(r.A)[acc]
-                    x2_ref[idx] = np.asarray(r.x2)[acc]
-                seconds["refine"] = time.perf_counter() - t0
-                if cache is not None:
-                    schema.save_npz(cache / f"{pair.name}.refined.npz", REFINED_KIND,
-                                    FORMAT_VERSION, fingerprint=rfp, A=A_ref, x2=x2_ref,
-                                    seconds=seconds["refine"])
-            else:
-                A_ref, x2_ref = np.asarray(rdoc["A"]), np.asarray(rdoc["x2"])
-    return PairData(x1, x2, A, A_ref, x2_ref, shapes, seconds)
+    """ASIFT matches of a homogr pair and their refined ACs, cached as npz
+    (:func:`hafpipe.eval.pairs.pair_matches`)."""
+    return pair_matches(pair.image_a, pair.image_b, match_config, cache_dir, pair.name,
+                        refine=refine, progress=progress)
 
 
 # --------------------------------------------------------------------------

@@ -86,12 +86,10 @@ from ..errors import HafpipeError, InputError
 from ..geometry import homography_from_plane, transfer_error
 from ..metrics import rms_transfer_error
 from . import report
+from .pairs import PairMatches, pair_matches
 
 log = logging.getLogger(__name__)
 
-FORMAT_VERSION = 1
-MATCHES_KIND = "hafpipe.eval.vgg.matches"
-REFINED_KIND = "hafpipe.eval.vgg.refined"
 
 #: The ground-truth H must map projections of on-plane points this well (px).
 CONSISTENCY_TOL_PX = 1e-6
@@ -454,120 +452,16 @@ def _dlt_rms(x1, x2) -> float:
 # --------------------------------------------------------------------------
 # correspondences (cached)
 # --------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
-class PairCorrespondences:
-    """The pipeline's correspondences of a pair.
-
-    ``A_refined``/``x2_refined`` are NaN where refinement failed, None when
-    the refinement module is unavailable.
-    """
-
-    x1: np.ndarray
-    x2: np.ndarray
-    A: np.ndarray
-    A_refined: np.ndarray | None = None
-    x2_refined: np.ndarray | None = None
-    seconds: dict = field(default_factory=dict)
-
-    def __len__(self):
-        return len(self.x1)
-
-
-def _load_cached(path: Path, kind: str, fingerprint: str):
-    from ..io import schema
-
-    if not path.is_file():
-        return None
-    try:
-        doc = schema.load_npz(path, kind, FORMAT_VERSION)
-    except InputError as exc:
-        log.warning("ignoring cache %s: %s", path, exc)
-        return None
-    if str(doc.get("fingerprint", "")) != fingerprint:
-        return None
-    return doc
+#: The pipeline's correspondences of a pair (ASIFT matches, refined ACs).
+PairCorrespondences = PairMatches
 
 
 def pair_correspondences(view1, view2, match_config: dict, cache_dir=None,
                          refine: bool = True, images=None) -> PairCorrespondences:
-    """ASIFT correspondences of a pair, and their refined ACs, cached as npz.
-
-    Parameters
-    ----------
-    view1, view2 : views with an image.
-    match_config : the ``[match]`` config section.
-    cache_dir : folder of the caches (None: no caching).
-    refine : also compute/load the refined ACs (skipped when
-        :mod:`hafpipe.features.refine_affine` cannot be imported).
-    images : optional (grey1, grey2) already read.
-
-    Returns
-    -------
-    PairCorrespondences
-    """
-    from ..features import asift
-    from ..io import images as img_io
-    from ..io import schema
-    from ..pipeline import file_digest, stable_hash
-
-    fp = stable_hash({"match": match_config, "image1": file_digest(view1.image),
-                      "image2": file_digest(view2.image), "version": FORMAT_VERSION})
-    cache = None if cache_dir is None else Path(cache_dir)
-    stem = f"{view1.id}-{view2.id}"
-    grey = images
-    seconds = {}
-    doc = None if cache is None else _load_cached(cache / f"{stem}.matches.npz", MATCHES_KIND, fp)
-    if doc is None:
-        grey = grey or (img_io.read_image(view1.image)[0], img_io.read_image(view2.image)[0])
-        t0 = time.perf_counter()
-        m = asift.match(grey[0], grey[1], match_config)
-        seconds["match"] = time.perf_counter() - t0
-        log.info("pair %s: %d matches in %.1f s", stem, len(m), seconds["match"])
-        doc = {"x1": m.x1, "x2": m.x2, "A": m.A}
-        if cache is not None:
-            cache.mkdir(parents=True, exist_ok=True)
-            schema.save_npz(cache / f"{stem}.matches.npz", MATCHES_KIND, FORMAT_VERSION,
-                            fingerprint=fp, seconds=seconds["match"], **doc)
-    x1, x2, A = (np.asarray(doc[k], np.float64) for k in ("x1", "x2", "A"))
-    A_ref = x2_ref = None
-    if refine:
-        try:
-            from ..features.refine_affine import refine_affines
-        except ImportError:
-            refine_affines = None
-            log.warning("hafpipe.features.refine_affine unavailable: no 'refined' ACs")
-        if refine_affines is not None:
-            rfp = stable_hash({"matches": fp, "refine": "defaults", "version": FORMAT_VERSION})
-            rdoc = None if cache is None else _load_cached(cache / f"{stem}.refined.npz",
-                                                           REFINED_KIND, rfp)
-            if rdoc is None:
-                grey = grey or (img_io.read_image(view1.image)[0],
-                                img_io.read_image(view2.image)[0])
-                t0 = time.perf_counter()
-                A_ref, x2_ref = _refine(refine_affines, grey, x1, x2, A)
-                seconds["refine"] = time.perf_counter() - t0
-                if cache is not None:
-                    cache.mkdir(parents=True, exist_ok=True)
-                    schema.save_npz(cache / f"{stem}.refined.npz", REFINED_KIND,
-                                    FORMAT_VERSION, fingerprint=rfp, A=A_ref, x2=x2_ref,
-                                    seconds=seconds["refine"])
-            else:
-                A_ref, x2_ref = np.asarray(rdoc["A"]), np.asarray(rdoc["x2"])
-    return PairCorrespondences(x1, x2, A, A_ref, x2_ref, seconds)
-
-
-def _refine(refine_affines, grey, x1, x2, A):
-    """Refined (A, x2), NaN where the refinement did not accept the AC."""
-    n = len(x1)
-    A_ref, x2_ref = np.full((n, 2, 2), np.nan), np.full((n, 2), np.nan)
-    ok = np.all(np.isfinite(A), axis=(1, 2))
-    if not ok.any():
-        return A_ref, x2_ref
-    r = refine_affines(grey[0], grey[1], x1[ok], x2[ok], A[ok])
-    acc = np.asarray(getattr(r, "accepted", r.converged), bool)
-    idx = np.flatnonzero(ok)[acc]
-    A_ref[idx], x2_ref[idx] = np.asarray(r.A)[acc], np.asarray(r.x2)[acc]
-    return A_ref, x2_ref
+    """ASIFT correspondences of a pair and their refined ACs, cached as npz
+    (:func:`hafpipe.eval.pairs.pair_matches`)."""
+    return pair_matches(view1.image, view2.image, match_config, cache_dir,
+                        f"{view1.id}-{view2.id}", refine=refine, images=images)
 
 
 def select_on_planes(truth: PairTruth, x1, x2, options: VGGOptions = VGGOptions()):
