@@ -314,6 +314,15 @@ def rms_transfer(H, x1, x2) -> float:
     return float(np.sqrt(np.mean(transfer_error(np.asarray(H, float), x1, x2) ** 2)))
 
 
+def _segment_directions(lines):
+    """Unit directions (M, 3) and lengths (M,) of the non-degenerate 3D segments (N, 6)."""
+    L = np.asarray(lines, float).reshape(-1, 6)
+    d = L[:, 3:] - L[:, :3]
+    length = np.linalg.norm(d, axis=1)
+    ok = length > 0
+    return d[ok] / length[ok, None], length[ok]
+
+
 def vertical_from_lines(lines: np.ndarray, up_hint, max_angle_deg: float = 30.0) -> np.ndarray:
     """The vertical of a reconstruction from its 3D line segments.
 
@@ -337,12 +346,7 @@ def vertical_from_lines(lines: np.ndarray, up_hint, max_angle_deg: float = 30.0)
     InputError
         No segment within ``max_angle_deg`` of the hint.
     """
-    L = np.asarray(lines, float).reshape(-1, 6)
-    d = L[:, 3:] - L[:, :3]
-    length = np.linalg.norm(d, axis=1)
-    ok = length > 0
-    d, length = d[ok], length[ok]
-    u = d / length[:, None]
+    u, length = _segment_directions(lines)
     hint = np.asarray(up_hint, float) / np.linalg.norm(up_hint)
     c = u @ hint
     sel = np.abs(c) >= np.cos(np.radians(max_angle_deg))
@@ -361,12 +365,7 @@ def long_horizontal_from_lines(lines: np.ndarray, vertical, min_angle_deg: float
     ``cluster_deg`` of it, made orthogonal to the vertical. None if there is
     no horizontal segment.
     """
-    L = np.asarray(lines, float).reshape(-1, 6)
-    d = L[:, 3:] - L[:, :3]
-    length = np.linalg.norm(d, axis=1)
-    ok = length > 0
-    d, length = d[ok], length[ok]
-    u = d / length[:, None]
+    u, length = _segment_directions(lines)
     v = np.asarray(vertical, float) / np.linalg.norm(vertical)
     horiz = np.abs(u @ v) <= np.cos(np.radians(min_angle_deg))
     if not horiz.any():
@@ -1041,14 +1040,9 @@ def command_line(params: dict) -> str:
 
 def machine() -> str:
     """Host, CPU model, cores and Python version, for the report."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    from ..eval.report import cpu_model
+
+    cpu = cpu_model()
     return (f"{platform.node() or 'unknown host'} ({cpu}, {os.cpu_count()} cores, "
             f"Python {platform.python_version()}, {platform.system()})")
 

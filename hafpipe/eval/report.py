@@ -80,6 +80,18 @@ def json_safe(obj):
     return obj
 
 
+def cpu_model() -> str:
+    """The CPU's model name (from /proc/cpuinfo where there is one)."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return cpu
+
+
 def run_header(command: str) -> str:
     """Markdown lines stating the command, the date (UTC) and the machine."""
     now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
