@@ -72,6 +72,8 @@ DEFAULTS: dict[str, dict] = {
         "methods": ["opencv", "magsac", "3pt", "ha", "haf"],
         "affine_source": "auto",  # delaunay | asift | refined | auto (best available)
         "threshold": 2.0,         # px, RANSAC inlier threshold
+        "scoring": "magsac",      # hafpipe's RANSAC loss: msac | magsac (MAGSAC++)
+        "magsac_cutoff": 5.0,     # MAGSAC++ residual cut-off, × threshold (authors' 10 px)
         "confidence": 0.999,
         "max_iterations": 5000,
         "normalize": True,

@@ -222,3 +222,13 @@ def test_calibration_from_config_intrinsics(run_dir, samples, tmp_path, with_pos
         err = min(np.degrees(np.arccos(np.clip(abs(np.array(p["normal"]) @ n), 0, 1)))
                   for n in truth_normals)
         assert err < 2.0
+
+
+def test_bad_scoring_is_one_line_error_and_keeps_outputs(run_dir, samples):
+    out = samples / "bad-scoring"
+    shutil.copytree(run_dir, out)
+    before = (out / "estimates.json").read_bytes()
+    r = hafpipe("estimate", "--out", out, "--set", "estimate.scoring=lmeds", "--force")
+    assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1
+    assert "unknown scoring" in r.stderr
+    assert (out / "estimates.json").read_bytes() == before

@@ -2,11 +2,10 @@
 
 :func:`ransac` knows nothing about homographies: it draws minimal samples,
 asks an :class:`Estimator` to solve and score them, and keeps the best model
-by the truncated quadratic (MSAC) cost of Torr & Zisserman (2000),
-
-    C(θ) = Σ_i min(r_i(θ)², t²),
-
-with local optimisation (LO-RANSAC, Chum et al. 2003; Lebeda et al. 2012)
+by a robust cost ``C(θ) = Σ_i ρ(r_i(θ)²)`` — the truncated quadratic of MSAC
+(Torr & Zisserman 2000), ``ρ = min(r², t²)``, or the σ-marginalised loss of
+MAGSAC++ (Barath et al. 2020), see :mod:`hafpipe.robust.loss` — with local
+optimisation (LO-RANSAC, Chum et al. 2003; Lebeda et al. 2012)
 whenever a new best model appears, adaptive termination from the inlier ratio,
 and one final refinement on the final inlier set. Samples are drawn, solved
 and scored ``batch`` at a time in numpy; the order of the samples inside a
@@ -30,6 +29,7 @@ from ..errors import EstimationError, InputError
 from ..estimate import Problem, prepare
 from ..scratch import scratch
 from ..solvers.refine import lm_refine
+from .loss import Loss, make_loss
 
 __all__ = ["Estimator", "RansacResult", "ransac", "required_iterations",
            "HomographyEstimator", "ransac_homography"]
@@ -68,7 +68,7 @@ class Estimator(Protocol):
         (they count as outliers). If ``out`` (B, N) float64 is given the
         result is written into it and returned (lets the caller reuse one
         buffer: fresh large arrays cost page faults in the hot loop).
-    refine(inliers, model=None, final=False) -> model or None
+    refine(inliers, model=None, final=False[, weights=None]) -> model or None
         A model fitted to the data points selected by the boolean mask
         ``inliers`` (N,); ``model`` is the current best model (a starting
         point for iterative methods, may be ignored). ``final=False`` is the
@@ -76,6 +76,10 @@ class Estimator(Protocol):
         linear weighted fit);
         ``final=True`` is the one refinement of the final inlier set (e.g.
         non-linear least squares). None when no model could be fitted.
+        With a weighted loss (``scoring="magsac"``) :func:`ransac` also
+        passes ``weights`` (N,) in [0, 1], zero outside ``inliers``: the
+        fit should then be weighted least squares (residual² × weight);
+        estimators that only support ``"msac"`` may omit the keyword.
     sample_ok(idx) -> (B,) bool, optional
         Cheap test that rejects samples before solving them (degenerate or
         geometrically inconsistent minimal sets).
@@ -109,8 +113,9 @@ class RansacResult:
         index are not drawn; samples rejected by ``sample_ok`` or by the
         solver are counted).
     n_inliers : int
-    score : float — MSAC cost ``Σ min(r², t²)`` of ``model`` over all N
-        data points (lower is better; ``N·t²`` means no inlier).
+    score : float — robust cost ``Σ ρ(r²)`` of ``model`` over all N data
+        points (MSAC's ``min(r², t²)`` or the MAGSAC++ loss, both ``t²`` per
+        outlier: lower is better, ``N·t²`` means no inlier).
     refinements : int — calls to ``estimator.refine`` (local optimisation
         and final).
     threshold : float — the inlier threshold ``t`` (not squared).
@@ -190,18 +195,19 @@ def _draw(rng, n, k, b):
     return idx
 
 
-def _failed(n, iterations, refinements, threshold, reason):
+def _failed(n, iterations, refinements, loss: Loss, reason):
     return RansacResult(model=None, inliers=np.zeros(n, bool), residuals=None,
                         iterations=iterations, n_inliers=0,
-                        score=float(n) * threshold ** 2, refinements=refinements,
-                        threshold=threshold, success=False, reason=reason)
+                        score=float(n) * loss.t2, refinements=refinements,
+                        threshold=loss.threshold, success=False, reason=reason)
 
 
 def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
            max_iterations: int = 10000, seed=0, min_support: int | None = None,
            batch_size: int = 64, lo_iterations: int = 3, lo_sample_size: int | None = None,
-           final_refine: bool = True, min_iterations: int = 0) -> RansacResult:
-    """LO-MSAC over an :class:`Estimator`.
+           final_refine: bool = True, min_iterations: int = 0,
+           scoring: str = "msac", max_threshold: float | None = None) -> RansacResult:
+    """LO-RANSAC (MSAC or MAGSAC++ scoring) over an :class:`Estimator`.
 
     Parameters
     ----------
@@ -226,8 +232,8 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
         of samples still needed, so little work is wasted when few are.
     lo_iterations : int
         Local optimisation steps per new best model: fit (``refine(final=
-        False)``) on its inliers, re-threshold, repeat while the MSAC cost
-        drops.
+        False)``) on its inliers, re-threshold (re-weight), repeat while the
+        cost drops.
     lo_sample_size : int, optional
         Each LO fit uses at most this many inliers, drawn at random (the
         non-minimal inner sample of LO-RANSAC); default ``7·sample_size``
@@ -236,11 +242,22 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
         Samples drawn at least, whatever the adaptive rule says (0: none);
         capped by ``max_iterations``.
     final_refine : bool
-        Refit the best model on its inliers with ``refine(final=True)``;
-        the inliers are then those of the refit. The refit is trusted (it is
-        the estimator's best fit of that set by its own criterion, e.g. one
-        with affine terms, so its MSAC cost is not compared) unless it keeps
-        fewer than ``min_support`` inliers.
+        Refit the best model on its inliers with ``refine(final=True)``
+        (with ``"magsac"``: :data:`FINAL_IRLS` re-weighted refits, each
+        with the weights of the previous model); the inliers are then those
+        of the refit. The refit is trusted (it is the estimator's best fit of
+        that set by its own criterion, e.g. one with affine terms, so its
+        cost is not compared) unless it keeps fewer than ``min_support``
+        inliers.
+    scoring : "msac" | "magsac"
+        The loss that scores models and weights the fits
+        (:mod:`hafpipe.robust.loss`); ``threshold`` is the largest residual
+        of an inlier in both (the reported inliers, ``min_support`` and the
+        adaptive stopping count those).
+    max_threshold : float, optional
+        ``"magsac"`` only: the residual where its loss saturates (points up
+        to it weigh in the fits); default
+        :data:`~hafpipe.robust.loss.DEFAULT_MAX_THRESHOLD_RATIO` × threshold.
 
     Returns
     -------
@@ -258,13 +275,14 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
     best, so LO timing is the only way the batch size affects the result.
     """
     _check_parameters(threshold, confidence, max_iterations)
+    loss = make_loss(scoring, threshold, max_threshold)
     max_iterations = int(max_iterations)
     n, k = int(estimator.n), int(estimator.sample_size)
-    t2 = float(threshold) ** 2
+    in_cost = loss.inlier_cost         # a loss below it is an inlier
     min_support = k + 1 if min_support is None else int(min_support)
     lo_cap = 7 * k if lo_sample_size is None else int(lo_sample_size)
     if n < max(k, min_support):
-        return _failed(n, 0, 0, threshold,
+        return _failed(n, 0, 0, loss,
                        f"{n} data points, fewer than the sample size {k} or the "
                        f"minimum support {min_support}")
     rng = np.random.default_rng(seed)
@@ -293,8 +311,8 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
             models = models[ok]
             if pos.size:
                 r2 = estimator.residuals(models, out=scratch.get("r2", (pos.size, n)))
-                # MSAC truncation in place: r < t ⇔ min(r², t²) < t², and NaN → t².
-                np.fmin(r2, t2, out=r2)
+                # The loss in place: an inlier (r < t) costs less than t², and NaN → t².
+                loss.cost_(r2)
                 cost[pos] = r2.sum(axis=1)
                 rows[pos] = np.arange(pos.size)
 
@@ -304,7 +322,7 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
         stop, batch_best = b - 1, -1
         for i, e in enumerate(events):
             batch_best = e
-            cnt = int(np.count_nonzero(r2[rows[e]] < t2))
+            cnt = int(np.count_nonzero(r2[rows[e]] < in_cost))
             needed = max(required_iterations(cnt, n, k, confidence, max_iterations),
                          min(min_iterations, max_iterations))
             next_event = events[i + 1] if i + 1 < events.size else b
@@ -315,10 +333,10 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
         if batch_best >= 0:
             row = r2[rows[batch_best]].copy()
             model, c = models[rows[batch_best]], float(cost[batch_best])
-            cnt = int(np.count_nonzero(row < t2))
+            cnt = int(np.count_nonzero(row < in_cost))
             if cnt >= min_support and lo_iterations > 0:
                 model, row, c, cnt, nref = _local_optimisation(
-                    estimator, model, row, c, t2, lo_rng, lo_iterations, lo_cap, k)
+                    estimator, model, row, c, loss, lo_rng, lo_iterations, lo_cap, k)
                 refinements += nref
             best_model, best_r2, best_cost, best_count = model, row, c, cnt
             needed = max(required_iterations(best_count, n, k, confidence, max_iterations),
@@ -326,39 +344,48 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
         done += stop + 1
 
     if best_model is None or best_count < min_support:
-        return _failed(n, done, refinements, threshold,
+        return _failed(n, done, refinements, loss,
                        f"no model with at least {min_support} inliers in {done} samples "
                        f"(best had {best_count})")
 
     model = best_model
-    inliers = best_r2 < t2
+    inliers = best_r2 < in_cost
     full = None
     if final_refine:
-        refinements += 1
-        m2 = estimator.refine(inliers, model, final=True)
-        if m2 is not None:
-            r2f = estimator.residuals(np.asarray(m2)[None])[0]
-            in2 = r2f < t2
-            if np.count_nonzero(in2) >= min_support:
-                model, inliers, full = m2, in2, r2f
+        if loss.weighted:
+            model, inliers, full, nref = _final_irls(estimator, model, loss, min_support)
+            refinements += nref
+        else:
+            refinements += 1
+            m2 = estimator.refine(inliers, model, final=True)
+            if m2 is not None:
+                r2f = estimator.residuals(np.asarray(m2)[None])[0]
+                in2 = r2f < loss.inlier_t2
+                if np.count_nonzero(in2) >= min_support:
+                    model, inliers, full = m2, in2, r2f
     if full is None:
         full = estimator.residuals(np.asarray(model)[None])[0]
-        inliers = full < t2
+        inliers = full < loss.inlier_t2
     n_in = int(np.count_nonzero(inliers))
-    score = float(np.fmin(full, t2).sum())
+    score = float(loss.cost_(full.copy()).sum())
     return RansacResult(model=model, inliers=inliers, residuals=full, iterations=done,
                         n_inliers=n_in, score=score, refinements=refinements,
                         threshold=float(threshold), success=True)
 
 
-def _local_optimisation(estimator, model, r2, cost, t2, rng, iterations, cap, k):
-    """Iterated re-fit on the inliers (``refine(final=False)``) while the MSAC cost drops.
+def _local_optimisation(estimator, model, cost_row, cost, loss: Loss, rng, iterations,
+                        cap, k):
+    """Iterated re-fit on the inliers (``refine(final=False)``) while the cost drops.
 
-    ``r2`` is the truncated squared residual row of ``model`` (entries equal
-    to ``t2`` are outliers). Returns (model, r2, cost, n_inliers, n_refits).
+    ``cost_row`` is the loss row of ``model``; the fits use the points below
+    the loss's cut-off (``loss.t2``). A weighted loss re-weights every fit
+    from the residuals of the previous model (σ-consensus++ of MAGSAC++). Returns (model,
+    cost_row, cost, n_inliers, n_refits).
     """
+    t2 = loss.t2
     nref = 0
-    mask = r2 < t2
+    mask = cost_row < t2
+    raw = estimator.residuals(np.asarray(model)[None])[0] if loss.weighted else None
     for _ in range(iterations):
         members = np.flatnonzero(mask)
         if members.size <= k:
@@ -367,21 +394,53 @@ def _local_optimisation(estimator, model, r2, cost, t2, rng, iterations, cap, k)
         if members.size > cap:
             fit = np.zeros_like(mask)
             fit[rng.choice(members, cap, replace=False)] = True
-        m2 = estimator.refine(fit, model, final=False)
+        if loss.weighted:
+            m2 = estimator.refine(fit, model, final=False,
+                                  weights=np.where(fit, loss.weights(raw), 0.0))
+        else:
+            m2 = estimator.refine(fit, model, final=False)
         nref += 1
         if m2 is None:
             break
         r2n = estimator.residuals(np.asarray(m2)[None])[0]
-        np.fmin(r2n, t2, out=r2n)
+        raw_n = r2n.copy() if loss.weighted else None
+        loss.cost_(r2n)
         c2 = float(r2n.sum())
         if not c2 < cost:
             break
         new_mask = r2n < t2
-        model, r2, cost = m2, r2n, c2
-        if members.size <= cap and np.array_equal(new_mask, mask):
+        model, cost_row, cost, raw = m2, r2n, c2, raw_n
+        if not loss.weighted and members.size <= cap and np.array_equal(new_mask, mask):
             break  # an exact re-fit of an unchanged set: converged
         mask = new_mask
-    return model, r2, cost, int(np.count_nonzero(r2 < t2)), nref
+    return model, cost_row, cost, int(np.count_nonzero(cost_row < loss.inlier_cost)), nref
+
+
+#: Re-weighted final refits of a weighted loss (each from the previous model's weights).
+FINAL_IRLS = 3
+
+
+def _final_irls(estimator, model, loss: Loss, min_support):
+    """The final fit of a weighted loss: :data:`FINAL_IRLS` rounds of
+    ``refine(final=True, weights=w(r))``, stopping when a round loses the
+    minimum support (inliers below ``loss.threshold``) or fails. Returns
+    (model, inliers, raw r², n_refits)."""
+    raw = estimator.residuals(np.asarray(model)[None])[0]
+    nref = 0
+    for _ in range(FINAL_IRLS):
+        w = loss.weights(raw)
+        fit = w > 0
+        if np.count_nonzero(fit) < min_support:
+            break
+        m2 = estimator.refine(fit, model, final=True, weights=w)
+        nref += 1
+        if m2 is None:
+            break
+        r2 = estimator.residuals(np.asarray(m2)[None])[0]
+        if np.count_nonzero(r2 < loss.inlier_t2) < min_support:
+            break
+        model, raw = m2, r2
+    return model, raw < loss.inlier_t2, raw, nref
 
 
 # --------------------------------------------------------------------------
@@ -486,7 +545,7 @@ class HomographyEstimator:
             ok &= (neg == 0) | (neg == 4)
         return ok
 
-    def refine(self, inliers, model=None, final=False):
+    def refine(self, inliers, model=None, final=False, weights=None):
         """Fit on the masked correspondences (N,) bool → Hn (3, 3) or None.
 
         ``final=False``: one weighted linear solve of the chosen solver.
@@ -495,27 +554,34 @@ class HomographyEstimator:
         :func:`lm_refine` from ``model`` on the weighted geometric cost of
         :mod:`hafpipe.solvers.refine` when ``lm``, else (or without
         ``model``) the weighted linear solve.
+        ``weights`` (N,) ≥ 0, optional: IRLS weights of the correspondences
+        (MAGSAC++); each one's point and affine terms are multiplied by its
+        weight (its rows by the square root).
         """
-        idx = self._global(np.flatnonzero(inliers))
+        mask = np.asarray(inliers, bool)
+        if weights is not None:
+            mask = mask & (np.asarray(weights) > 0)
+        local = np.flatnonzero(mask)
+        idx = self._global(local)
         if idx.size < self.sample_size:
             return None
         pb = self.problem
+        scale = None if weights is None else np.sqrt(np.asarray(weights, np.float64)[local])
         if not final:
-            H, ok = pb.solve(idx)
+            H, ok = pb.solve(idx, scale)
             return H if ok else None
         # Final fit = Problem.fit's steps: the σ estimate on this set, then
         # LM (from the current model, close to the optimum already) or the
         # linear solve with the new weights.
         pb.update_affine_sigma(idx)
         if model is None or not self.lm:
-            model, ok = pb.solve(idx)
+            model, ok = pb.solve(idx, scale)
             if not ok:
                 return None
         if not self.lm:
             return model
-        return lm_refine(model, pb.x1[idx], pb.x2[idx], None if pb.A is None else pb.A[idx],
-                         pb.basis, pb.point_w[idx],
-                         None if pb.affine_w is None else pb.affine_w[idx])
+        _, _, A, pw, aw = pb.take(idx, scale)
+        return lm_refine(model, pb.x1[idx], pb.x2[idx], A, pb.basis, pw, aw)
 
     def to_pixels(self, Hn):
         """Normalized model(s) (..., 3, 3) → pixels with ``H[2, 2] = 1``."""
@@ -537,14 +603,14 @@ def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
                       confidence=0.999, max_iterations=10000, seed=0, refine=True,
                       point_sigma=None, affine_sigma=None, affine_weights=None, *,
                       affine_sigma_scale=1.0, min_inliers=None,
-                      batch_size=64) -> RansacResult:
-    """Robust homography from correspondences with outliers (LO-MSAC).
+                      batch_size=64, scoring="msac", max_threshold=None) -> RansacResult:
+    """Robust homography from correspondences with outliers (LO-RANSAC).
 
     Minimal samples are solved by ``method`` (``SOLVERS[method].sample_size``
-    correspondences: dlt 4, 3pt 3, ha 2, haf 1), scored by the squared
-    forward transfer error in pixels, locally optimised by weighted linear
-    fits, and the final model is fitted to all its inliers (linear, the
-    automatic affine-σ estimate, then LM if ``refine``).
+    correspondences: dlt 4, 3pt 3, ha 2, haf 1), scored by the robust loss
+    ``scoring`` of the forward transfer error in pixels, locally optimised by
+    (re-)weighted linear fits, and the final model is fitted to all its
+    inliers (linear, the automatic affine-σ estimate, then LM if ``refine``).
 
     Parameters
     ----------
@@ -570,19 +636,24 @@ def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
     min_inliers : support needed for success; default
         ``max(4, sample_size + 1)``.
     batch_size : samples solved per numpy call (speed only).
+    scoring : "msac" (truncated quadratic, least squares on the inliers) or
+        "magsac" (MAGSAC++: σ-marginalised loss and re-weighted fits), see
+        :mod:`hafpipe.robust.loss`.
+    max_threshold : "magsac" only: residual (px) where its loss saturates;
+        default 5 × threshold (10 px at 2 px, the MAGSAC++ authors' default).
 
     Returns
     -------
     RansacResult
         ``.H`` (3, 3) in pixels with ``H[2, 2] = 1``, ``.inliers`` (N,) bool,
-        ``.iterations``, ``.n_inliers``, ``.score`` (MSAC cost, pixels²),
+        ``.iterations``, ``.n_inliers``, ``.score`` (robust cost, pixels²),
         ``.refinements``.
 
     Raises
     ------
     InputError
         Bad shapes or values, missing affines/F, too few correspondences,
-        bad threshold/confidence/max_iterations.
+        bad threshold/confidence/max_iterations/scoring.
     EstimationError
         No model with at least ``min_inliers`` inliers was found.
     """
@@ -594,7 +665,7 @@ def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
     est = HomographyEstimator(problem, lm=refine)
     min_support = default_min_inliers(est.sample_size) if min_inliers is None else int(min_inliers)
     res = ransac(est, threshold, confidence, max_iterations, seed, min_support=min_support,
-                 batch_size=batch_size)
+                 batch_size=batch_size, scoring=scoring, max_threshold=max_threshold)
     if not res.success:
         raise EstimationError(f"ransac_homography ({method}): {res.reason}")
     return _with_model(res, est.to_pixels(res.model))

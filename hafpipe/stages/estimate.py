@@ -27,6 +27,12 @@ without it ``estimate.affine_source`` decides (``auto``: refined, else
 asift, else delaunay). Each method runs on the plane's points from the
 segmentation; its H maps image 1 to image 2 and is reported with its inlier
 count and the RMS transfer error over all of the plane's points.
+
+hafpipe's RANSAC scores models by ``estimate.scoring``: ``magsac`` (default,
+MAGSAC++'s σ-marginalised loss with re-weighted fits, residuals up to
+``magsac_cutoff × threshold`` weighing in) or ``msac`` (truncated quadratic,
+least squares on the inliers); see :mod:`hafpipe.robust.loss`. Either way a
+point is an inlier when its transfer error is below ``estimate.threshold``.
 """
 from __future__ import annotations
 
@@ -41,6 +47,7 @@ from ..errors import HafpipeError, InputError
 from ..geometry import normalize_homography, transfer_error
 from ..io import schema
 from ..pipeline import Workspace, skip_or_log
+from ..robust.loss import make_loss
 from ..robust.ransac import ransac_homography
 from . import affine as affine_stage
 from . import fundamental as fundamental_stage
@@ -84,6 +91,15 @@ def resolve_source(aff: dict, wanted: str | None, default: str) -> str | None:
 DERIVED_AFFINE_SIGMA_SCALE = 3.0
 
 
+def scoring_options(section) -> dict:
+    """The ``scoring`` / ``max_threshold`` arguments of :func:`ransac_homography`
+    from the ``[estimate]`` section, validated (InputError on a bad value)."""
+    opts = {"scoring": section["scoring"],
+            "max_threshold": section["magsac_cutoff"] * section["threshold"]}
+    make_loss(opts["scoring"], section["threshold"], opts["max_threshold"])
+    return opts
+
+
 def estimate_plane(method, x1, x2, A, F, section, derived=False, quality=None):
     """One method on one plane's points; returns (H, inlier mask).
 
@@ -102,13 +118,15 @@ def estimate_plane(method, x1, x2, A, F, section, derived=False, quality=None):
                           threshold=section["threshold"], confidence=section["confidence"],
                           max_iterations=section["max_iterations"], seed=section["seed"],
                           refine=section["refine"], affine_weights=quality,
-                          affine_sigma_scale=DERIVED_AFFINE_SIGMA_SCALE if derived else 1.0)
+                          affine_sigma_scale=DERIVED_AFFINE_SIGMA_SCALE if derived else 1.0,
+                          **scoring_options(section))
     return r.H, np.asarray(r.inliers, bool)
 
 
 def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
     section = cfg["estimate"]
     specs = [parse_method(s) for s in section["methods"]]
+    scoring_options(section)
     fp = ws.fingerprint("estimate", cfg, ("match", "fundamental", "segment", "affine"),
                         FORMAT_VERSION)
     out = ws.path("estimate")

@@ -1,0 +1,170 @@
+"""Model-scoring losses of :func:`hafpipe.robust.ransac`: MSAC and MAGSAC++.
+
+Both are functions of the squared residual ``r²`` that reach their maximum
+``τ_max²`` at a cut-off residual ``τ_max`` (a point beyond it costs ``τ_max²``,
+so ``N·τ_max²`` means "nothing fits"). Both also carry the inlier threshold
+``τ`` of the caller: a point is an *inlier* when ``r < τ`` (the reported
+inlier set, the minimum support and the adaptive stopping use it). For MSAC
+``τ_max = τ``.
+
+* **MSAC** (Torr & Zisserman 2000): ``ρ(r) = min(r², τ²)``; the local and
+  final fits are least squares on the inliers ``r < τ``.
+* **MAGSAC++** (Barath, Noskova, Ivashechkin & Matas, CVPR 2020): the noise
+  σ of the inliers is not fixed but marginalised over ``[0, σ_max]``, with
+  ``σ_max = τ_max / k`` and ``k² = χ²_0.99(ν)`` (ν: degrees of freedom of one
+  residual, 4 for a point correspondence, as in the paper). Marginalising the
+  χ_ν density of ``r/σ`` over σ gives the IRLS weight
+
+      w(r) ∝ Q(a, r²/2σ_max²) − Q(a, k²/2),   a = (ν − 1)/2,   r < τ_max
+
+  (Q the regularised upper incomplete gamma function; the constant makes
+  w(τ_max) = 0), and its loss ``ρ' = w·r`` integrates in closed form, with
+  ``u = r²/2σ_max²``:
+
+      ρ(r) ∝ σ_max² [u Q(a, u) + a P(a + 1, u) − u Q(a, k²/2)],   r < τ_max,
+
+  constant beyond. Points close to the model count almost fully and points
+  near the cut-off hardly, so the cut-off can be generous: the authors'
+  default "maximum threshold" is 10 px, 5× a usual inlier threshold (and
+  :data:`DEFAULT_MAX_THRESHOLD_RATIO` here). The local optimisation is
+  σ-consensus++: weighted least squares with ``w`` re-computed from each
+  fit; the inlier threshold τ only decides which points are reported as
+  inliers and when to stop sampling (their "reference threshold").
+
+The MAGSAC++ loss and weight are tabulated once over ``r²/τ² ∈ [0, 1]`` and
+linearly interpolated (as the authors' implementation does with its gamma
+tables), which keeps scoring a batch of models a few vectorised operations.
+"""
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["LOSSES", "Loss", "MsacLoss", "MagsacLoss", "make_loss",
+           "DEFAULT_MAX_THRESHOLD_RATIO"]
+
+#: MAGSAC++ cut-off τ_max as a multiple of the inlier threshold τ, when not given.
+DEFAULT_MAX_THRESHOLD_RATIO = 5.0
+
+#: Entries of the MAGSAC++ tables over r²/τ² ∈ [0, 1].
+_TABLE_SIZE = 4097
+
+
+class Loss:
+    """A robust loss of the squared residual (see the module docstring).
+
+    Attributes
+    ----------
+    threshold : float — ``τ``; ``r² < τ²`` is an inlier.
+    inlier_t2 : float — ``τ²``.
+    max_threshold : float — ``τ_max`` (≥ τ), where the loss saturates.
+    t2 : float — ``τ_max²``, the cost of a point at or beyond ``τ_max``.
+    inlier_cost : float — the loss at ``r = τ``: on a row of losses,
+        ``loss < inlier_cost`` ⇔ inlier (the loss is increasing below τ_max).
+    weighted : bool — the fits use the per-point weights of :meth:`weights`
+        (False: plain least squares on the inliers).
+    """
+
+    name = ""
+    weighted = False
+
+    def __init__(self, threshold: float, max_threshold: float | None = None):
+        self.threshold = float(threshold)
+        self.inlier_t2 = self.threshold ** 2
+        self.max_threshold = self.threshold if max_threshold is None else float(max_threshold)
+        self.t2 = self.max_threshold ** 2
+
+    @property
+    def inlier_cost(self) -> float:
+        return float(self.cost_(np.array([self.inlier_t2]))[0])
+
+    def cost_(self, r2: np.ndarray) -> np.ndarray:
+        """Replace squared residuals (any shape) by their loss, in place; NaN → τ_max²."""
+        raise NotImplementedError
+
+    def weights(self, r2: np.ndarray) -> np.ndarray:
+        """IRLS weights in [0, 1] of squared residuals; 0 at and beyond τ_max."""
+        return (r2 < self.t2).astype(np.float64)
+
+
+class MsacLoss(Loss):
+    """``ρ(r) = min(r², τ²)`` (``max_threshold`` is ignored: τ_max = τ)."""
+
+    name = "msac"
+
+    def __init__(self, threshold: float, max_threshold: float | None = None):
+        super().__init__(threshold)
+
+    def cost_(self, r2):
+        # r < τ ⇔ min(r², τ²) < τ², and fmin maps NaN to τ².
+        np.fmin(r2, self.t2, out=r2)
+        return r2
+
+
+class MagsacLoss(Loss):
+    """The MAGSAC++ loss and weights for residuals of ``dof`` degrees of freedom;
+    ``max_threshold`` defaults to :data:`DEFAULT_MAX_THRESHOLD_RATIO` × ``threshold``."""
+
+    name = "magsac"
+    weighted = True
+
+    def __init__(self, threshold: float, max_threshold: float | None = None, dof: int = 4):
+        if max_threshold is None:
+            max_threshold = DEFAULT_MAX_THRESHOLD_RATIO * float(threshold)
+        if not max_threshold >= threshold:
+            raise InputError(f"the MAGSAC++ maximum threshold ({max_threshold}) must be at "
+                             f"least the inlier threshold ({threshold})")
+        super().__init__(threshold, max_threshold)
+        self.dof = int(dof)
+        self._grid, self._rho, self._w = _magsac_tables(self.dof)
+
+    def cost_(self, r2):
+        # Tables are over s = r²/τ_max² ∈ [0, 1]; beyond 1 (and NaN) the loss is τ_max².
+        s = np.multiply(r2, 1.0 / self.t2, out=r2)
+        np.nan_to_num(s, copy=False, nan=1.0, posinf=1.0)
+        rho = np.interp(s, self._grid, self._rho, right=1.0)
+        np.multiply(rho, self.t2, out=r2)
+        return r2
+
+    def weights(self, r2):
+        s = np.nan_to_num(np.asarray(r2, np.float64) / self.t2, nan=1.0, posinf=1.0)
+        return np.interp(s, self._grid, self._w, right=0.0)
+
+
+@lru_cache(maxsize=8)
+def _magsac_tables(dof: int):
+    """(grid s = r²/τ_max², loss/τ_max², weight) over s ∈ [0, 1]; loss(1) = 1, weight(0) = 1."""
+    from scipy.special import gammainc, gammaincc
+    from scipy.stats import chi2
+
+    a = (dof - 1) / 2.0
+    k2 = float(chi2.ppf(0.99, dof))       # τ_max = k σ_max
+    K = k2 / 2.0
+    s = np.linspace(0.0, 1.0, _TABLE_SIZE)
+    u = s * K                              # r²/(2σ_max²) = (r²/τ_max²)·k²/2
+    qk = gammaincc(a, K)
+    w = gammaincc(a, u) - qk
+    rho = u * gammaincc(a, u) + a * gammainc(a + 1.0, u) - u * qk
+    return s, rho / rho[-1], w / w[0]
+
+
+LOSSES = {"msac": MsacLoss, "magsac": MagsacLoss}
+"""Loss names accepted by :func:`hafpipe.robust.ransac` (``scoring=``)."""
+
+
+def make_loss(scoring: str, threshold: float, max_threshold: float | None = None) -> Loss:
+    """The loss named ``scoring`` (:data:`LOSSES`) for the given thresholds."""
+    try:
+        cls = LOSSES[scoring]
+    except KeyError:
+        raise InputError(f"unknown scoring {scoring!r}; choose one of "
+                         f"{', '.join(LOSSES)}") from None
+    if not (math.isfinite(threshold) and threshold > 0):
+        raise InputError(f"threshold must be a positive number, got {threshold}")
+    if max_threshold is not None and not (math.isfinite(max_threshold) and max_threshold > 0):
+        raise InputError(f"max_threshold must be a positive number, got {max_threshold}")
+    return cls(threshold, max_threshold)
