@@ -10,10 +10,16 @@ Weighting. The HA/HAF systems mix point rows (pixels) and affine rows
 ``σ_p`` pixels for a point coordinate and ``σ_a,i = σ_rel·‖A_i‖_F / 2`` for
 an entry of the i-th affine (a relative Frobenius error σ_rel spread over four
 entries). With ``affine_sigma=None`` the ratio σ_rel/σ_p is estimated from the
-data: robust (median-based) variance components of the point and affine
-residuals of a points-only fit (DLT, or 3PT with F), so that the affines are
-judged by a fit they did not pull towards. This makes HA degrade towards DLT
-when the affines are poor and gain when they are good. Affines derived from
+data by variance-component estimation (Förstner 1979): fit H with the current
+weights, compare each group's weighted squared residuals with its redundancy
+(the share of its terms the fit did not absorb, from the hat matrix), rescale
+σ_rel, repeat (:meth:`Problem.variance_component_sigma`). The redundancy is
+what keeps a fit from a handful of ACs honest: a fit through six points
+absorbs most of their noise, and judging the affines by the small point
+residuals left would discount them. This makes HA degrade towards DLT when
+the affines are poor and gain when they are good. Gross affine errors are
+removed first, against a fit from the points alone where there are enough
+(:meth:`Problem.gate_affine_outliers`). Affines derived from
 the points themselves (Delaunay/3PT, local fits) have errors correlated with
 the point noise that no residual can reveal: each point's noise enters the
 affines of all its neighbours, so they carry less information than their
@@ -33,10 +39,10 @@ from .types import as_affines, as_matrix3, as_points
 
 #: relative affine noise assumed when it cannot be estimated from the data
 DEFAULT_AFFINE_SIGMA = 0.05
-_CHI2_2_MEDIAN = 1.386294  # medians of χ²(2) and χ²(4) variables
-_CHI2_4_MEDIAN = 3.356694
+_CHI2_4_MEDIAN = 3.356694  # median of a χ²(4) variable
 _CHI2_4_Q99 = 13.276704   # 99 % quantile of χ²(4)
 _RATIO_RANGE = (1e-5, 1e2)  # clamp of σ_rel / σ_p (per pixel)
+_EXACT = 1e-12             # variance factor below which the data are taken as noise-free
 
 
 def get_solver(method: str) -> Solver:
@@ -64,7 +70,8 @@ class Problem:
     normalization : Normalization or None — None: identity (the LIN forms).
     point_sigma : float, pixels.
     affine_sigma : float (relative) or None (estimate from the data when
-        there is enough redundancy, else DEFAULT_AFFINE_SIGMA).
+        there is enough redundancy, starting from and else keeping
+        DEFAULT_AFFINE_SIGMA).
     affine_weights : (N,) optional extra per-AC weights (e.g. a quality score
         in [0, 1]); they multiply the affine rows.
     affine_sigma_scale : float — multiplies the σ_rel estimated from the data
@@ -108,39 +115,28 @@ class Problem:
             w = w * self.affine_weights
         self.affine_w = w * self.affine_gate
 
-    def estimate_affine_sigma(self, Hn, idx=None) -> float | None:
-        """σ_rel from the residuals of ``Hn`` (robust variance components).
-
-        Returns None when there is too little redundancy to tell.
-        """
-        idx = np.arange(self.n) if idx is None else np.asarray(idx)
-        if self.A is None or idx.size * 6 < 2 * 8 + 6:
-            return None
-        rp = (apply_homography(Hn, self.x1[idx]) - self.x2[idx]) / self.norm.k2  # pixels
-        # Per-correspondence squared norms (rotation invariant): χ²(2), χ²(4).
-        sp2 = np.median(np.sum(rp ** 2, axis=1)) / _CHI2_2_MEDIAN
-        sa2 = np.median(self._affine_residuals2(Hn, idx)) / _CHI2_4_MEDIAN
-        if not (np.isfinite(sp2) and np.isfinite(sa2)):
-            return None
-        if sa2 <= 0 and sp2 <= 0:
-            return None
-        ratio = np.sqrt(sa2 / sp2) if sp2 > 0 else _RATIO_RANGE[1]
-        ratio = float(np.clip(ratio, *_RATIO_RANGE))
-        return ratio * self.point_sigma
-
     # -- solving ---------------------------------------------------------
-    def _take(self, idx):
+    def take(self, idx=None, scale=None):
+        """(x1, x2, A, point_w, affine_w) of a subset; ``scale`` (len(idx),)
+        optionally multiplies both row weights of each correspondence."""
         if idx is None:
-            return (self.x1, self.x2, self.A, self.point_w, self.affine_w)
-        return (self.x1[idx], self.x2[idx], None if self.A is None else self.A[idx],
-                self.point_w[idx], None if self.affine_w is None else self.affine_w[idx])
+            out = (self.x1, self.x2, self.A, self.point_w, self.affine_w)
+        else:
+            out = (self.x1[idx], self.x2[idx], None if self.A is None else self.A[idx],
+                   self.point_w[idx], None if self.affine_w is None else self.affine_w[idx])
+        if scale is None:
+            return out
+        x1, x2, A, pw, aw = out
+        return x1, x2, A, pw * scale, None if aw is None else aw * scale
 
-    def solve(self, idx=None):
+    def solve(self, idx=None, scale=None):
         """Linear solve on a subset (k,) or a batch of subsets (B, k).
 
-        Returns H in normalized coordinates (..., 3, 3) and ok (...,).
+        ``scale`` (k,), optional, multiplies the row weights of the subset's
+        correspondences (a weighted fit of one subset). Returns H in
+        normalized coordinates (..., 3, 3) and ok (...,).
         """
-        x1, x2, A, pw, aw = self._take(idx)
+        x1, x2, A, pw, aw = self.take(idx, scale)
         return self.solver.solve(x1, x2, A, self.basis, pw, aw)
 
     def fit(self, idx=None, refine=True):
@@ -153,7 +149,7 @@ class Problem:
             if ok2:
                 H = H2
         if refine:
-            x1, x2, A, pw, aw = self._take(idx)
+            x1, x2, A, pw, aw = self.take(idx)
             H = refine_homography(H, x1, x2, A, self.basis, pw, aw)
         return H
 
@@ -161,19 +157,59 @@ class Problem:
         """The automatic σ step of :meth:`fit`: re-estimate σ_rel on ``idx``.
 
         Does nothing (returns False) unless ``affine_sigma`` was None and
-        the solver uses affines; otherwise sets the weights from the
-        estimate (times ``affine_sigma_scale``) and returns True, or returns
-        False when there is too little redundancy to tell.
+        the solver uses affines. Otherwise switches off the affine rows that
+        contradict a points-only fit (when there are enough points for one),
+        sets the weights from :meth:`variance_component_sigma` (times
+        ``affine_sigma_scale``) and returns True, or returns False when there
+        is too little redundancy (or no noise) to tell.
         """
         if not (self.affine_sigma_auto and self.A is not None):
             return False
         ref = self.reference_fit(idx)
-        s = None if ref is None else self.estimate_affine_sigma(ref, idx)
+        if ref is not None:
+            self.gate_affine_outliers(ref, idx)
+        s = self.variance_component_sigma(idx)
         if s is None:
             return False
-        self.gate_affine_outliers(ref, idx)
         self.set_affine_sigma(s * self.affine_sigma_scale)
         return True
+
+    def variance_component_sigma(self, idx=None, iterations: int = 10, rtol: float = 1e-3):
+        """σ_rel by iterated variance-component estimation on the joint fit.
+
+        Starting from the current σ_rel (before ``affine_sigma_scale``), fit
+        H by LM with the current weights, compute the variance factors of the
+        point and affine terms (:func:`hafpipe.solvers.refine.variance_factors`)
+        and rescale σ_rel by √(f_affine / f_point); repeat until σ_rel moves by
+        less than ``rtol``. Returns None when a group has no redundancy or no
+        fit exists.
+        """
+        from .solvers.refine import lm_refine, variance_factors
+
+        idx = np.arange(self.n) if idx is None else np.asarray(idx)
+        x1, x2, A, pw, aw = self.take(idx)
+        if A is None:
+            return None
+        unit = aw * self.affine_sigma          # affine weights for σ_rel = 1
+        if not np.any(unit > 0):
+            return None
+        sigma = self.affine_sigma
+        H, ok = self.solver.solve(x1, x2, A, self.basis, pw, unit / sigma)
+        if not ok:
+            return None
+        lo, hi = (r * self.point_sigma for r in _RATIO_RANGE)
+        for _ in range(iterations):
+            w = unit / sigma
+            H = lm_refine(H, x1, x2, A, self.basis, pw, w)
+            fp, fa = variance_factors(H, x1, x2, A, self.basis, pw, w)
+            if fp is None or fa is None or not (fp > _EXACT and fa > _EXACT):
+                return None    # no redundancy, or noise-free data: nothing to estimate
+            new = float(np.clip(sigma * np.sqrt(fa / fp), lo, hi))
+            done = abs(new - sigma) <= rtol * sigma
+            sigma = new
+            if done:
+                break
+        return sigma
 
     def _affine_residuals2(self, Hn, idx):
         """Squared relative affine residuals Σ_rc ((A(H) − A)_rc / (‖A‖_F/2))², (len(idx),)."""
@@ -202,10 +238,11 @@ class Problem:
     def reference_fit(self, idx=None):
         """A fit from the points alone (DLT, or 3PT with F), or None.
 
-        The affines are judged against it: their residuals then measure their
-        own error, not how far a fit dominated by them could bend towards them.
+        Gross affine errors are judged against it (:meth:`gate_affine_outliers`):
+        their residuals then measure their own error, not how far a fit
+        dominated by them could bend towards them.
         """
-        x1, x2, _, pw, _ = self._take(idx)
+        x1, x2, _, pw, _ = self.take(idx)
         if self.basis is not None:
             if x1.shape[0] < 4:
                 return None
@@ -287,7 +324,8 @@ def estimate_homography(x1, x2, affines=None, F=None, method="ha", normalize=Tru
         :mod:`hafpipe.solvers.refine`).
     point_sigma : expected point noise in pixels.
     affine_sigma : expected relative affine error (‖ΔA‖_F/‖A‖_F); None
-        estimates it from the data (needs N ≥ 4 for HA), else 0.05.
+        estimates it from the data (variance components, any N with
+        redundancy: N ≥ 2 for HA, N ≥ 1 for HAF), else 0.05.
     affine_weights : optional (N,) per-AC weights multiplying the affine rows.
     affine_sigma_scale : multiplies the σ_rel estimated from the data; ≈ 3 for
         affines derived from the points themselves (see module docstring).

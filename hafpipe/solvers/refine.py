@@ -145,6 +145,71 @@ def _terms(H, X, x2, A, pw, aw, r=None, J=None):
     return r, J
 
 
+def _broadcast_weights(n, A, point_weight, affine_weight):
+    pw = np.broadcast_to(np.asarray(point_weight, dtype=np.float64), (n,))
+    aw = None if A is None else np.broadcast_to(
+        np.asarray(1.0 if affine_weight is None else affine_weight, dtype=np.float64), (n,))
+    return pw, aw
+
+
+def _chart(H0, basis):
+    """(base (9,), P (9, p)): vec(H) = base + P x is the parametrisation at ``H0``
+    (an 8-dof chart orthogonal to it, or ``H = M + e2 vᵀ`` with ``basis``)."""
+    if basis is None:
+        h0 = H0.ravel() / np.linalg.norm(H0)
+        return h0, np.linalg.svd(h0[None, :])[2][1:].T    # (9, 8) ⟂ h0
+    M, e = basis
+    E = np.kron(e[:, None], np.eye(3))                    # vec(e vᵀ) = E v
+    G = np.concatenate([H0.reshape(9, 1), -E], axis=1)
+    v0 = np.linalg.lstsq(G, M.reshape(9), rcond=None)[0][1:]
+    return M.reshape(9) + E @ v0, E
+
+
+def variance_factors(H, x1, x2, A, basis=None, point_weight=1.0, affine_weight=None):
+    """Variance-component factors of the point and affine terms at ``H``.
+
+    For the weighted cost of this module linearised at ``H`` (ideally its
+    minimiser), each group g (point terms, affine terms) gets
+
+        f_g = Σ_{i∈g} r_i² / Σ_{i∈g} (1 − h_ii),
+
+    with ``r`` the weighted residuals and ``h_ii`` the diagonal of the hat
+    matrix ``J (JᵀJ)⁻¹ Jᵀ`` of the weighted Jacobian (Förstner 1979's
+    estimate of the variance factors: ``1 − h_ii`` is the redundancy of a
+    term, so the few-correspondence case is not biased by the fit absorbing
+    part of the noise). ``f_g = 1`` when the weights are right; the noise of
+    group g is √f_g times the assumed one.
+
+    Returns
+    -------
+    (f_point, f_affine) : floats; ``f_affine`` None without affines; either
+    None when its group has (almost) no redundancy.
+    """
+    n = x1.shape[0]
+    pw, aw = _broadcast_weights(n, A, point_weight, affine_weight)
+    X = np.column_stack([x1, np.ones(n)])
+    r, J = _terms(H / np.linalg.norm(H), X, x2, A, pw, aw)
+    _, P = _chart(H, basis)
+    R = r.shape[1]
+    Jp = (J.reshape(-1, 9) @ P)                           # (n·R, p)
+    try:
+        N_inv = np.linalg.pinv(Jp.T @ Jp)
+    except np.linalg.LinAlgError:
+        return None, None
+    h = np.einsum("ij,jk,ik->i", Jp, N_inv, Jp).reshape(n, R)
+    live = np.ones((n, R), bool)
+    live[:, :2] = (pw > 0)[:, None]
+    if R > 2:
+        live[:, 2:] = (aw > 0)[:, None]
+    red = np.where(live, 1.0 - h, 0.0)
+    r2 = np.where(live, r ** 2, 0.0)
+
+    def factor(cols):
+        rd = red[:, cols].sum()
+        return float(r2[:, cols].sum() / rd) if rd > 0.5 else None
+    return factor(slice(0, 2)), (factor(slice(2, R)) if R > 2 else None)
+
+
 def lm_refine(H0, x1, x2, A=None, basis=None, point_weight=1.0, affine_weight=None,
               max_iterations=30, rtol=1e-10):
     """Levenberg–Marquardt on the cost of :func:`hafpipe.solvers.refine_homography`.
@@ -170,20 +235,8 @@ def lm_refine(H0, x1, x2, A=None, basis=None, point_weight=1.0, affine_weight=No
     """
     n = x1.shape[0]
     X = np.column_stack([x1, np.ones(n)])
-    pw = np.broadcast_to(np.asarray(point_weight, dtype=np.float64), (n,))
-    aw = None if A is None else np.broadcast_to(
-        np.asarray(1.0 if affine_weight is None else affine_weight, dtype=np.float64), (n,))
-    if basis is None:
-        h0 = H0.ravel() / np.linalg.norm(H0)
-        P = np.linalg.svd(h0[None, :])[2][1:].T          # (9, 8) ⟂ h0
-        base = h0
-    else:
-        M, e = basis
-        E = np.kron(e[:, None], np.eye(3))               # vec(e vᵀ) = E v
-        G = np.concatenate([H0.reshape(9, 1), -E], axis=1)
-        v0 = np.linalg.lstsq(G, M.reshape(9), rcond=None)[0][1:]
-        P = E
-        base = M.reshape(9) + E @ v0
+    pw, aw = _broadcast_weights(n, A, point_weight, affine_weight)
+    base, P = _chart(H0, basis)
     R = 2 if A is None else 6
     r = scratch.get("lm_r", (n, R))
     J = scratch.get("lm_J", (n, R, 9))

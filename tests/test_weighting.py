@@ -1,0 +1,84 @@
+"""The automatic affine σ (variance-component estimation) against the noise it
+was given, from hundreds of ACs down to a handful."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hafpipe import estimate_homography
+from hafpipe.estimate import prepare
+from hafpipe.geometry import transfer_error
+from hafpipe.solvers.refine import variance_factors
+from hafpipe.synthetic import random_plane_scene
+
+
+def model_noise(rng, n, sigma_p=1.0, sigma_rel=0.03, method="ha"):
+    """A scene whose noise follows the weighting model exactly: x2 with σ_p px per
+    coordinate, each affine entry with σ_rel·‖A‖_F/2."""
+    s = random_plane_scene(rng, n_points=n)
+    x2 = s.x2 + rng.normal(0, sigma_p, s.x2.shape)
+    scale = np.linalg.norm(s.A, axis=(1, 2))[:, None, None] / 2
+    A = s.A + rng.normal(0, 1, s.A.shape) * sigma_rel * scale
+    return s, s.x1, x2, A
+
+
+@pytest.mark.parametrize("method", ["ha", "haf"])
+def test_variance_factors_are_one_at_the_true_weights(rng, method):
+    s, x1, x2, A = model_noise(rng, 400)
+    pb = prepare(x1, x2, A, s.F, method, True, 1.0, 0.03)
+    H = pb.fit(refine=True)
+    _, _, A_n, pw, aw = pb.take()
+    fp, fa = variance_factors(H, pb.x1, pb.x2, A_n, pb.basis, pw, aw)
+    assert fp == pytest.approx(1.0, rel=0.12)
+    assert fa == pytest.approx(1.0, rel=0.12)
+
+
+@pytest.mark.parametrize("method", ["ha", "haf"])
+@pytest.mark.parametrize("sigma_rel", [0.01, 0.05])
+def test_sigma_estimate_with_many_acs(rng, method, sigma_rel):
+    s, x1, x2, A = model_noise(rng, 300, sigma_rel=sigma_rel)
+    pb = prepare(x1, x2, A, s.F, method, True, 1.0, None)
+    assert pb.variance_component_sigma() == pytest.approx(sigma_rel, rel=0.1)
+
+
+def test_sigma_estimate_is_not_biased_by_few_acs(rng):
+    """Six ACs: a fit absorbs most of the point noise, but the redundancy
+    correction keeps the median estimate near the truth (a plain ratio of
+    residuals would be several times too large)."""
+    est = []
+    for _ in range(200):
+        s, x1, x2, A = model_noise(rng, 6, sigma_rel=0.03)
+        pb = prepare(x1, x2, A, None, "ha", True, 1.0, None)
+        v = pb.variance_component_sigma()
+        if v is not None:
+            est.append(v)
+    assert len(est) > 150
+    assert np.median(est) == pytest.approx(0.03, rel=0.3)
+
+
+def test_exact_data_keep_the_default_sigma(scene):
+    pb = prepare(scene.x1, scene.x2, scene.A, None, "ha", True, 1.0, None)
+    assert pb.variance_component_sigma() is None
+    assert not pb.update_affine_sigma()
+
+
+def test_estimated_sigma_is_nearly_as_good_as_the_true_one(rng):
+    """The sparse regime (eval vgg's): six ACs of 3 % error. HA with the σ
+    estimated from those six is within 10 % of HA told the true σ, and beats
+    the DLT of the same six points."""
+    err = {"auto": [], "true": [], "dlt": []}
+    for _ in range(150):
+        s, x1, x2, A = model_noise(rng, 6, sigma_rel=0.03)
+        for m in err:
+            try:
+                if m == "dlt":
+                    H = estimate_homography(x1, x2, method="dlt")
+                else:
+                    H = estimate_homography(x1, x2, A, method="ha",
+                                            affine_sigma=0.03 if m == "true" else None)
+                err[m].append(float(transfer_error(H, s.x1, s.x2).mean()))
+            except ValueError:
+                err[m].append(np.inf)
+    med = {m: np.median(v) for m, v in err.items()}
+    assert med["auto"] < 1.1 * med["true"]
+    assert med["auto"] < 0.9 * med["dlt"]
