@@ -97,6 +97,7 @@ class Problem:
         self.affine_sigma_auto = affine_sigma is None
         # 0 for ACs whose affine contradicts the points (their point rows stay).
         self.affine_gate = np.ones(self.n)
+        self.sigma_fit = None   # see update_affine_sigma
         self.affine_sigma_scale = float(affine_sigma_scale)
         self.set_affine_sigma(DEFAULT_AFFINE_SIGMA if affine_sigma is None else affine_sigma)
 
@@ -153,7 +154,7 @@ class Problem:
             H = refine_homography(H, x1, x2, A, self.basis, pw, aw)
         return H
 
-    def update_affine_sigma(self, idx=None) -> bool:
+    def update_affine_sigma(self, idx=None, scale=None, start=None) -> bool:
         """The automatic σ step of :meth:`fit`: re-estimate σ_rel on ``idx``.
 
         Does nothing (returns False) unless ``affine_sigma`` was None and
@@ -161,47 +162,66 @@ class Problem:
         contradict a points-only fit (when there are enough points for one),
         sets the weights from :meth:`variance_component_sigma` (times
         ``affine_sigma_scale``) and returns True, or returns False when there
-        is too little redundancy (or no noise) to tell.
+        is too little redundancy (or no noise) to tell. ``scale``
+        (len(idx),), optional: per-correspondence row-weight factors (the
+        square roots of IRLS weights), used by the fits of both steps;
+        ``start``: a normalized H to start the fits from.
+
+        After True, :attr:`sigma_fit` is the LM fit of ``idx`` at the new
+        weights when ``affine_sigma_scale`` is 1 (the estimate's own last
+        fit, so callers need not refit), else None.
         """
+        self.sigma_fit = None
         if not (self.affine_sigma_auto and self.A is not None):
             return False
-        ref = self.reference_fit(idx)
+        ref = self.reference_fit(idx, scale)
         if ref is not None:
             self.gate_affine_outliers(ref, idx)
-        s = self.variance_component_sigma(idx)
-        if s is None:
+        est = self.variance_component_sigma(idx, scale, start)
+        if est is None:
             return False
+        s, H = est
         self.set_affine_sigma(s * self.affine_sigma_scale)
+        if self.affine_sigma_scale == 1.0:
+            self.sigma_fit = H
         return True
 
-    def variance_component_sigma(self, idx=None, iterations: int = 10, rtol: float = 1e-3):
+    def variance_component_sigma(self, idx=None, scale=None, start=None,
+                                 iterations: int = 10, rtol: float = 1e-3):
         """σ_rel by iterated variance-component estimation on the joint fit.
 
         Starting from the current σ_rel (before ``affine_sigma_scale``), fit
         H by LM with the current weights, compute the variance factors of the
         point and affine terms (:func:`hafpipe.solvers.refine.variance_factors`)
         and rescale σ_rel by √(f_affine / f_point); repeat until σ_rel moves by
-        less than ``rtol``. Returns None when a group has no redundancy or no
-        fit exists.
+        less than ``rtol``. ``scale``, ``start`` as in
+        :meth:`update_affine_sigma`.
+
+        Returns
+        -------
+        (σ_rel, H) — H the LM fit at the σ_rel of the last-but-one step
+        (within ``rtol`` of the returned one) — or None when a group has no
+        redundancy, the data are noise-free, or no fit exists.
         """
-        from .solvers.refine import lm_refine, variance_factors
+        from .solvers.refine import lm_refine
 
         idx = np.arange(self.n) if idx is None else np.asarray(idx)
-        x1, x2, A, pw, aw = self.take(idx)
+        x1, x2, A, pw, aw = self.take(idx, scale)
         if A is None:
             return None
         unit = aw * self.affine_sigma          # affine weights for σ_rel = 1
         if not np.any(unit > 0):
             return None
         sigma = self.affine_sigma
-        H, ok = self.solver.solve(x1, x2, A, self.basis, pw, unit / sigma)
-        if not ok:
-            return None
+        if start is None:
+            start, ok = self.solver.solve(x1, x2, A, self.basis, pw, unit / sigma)
+            if not ok:
+                return None
+        H = start
         lo, hi = (r * self.point_sigma for r in _RATIO_RANGE)
         for _ in range(iterations):
             w = unit / sigma
-            H = lm_refine(H, x1, x2, A, self.basis, pw, w)
-            fp, fa = variance_factors(H, x1, x2, A, self.basis, pw, w)
+            H, (fp, fa) = lm_refine(H, x1, x2, A, self.basis, pw, w, factors=True)
             if fp is None or fa is None or not (fp > _EXACT and fa > _EXACT):
                 return None    # no redundancy, or noise-free data: nothing to estimate
             new = float(np.clip(sigma * np.sqrt(fa / fp), lo, hi))
@@ -209,7 +229,7 @@ class Problem:
             sigma = new
             if done:
                 break
-        return sigma
+        return sigma, H
 
     def _affine_residuals2(self, Hn, idx):
         """Squared relative affine residuals Σ_rc ((A(H) − A)_rc / (‖A‖_F/2))², (len(idx),)."""
@@ -235,14 +255,14 @@ class Problem:
         if s2 > 0:
             self.affine_gate[idx] = (r2 <= _CHI2_4_Q99 * s2).astype(np.float64)
 
-    def reference_fit(self, idx=None):
+    def reference_fit(self, idx=None, scale=None):
         """A fit from the points alone (DLT, or 3PT with F), or None.
 
         Gross affine errors are judged against it (:meth:`gate_affine_outliers`):
         their residuals then measure their own error, not how far a fit
         dominated by them could bend towards them.
         """
-        x1, x2, _, pw, _ = self.take(idx)
+        x1, x2, _, pw, _ = self.take(idx, scale)
         if self.basis is not None:
             if x1.shape[0] < 4:
                 return None

@@ -80,16 +80,6 @@ def test_make_loss_rejects_bad_input(args, match):
         make_loss(*args)
 
 
-@pytest.mark.parametrize("method", ["dlt", "3pt", "ha", "haf"])
-def test_magsac_exact_inliers_found_exactly(method):
-    s, x1, x2, A, truth = planted(3)
-    r = ransac_homography(x1, x2, A, s.F, method=method, threshold=2.0, seed=0,
-                          scoring="magsac")
-    assert np.array_equal(r.inliers, truth)
-    assert h_error(r.H, s) < 1e-8
-    assert r.threshold == 2.0 and r.n_inliers == truth.sum()
-
-
 def test_magsac_is_more_accurate_than_msac_on_gaussian_noise():
     """σ = 1 px, threshold 3 px: MSAC's fit drops the inliers' tails, MAGSAC++
     weighs them in; over 12 planes with 50 % outliers its median error is lower."""

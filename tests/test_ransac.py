@@ -50,17 +50,20 @@ def h_error(H, s):
 
 
 @pytest.mark.parametrize("method", METHODS)
-def test_exact_inliers_found_exactly(method):
+@pytest.mark.parametrize("scoring", ["msac", "magsac"])
+def test_exact_inliers_found_exactly(method, scoring):
     s, x1, x2, A, truth = planted(1)
-    r = ransac_homography(x1, x2, A, s.F, method, threshold=2.0, seed=0)
+    r = ransac_homography(x1, x2, A, s.F, method, threshold=2.0, seed=0, scoring=scoring)
     assert r.success and r.reason == ""
     np.testing.assert_array_equal(r.inliers, truth)
     assert r.n_inliers == truth.sum()
     assert h_error(r.H, s) < 1e-6
     assert r.H[2, 2] == pytest.approx(1.0)
     np.testing.assert_allclose(r.H, s.H, rtol=1e-6, atol=1e-8 * np.abs(s.H).max())
-    # score = Σ min(r², t²): zero on the inliers, t² on each outlier
-    assert r.score == pytest.approx((~truth).sum() * 4.0, rel=1e-9)
+    # score = Σ ρ(r²): zero on the inliers, the loss's cap on each outlier
+    # (t² for MSAC, (5 t)² for MAGSAC++ with its default cut-off)
+    cap = 4.0 if scoring == "msac" else 100.0
+    assert r.score == pytest.approx((~truth).sum() * cap, rel=1e-9)
     assert r.residuals.shape == (x1.shape[0],) and np.all(r.residuals[truth] < 1e-12)
     assert 1 <= r.iterations <= 10000 and r.refinements >= 1
 
@@ -75,18 +78,23 @@ def test_noisy_inliers_recovered(method):
     assert h_error(r.H, s) < 0.5
 
 
-def test_same_seed_same_result():
+@pytest.mark.parametrize("scoring", ["msac", "magsac"])
+def test_same_seed_same_result(scoring):
     s, x1, x2, A, _ = planted(3, noise=0.3, affine_noise=0.01)
-    a = ransac_homography(x1, x2, A, s.F, "ha", seed=7)
-    b = ransac_homography(x1, x2, A, s.F, "ha", seed=7)
+    a = ransac_homography(x1, x2, A, s.F, "ha", seed=7, scoring=scoring)
+    b = ransac_homography(x1, x2, A, s.F, "ha", seed=7, scoring=scoring)
     np.testing.assert_array_equal(a.H, b.H)
     np.testing.assert_array_equal(a.inliers, b.inliers)
     assert (a.iterations, a.score, a.refinements) == (b.iterations, b.score, b.refinements)
     # another seed draws other samples but finds the same inlier set, and the
-    # final LM on it the same minimum (to its convergence tolerance)
-    c = ransac_homography(x1, x2, A, s.F, "ha", seed=8)
+    # final fit on it the same minimum: to LM's convergence tolerance for
+    # MSAC, to that of three re-weighting rounds (which start from the
+    # seed's own best model) for MAGSAC++
+    c = ransac_homography(x1, x2, A, s.F, "ha", seed=8, scoring=scoring)
     np.testing.assert_array_equal(a.inliers, c.inliers)
-    np.testing.assert_allclose(a.H, c.H, rtol=1e-5, atol=1e-9)
+    rtol = 1e-5 if scoring == "msac" else 1e-3
+    np.testing.assert_allclose(a.H, c.H, rtol=rtol, atol=1e-9)
+    assert h_error(a.H, s) < 0.2 and h_error(c.H, s) < 0.2
 
 
 def test_result_is_immutable():
@@ -327,9 +335,10 @@ def test_robustness_bench_command_writes_tables(tmp_path):
     assert res.exit_code == 0, res.output
     rows = (out / "robustness.csv").read_text().splitlines()
     assert rows[0].startswith("outlier_ratio,seed,method")
-    assert len(rows) == 1 + 2 * 2 * 6
+    from hafpipe.bench.robustness import METHODS
+    assert len(METHODS) == 7 and len(rows) == 1 + 2 * 2 * len(METHODS)
     md = (out / "robustness.md").read_text()
-    assert "| HA-RSC |" in md and "HA-RSC / cv2 RANSAC" in (out / "speed.md").read_text()
+    assert "| HA-RSC |" in md and "| HA-RSC (MSAC) |" in md and "HA-RSC / cv2 RANSAC" in (out / "speed.md").read_text()
 
 
 def test_min_iterations_floor_overrides_adaptive_stop():

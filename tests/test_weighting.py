@@ -38,7 +38,9 @@ def test_variance_factors_are_one_at_the_true_weights(rng, method):
 def test_sigma_estimate_with_many_acs(rng, method, sigma_rel):
     s, x1, x2, A = model_noise(rng, 300, sigma_rel=sigma_rel)
     pb = prepare(x1, x2, A, s.F, method, True, 1.0, None)
-    assert pb.variance_component_sigma() == pytest.approx(sigma_rel, rel=0.1)
+    sigma, H = pb.variance_component_sigma()
+    assert sigma == pytest.approx(sigma_rel, rel=0.1)
+    assert transfer_error(pb.to_pixels(H), s.x1, s.x2).mean() < 0.3   # the fit at that σ
 
 
 def test_sigma_estimate_is_not_biased_by_few_acs(rng):
@@ -51,7 +53,7 @@ def test_sigma_estimate_is_not_biased_by_few_acs(rng):
         pb = prepare(x1, x2, A, None, "ha", True, 1.0, None)
         v = pb.variance_component_sigma()
         if v is not None:
-            est.append(v)
+            est.append(v[0])
     assert len(est) > 150
     assert np.median(est) == pytest.approx(0.03, rel=0.3)
 
@@ -82,3 +84,19 @@ def test_estimated_sigma_is_nearly_as_good_as_the_true_one(rng):
     med = {m: np.median(v) for m, v in err.items()}
     assert med["auto"] < 1.1 * med["true"]
     assert med["auto"] < 0.9 * med["dlt"]
+
+
+@pytest.mark.parametrize("method", ["ha", "haf"])
+def test_lm_factors_equal_the_standalone_ones(rng, method):
+    """lm_refine(factors=True) reuses its last Jacobian: same numbers as
+    variance_factors at its result, and the same H as without factors."""
+    from hafpipe.solvers.refine import lm_refine
+
+    s, x1, x2, A = model_noise(rng, 40)
+    pb = prepare(x1, x2, A, s.F, method, True, 1.0, 0.05)
+    H0 = pb.solve()[0]
+    _, _, A_n, pw, aw = pb.take()
+    H, f = lm_refine(H0, pb.x1, pb.x2, A_n, pb.basis, pw, aw, factors=True)
+    assert np.allclose(H, lm_refine(H0, pb.x1, pb.x2, A_n, pb.basis, pw, aw))
+    ref = variance_factors(H, pb.x1, pb.x2, A_n, pb.basis, pw, aw)
+    assert np.allclose(f, ref, rtol=1e-6)

@@ -13,8 +13,9 @@ outliers (default 50, 70, 80, 90 %):
   frames ``R(θ) diag(s1, s2) R(φ)``, ``log s ~ U(−ln 2, ln 2)`` (orientation
   preserving, like a mismatched feature's frame).
 
-Methods: hafpipe's LO-MSAC (:func:`hafpipe.ransac_homography`) with the HA,
-HAF, 3PT and DLT minimal solvers (3PT and HAF get the true F) and OpenCV's
+Methods: hafpipe's LO-RANSAC (:func:`hafpipe.ransac_homography`, MAGSAC++
+scoring) with the HA, HAF, 3PT and DLT minimal solvers (3PT and HAF get the
+true F), HA with MSAC scoring (the ablation of the loss), and OpenCV's
 ``findHomography`` with ``RANSAC`` and ``USAC_MAGSAC``; all with the same
 threshold (``--threshold``, px), confidence 0.999 and ``--max-iterations``.
 
@@ -58,7 +59,10 @@ from ..synthetic import project, random_plane_scene
 log = logging.getLogger(__name__)
 
 DEFAULT_RATIOS = (0.5, 0.7, 0.8, 0.9)
-OURS = {"HA-RSC": "ha", "HAF-RSC": "haf", "3PT-RSC": "3pt", "DLT-RSC": "dlt"}
+#: name → (solver, scoring) of hafpipe's rows
+OURS = {"HA-RSC": ("ha", "magsac"), "HA-RSC (MSAC)": ("ha", "msac"),
+        "HAF-RSC": ("haf", "magsac"), "3PT-RSC": ("3pt", "magsac"),
+        "DLT-RSC": ("dlt", "magsac")}
 OPENCV = ("cv2 RANSAC", "cv2 MAGSAC")
 METHODS = tuple(OURS) + OPENCV
 CSV_HEADER = "outlier_ratio,seed,method,found,error_px,failed,iterations,n_inliers,ms\n"
@@ -138,9 +142,10 @@ def run_method(name: str, trial: Trial, threshold: float, max_iterations: int,
     w0, c0 = time.perf_counter(), time.process_time()
     if name in OURS:
         try:
-            r = ransac_homography(trial.x1, trial.x2, trial.A, trial.F, OURS[name],
+            method, scoring = OURS[name]
+            r = ransac_homography(trial.x1, trial.x2, trial.A, trial.F, method,
                                   threshold=threshold, confidence=confidence,
-                                  max_iterations=max_iterations, seed=seed)
+                                  max_iterations=max_iterations, seed=seed, scoring=scoring)
             H, its, nin = r.H, r.iterations, r.n_inliers
         except EstimationError:
             H, its, nin = None, max_iterations, 0

@@ -78,8 +78,12 @@ class Estimator(Protocol):
         non-linear least squares). None when no model could be fitted.
         With a weighted loss (``scoring="magsac"``) :func:`ransac` also
         passes ``weights`` (N,) in [0, 1], zero outside ``inliers``: the
-        fit should then be weighted least squares (residual² × weight);
-        estimators that only support ``"msac"`` may omit the keyword.
+        fit should then be weighted least squares (residual² × weight). Its
+        final fit is iterated (:data:`FINAL_IRLS` rounds, each with the
+        weights of the previous model); rounds after the first pass
+        ``repeat=True``, and the estimator may keep what the first one
+        estimated besides the model (HA's affine σ). Estimators that only
+        support ``"msac"`` may omit both keywords.
     sample_ok(idx) -> (B,) bool, optional
         Cheap test that rejects samples before solving them (degenerate or
         geometrically inconsistent minimal sets).
@@ -422,17 +426,20 @@ FINAL_IRLS = 3
 
 def _final_irls(estimator, model, loss: Loss, min_support):
     """The final fit of a weighted loss: :data:`FINAL_IRLS` rounds of
-    ``refine(final=True, weights=w(r))``, stopping when a round loses the
-    minimum support (inliers below ``loss.threshold``) or fails. Returns
-    (model, inliers, raw r², n_refits)."""
+    ``refine(final=True, weights=w(r))`` (``repeat=True`` after the first),
+    stopping when a round loses the minimum support (inliers below
+    ``loss.threshold``) or fails. Returns (model, inliers, raw r², n_refits)."""
     raw = estimator.residuals(np.asarray(model)[None])[0]
     nref = 0
-    for _ in range(FINAL_IRLS):
+    for round_ in range(FINAL_IRLS):
         w = loss.weights(raw)
         fit = w > 0
         if np.count_nonzero(fit) < min_support:
             break
-        m2 = estimator.refine(fit, model, final=True, weights=w)
+        if round_:
+            m2 = estimator.refine(fit, model, final=True, weights=w, repeat=True)
+        else:
+            m2 = estimator.refine(fit, model, final=True, weights=w)
         nref += 1
         if m2 is None:
             break
@@ -545,7 +552,7 @@ class HomographyEstimator:
             ok &= (neg == 0) | (neg == 4)
         return ok
 
-    def refine(self, inliers, model=None, final=False, weights=None):
+    def refine(self, inliers, model=None, final=False, weights=None, repeat=False):
         """Fit on the masked correspondences (N,) bool → Hn (3, 3) or None.
 
         ``final=False``: one weighted linear solve of the chosen solver.
@@ -556,7 +563,9 @@ class HomographyEstimator:
         ``model``) the weighted linear solve.
         ``weights`` (N,) ≥ 0, optional: IRLS weights of the correspondences
         (MAGSAC++); each one's point and affine terms are multiplied by its
-        weight (its rows by the square root).
+        weight (its rows by the square root). ``repeat``: a further round
+        of the final fit — LM from ``model`` with the affine σ and gating of
+        the first round, not estimated again.
         """
         mask = np.asarray(inliers, bool)
         if weights is not None:
@@ -573,7 +582,11 @@ class HomographyEstimator:
         # Final fit = Problem.fit's steps: the σ estimate on this set, then
         # LM (from the current model, close to the optimum already) or the
         # linear solve with the new weights.
-        pb.update_affine_sigma(idx)
+        if repeat and model is not None and self.lm:   # σ kept from the first final fit
+            _, _, A, pw, aw = pb.take(idx, scale)
+            return lm_refine(model, pb.x1[idx], pb.x2[idx], A, pb.basis, pw, aw)
+        if pb.update_affine_sigma(idx, scale, model) and self.lm and pb.sigma_fit is not None:
+            return pb.sigma_fit             # the σ estimate's own LM fit at the new weights
         if model is None or not self.lm:
             model, ok = pb.solve(idx, scale)
             if not ok:
@@ -603,7 +616,7 @@ def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
                       confidence=0.999, max_iterations=10000, seed=0, refine=True,
                       point_sigma=None, affine_sigma=None, affine_weights=None, *,
                       affine_sigma_scale=1.0, min_inliers=None,
-                      batch_size=64, scoring="msac", max_threshold=None) -> RansacResult:
+                      batch_size=64, scoring="magsac", max_threshold=None) -> RansacResult:
     """Robust homography from correspondences with outliers (LO-RANSAC).
 
     Minimal samples are solved by ``method`` (``SOLVERS[method].sample_size``
@@ -636,8 +649,9 @@ def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
     min_inliers : support needed for success; default
         ``max(4, sample_size + 1)``.
     batch_size : samples solved per numpy call (speed only).
-    scoring : "msac" (truncated quadratic, least squares on the inliers) or
-        "magsac" (MAGSAC++: σ-marginalised loss and re-weighted fits), see
+    scoring : "magsac" (default; MAGSAC++: σ-marginalised loss and
+        re-weighted fits, as the pipeline's ``estimate.scoring``) or "msac"
+        (truncated quadratic, least squares on the inliers), see
         :mod:`hafpipe.robust.loss`.
     max_threshold : "magsac" only: residual (px) where its loss saturates;
         default 5 × threshold (10 px at 2 px, the MAGSAC++ authors' default).

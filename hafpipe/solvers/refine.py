@@ -190,28 +190,37 @@ def variance_factors(H, x1, x2, A, basis=None, point_weight=1.0, affine_weight=N
     X = np.column_stack([x1, np.ones(n)])
     r, J = _terms(H / np.linalg.norm(H), X, x2, A, pw, aw)
     _, P = _chart(H, basis)
-    R = r.shape[1]
-    Jp = (J.reshape(-1, 9) @ P)                           # (n·R, p)
+    Jp = J[:, :2].reshape(-1, 9) @ P
+    Jall = J.reshape(-1, 9) @ P
+    return _factors(float(np.sum(r[:, :2] ** 2)), float(np.sum(r ** 2)), Jp.T @ Jp,
+                    Jall.T @ Jall, pw, aw)
+
+
+def _factors(r2_point, r2_all, N_point, N, pw, aw):
+    """Variance factors from the group sums (see :func:`variance_factors`).
+
+    The redundancy of a group is its number of live terms minus its share of
+    the fit, ``Σ_{i∈g} h_ii = trace(N⁻¹ N_g)`` (N the normal matrix in the
+    parameters, N_g its part from group g), so no per-term hat values are needed.
+    """
     try:
-        N_inv = np.linalg.pinv(Jp.T @ Jp)
+        N_inv = np.linalg.pinv(N)
     except np.linalg.LinAlgError:
         return None, None
-    h = np.einsum("ij,jk,ik->i", Jp, N_inv, Jp).reshape(n, R)
-    live = np.ones((n, R), bool)
-    live[:, :2] = (pw > 0)[:, None]
-    if R > 2:
-        live[:, 2:] = (aw > 0)[:, None]
-    red = np.where(live, 1.0 - h, 0.0)
-    r2 = np.where(live, r ** 2, 0.0)
-
-    def factor(cols):
-        rd = red[:, cols].sum()
-        return float(r2[:, cols].sum() / rd) if rd > 0.5 else None
-    return factor(slice(0, 2)), (factor(slice(2, R)) if R > 2 else None)
+    share_point = float(np.trace(N_inv @ N_point))
+    share_all = float(np.trace(N_inv @ N))
+    m_point = 2.0 * np.count_nonzero(pw > 0)
+    red_point = m_point - share_point
+    f_point = r2_point / red_point if red_point > 0.5 else None
+    if aw is None:
+        return f_point, None
+    red_aff = 4.0 * np.count_nonzero(aw > 0) - (share_all - share_point)
+    f_aff = (r2_all - r2_point) / red_aff if red_aff > 0.5 else None
+    return f_point, f_aff
 
 
 def lm_refine(H0, x1, x2, A=None, basis=None, point_weight=1.0, affine_weight=None,
-              max_iterations=30, rtol=1e-10):
+              max_iterations=30, rtol=1e-10, factors=False):
     """Levenberg–Marquardt on the cost of :func:`hafpipe.solvers.refine_homography`.
 
     Same cost, parametrisation (an 8-dof chart orthogonal to ``H0``, or
@@ -228,10 +237,12 @@ def lm_refine(H0, x1, x2, A=None, basis=None, point_weight=1.0, affine_weight=No
     max_iterations : int
     rtol : converged when the decrease a Gauss–Newton step predicts (from
         the current Jacobian) is below ``rtol·cost``.
+    factors : also return the :func:`variance_factors` at the result, from
+        the Jacobian LM has already computed there.
 
     Returns
     -------
-    H : (3, 3)
+    H : (3, 3), or (H, (f_point, f_affine)) with ``factors``
     """
     n = x1.shape[0]
     X = np.column_stack([x1, np.ones(n)])
@@ -247,12 +258,24 @@ def lm_refine(H0, x1, x2, A=None, basis=None, point_weight=1.0, affine_weight=No
     def evaluate(x):
         _terms((base + P @ x).reshape(3, 3), X, x2, A, pw, aw, r, J)
         # normal equations in h (9×9), then in the parameters: Pᵀ JᵀJ P, Pᵀ Jᵀr
-        return float(rv @ rv), P.T @ (Jm.T @ Jm) @ P, P.T @ (Jm.T @ rv)
+        out = (float(rv @ rv), P.T @ (Jm.T @ Jm) @ P, P.T @ (Jm.T @ rv))
+        if factors:   # the point terms' own sums, for the variance factors
+            Jpt = J[:, :2].reshape(-1, 9)          # a copy: J[:, :2] is not contiguous
+            out += (float(np.sum(r[:, :2] ** 2)), P.T @ (Jpt.T @ Jpt) @ P)
+        return out
+
+    def result(x, state):
+        H = (base + P @ x).reshape(3, 3)
+        if not factors:
+            return H
+        cost, JtJ, _, r2_point, N_point = state
+        return H, _factors(r2_point, cost, N_point, JtJ, pw, aw)
 
     x = np.zeros(P.shape[1])
-    cost0, JtJ, g = evaluate(x)
+    state = evaluate(x)
+    cost0, JtJ, g = state[:3]
     if not np.isfinite(cost0):
-        return H0
+        return (H0, (None, None)) if factors else H0
     cost, lam = cost0, 1e-3
     for _ in range(max_iterations):
         D = np.diag(np.maximum(np.diag(JtJ), 1e-12 * max(1.0, JtJ.trace())))
@@ -264,15 +287,19 @@ def lm_refine(H0, x1, x2, A=None, basis=None, point_weight=1.0, affine_weight=No
         predicted = -(g @ step) - 0.5 * (step @ JtJ @ step)
         if not predicted > rtol * cost:
             break
-        c_new, JtJ_new, g_new = evaluate(x + step)
-        if np.isfinite(c_new) and c_new < cost:
-            x, cost, JtJ, g = x + step, c_new, JtJ_new, g_new
+        new = evaluate(x + step)
+        if np.isfinite(new[0]) and new[0] < cost:
+            x, state = x + step, new
+            cost, JtJ, g = state[:3]
             lam = max(lam / 10.0, 1e-12)
         else:
             lam *= 10.0
             if lam > 1e8:
                 break
-    if not cost < cost0:
-        return H0
-    H = (base + P @ x).reshape(3, 3)
-    return H if np.all(np.isfinite(H)) else H0
+    if not cost < cost0 or not np.all(np.isfinite(base + P @ x)):
+        # no improvement (or a non-finite step): H0, with its own factors
+        if not factors:
+            return H0
+        x0 = np.zeros(P.shape[1])
+        return H0, result(x0, state if not np.any(x) else evaluate(x0))[1]
+    return result(x, state)
