@@ -43,6 +43,27 @@ _CHI2_4_MEDIAN = 3.356694  # median of a χ²(4) variable
 _CHI2_4_Q99 = 13.276704   # 99 % quantile of χ²(4)
 _RATIO_RANGE = (1e-5, 1e2)  # clamp of σ_rel / σ_p (per pixel)
 _EXACT = 1e-12             # variance factor below which the data are taken as noise-free
+#: Largest number of ACs the affine σ is estimated from (a spread-out subset
+#: of larger sets; the estimate of one ratio needs no more).
+VCE_MAX_ACS = 200
+#: Degrees of freedom ν of the multivariate-t model of an AC's affine error
+#: (see Problem.variance_component_sigma); 0 or inf: Gaussian.
+AFFINE_T_DOF = 4.0
+
+
+def _t_weights(r2):
+    """EM weights ω = (ν + 4)/(ν + r²) of the multivariate-t affine error model."""
+    return (AFFINE_T_DOF + 4.0) / (AFFINE_T_DOF + r2)
+
+
+def _spread_subset(x, m):
+    """Positions of at most ``m`` of the points ``x`` (n, 2), spread over them
+    and independent of their order: every k-th in lexicographic order."""
+    n = len(x)
+    if n <= m:
+        return np.arange(n)
+    order = np.lexsort((x[:, 1], x[:, 0]))
+    return np.sort(order[np.linspace(0, n - 1, m).round().astype(int)])
 
 
 def get_solver(method: str) -> Solver:
@@ -97,6 +118,9 @@ class Problem:
         self.affine_sigma_auto = affine_sigma is None
         # 0 for ACs whose affine contradicts the points (their point rows stay).
         self.affine_gate = np.ones(self.n)
+        # per-AC weights of the affine rows from the heavy-tailed error model
+        # (see variance_component_sigma); 1 until estimated
+        self.affine_t_weight = np.ones(self.n)
         self.sigma_fit = None   # see update_affine_sigma
         self.affine_sigma_scale = float(affine_sigma_scale)
         self.set_affine_sigma(DEFAULT_AFFINE_SIGMA if affine_sigma is None else affine_sigma)
@@ -114,7 +138,7 @@ class Problem:
         w = 1.0 / (self.affine_sigma * scale)
         if self.affine_weights is not None:
             w = w * self.affine_weights
-        self.affine_w = w * self.affine_gate
+        self.affine_w = w * self.affine_gate * np.sqrt(self.affine_t_weight)
 
     # -- solving ---------------------------------------------------------
     def take(self, idx=None, scale=None):
@@ -168,8 +192,8 @@ class Problem:
         ``start``: a normalized H to start the fits from.
 
         After True, :attr:`sigma_fit` is the LM fit of ``idx`` at the new
-        weights when ``affine_sigma_scale`` is 1 (the estimate's own last
-        fit, so callers need not refit), else None.
+        weights when ``affine_sigma_scale`` is 1 and the estimate used all of
+        ``idx`` (its own last fit, so callers need not refit), else None.
         """
         self.sigma_fit = None
         if not (self.affine_sigma_auto and self.A is not None):
@@ -183,35 +207,53 @@ class Problem:
         s, H = est
         self.set_affine_sigma(s * self.affine_sigma_scale)
         if self.affine_sigma_scale == 1.0:
-            self.sigma_fit = H
+            self.sigma_fit = H          # None when a subset was used
         return True
 
     def variance_component_sigma(self, idx=None, scale=None, start=None,
-                                 iterations: int = 10, rtol: float = 1e-3):
+                                 iterations: int = 5):
         """σ_rel by iterated variance-component estimation on the joint fit.
 
         Starting from the current σ_rel (before ``affine_sigma_scale``), fit
         H by LM with the current weights, compute the variance factors of the
         point and affine terms (:func:`hafpipe.solvers.refine.variance_factors`)
-        and rescale σ_rel by √(f_affine / f_point); repeat until σ_rel moves by
-        less than ``rtol``. ``scale``, ``start`` as in
+        and rescale σ_rel by √(f_affine / f_point); ``iterations`` times (a
+        fixed count, so that the result is a function of the data and not of
+        where a stopping test happens to fall; from the previous estimate it
+        changes by well under 1 % after the first few). Affine errors have heavy tails (a refinement
+        pulled by an occlusion or a plane edge is off by far more than the
+        median), so each AC's affine error is modelled as multivariate t with
+        :data:`AFFINE_T_DOF` degrees of freedom, i.e. a Gaussian of its own
+        scale: every iteration also updates the AC's weight to the EM value
+        ``ω_i = (ν + 4) / (ν + r_i²)`` (r_i² its affine residual in units of
+        σ_a,i; Lange, Little & Taylor 1989), and σ_rel is the scale of that
+        model. The ω are kept in :attr:`affine_t_weight` and enter the
+        affine row weights. ``scale``, ``start`` as in
         :meth:`update_affine_sigma`.
 
         Returns
         -------
-        (σ_rel, H) — H the LM fit at the σ_rel of the last-but-one step
-        (within ``rtol`` of the returned one) — or None when a group has no
-        redundancy, the data are noise-free, or no fit exists.
+        (σ_rel, H) — H the LM fit at the σ_rel and weights of the last step
+        (the returned σ_rel is that step's update), None when the estimate
+        used a subset (more than :data:`VCE_MAX_ACS` ACs; the t weights are
+        then those of all of them at the subset's fit) — or None when a group
+        has no redundancy, the data are noise-free, or no fit exists.
         """
         from .solvers.refine import lm_refine
 
         idx = np.arange(self.n) if idx is None else np.asarray(idx)
-        x1, x2, A, pw, aw = self.take(idx, scale)
-        if A is None:
+        if self.A is None or len(idx) == 0:
             return None
-        unit = aw * self.affine_sigma          # affine weights for σ_rel = 1
+        # A spread-out, order-independent subset bounds the cost on large sets.
+        sub = _spread_subset(self.x1[idx], VCE_MAX_ACS)
+        complete = sub.size == idx.size
+        isub = idx[sub]
+        x1, x2, A, pw, aw = self.take(isub, None if scale is None else np.asarray(scale)[sub])
+        # affine row weights for σ_rel = 1, without the t weights (re-estimated here)
+        unit = aw * self.affine_sigma / np.sqrt(self.affine_t_weight[isub])
         if not np.any(unit > 0):
             return None
+        omega = np.ones(len(isub))
         sigma = self.affine_sigma
         if start is None:
             start, ok = self.solver.solve(x1, x2, A, self.basis, pw, unit / sigma)
@@ -219,17 +261,23 @@ class Problem:
                 return None
         H = start
         lo, hi = (r * self.point_sigma for r in _RATIO_RANGE)
-        for _ in range(iterations):
-            w = unit / sigma
-            H, (fp, fa) = lm_refine(H, x1, x2, A, self.basis, pw, w, factors=True)
+        t_model = bool(AFFINE_T_DOF and np.isfinite(AFFINE_T_DOF))
+        for it in range(iterations):
+            w = unit * np.sqrt(omega) / sigma
+            # warm-started: a few LM steps suffice until the last iteration
+            H, (fp, fa) = lm_refine(H, x1, x2, A, self.basis, pw, w, factors=True,
+                                    max_iterations=30 if it == iterations - 1 else 3)
             if fp is None or fa is None or not (fp > _EXACT and fa > _EXACT):
                 return None    # no redundancy, or noise-free data: nothing to estimate
-            new = float(np.clip(sigma * np.sqrt(fa / fp), lo, hi))
-            done = abs(new - sigma) <= rtol * sigma
-            sigma = new
-            if done:
-                break
-        return sigma, H
+            # the affines' own scale², σ²·f_a: independent of how right σ_p is
+            aff_scale2 = sigma ** 2 * fa
+            if t_model:
+                omega = _t_weights(self._affine_residuals2(H, isub) / aff_scale2)
+            sigma = float(np.clip(sigma * np.sqrt(fa / fp), lo, hi))
+        self.affine_t_weight[idx] = (
+            1.0 if not t_model else
+            omega if complete else _t_weights(self._affine_residuals2(H, idx) / aff_scale2))
+        return sigma, (H if complete else None)
 
     def _affine_residuals2(self, Hn, idx):
         """Squared relative affine residuals Σ_rc ((A(H) − A)_rc / (‖A‖_F/2))², (len(idx),)."""

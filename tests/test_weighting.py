@@ -36,11 +36,29 @@ def test_variance_factors_are_one_at_the_true_weights(rng, method):
 @pytest.mark.parametrize("method", ["ha", "haf"])
 @pytest.mark.parametrize("sigma_rel", [0.01, 0.05])
 def test_sigma_estimate_with_many_acs(rng, method, sigma_rel):
-    s, x1, x2, A = model_noise(rng, 300, sigma_rel=sigma_rel)
+    s, x1, x2, A = model_noise(rng, 180, sigma_rel=sigma_rel)
     pb = prepare(x1, x2, A, s.F, method, True, 1.0, None)
     sigma, H = pb.variance_component_sigma()
-    assert sigma == pytest.approx(sigma_rel, rel=0.1)
+    # the scale of the t model (ν = 4), a little below the σ of Gaussian data
+    assert 0.8 * sigma_rel < sigma < 1.0 * sigma_rel
+    assert np.median(pb.affine_t_weight) == pytest.approx(0.9, abs=0.1)
     assert transfer_error(pb.to_pixels(H), s.x1, s.x2).mean() < 0.3   # the fit at that σ
+
+
+def test_sigma_estimate_of_a_large_set_uses_a_spread_subset(rng):
+    """Above VCE_MAX_ACS the estimate comes from a subset: the same σ within
+    sampling error, whatever the order, t weights for every AC, and no fit."""
+    from hafpipe.estimate import VCE_MAX_ACS
+
+    s, x1, x2, A = model_noise(rng, 3 * VCE_MAX_ACS, sigma_rel=0.03)
+    pb = prepare(x1, x2, A, None, "ha", True, 1.0, None)
+    sigma, H = pb.variance_component_sigma()
+    assert H is None and 0.8 * 0.03 < sigma < 0.03
+    assert np.all(pb.affine_t_weight != 1.0)
+    perm = rng.permutation(len(x1))
+    pp = prepare(x1[perm], x2[perm], A[perm], None, "ha", True, 1.0, None)
+    assert pp.variance_component_sigma()[0] == pytest.approx(sigma, rel=1e-6)
+    assert pb.update_affine_sigma() and pb.sigma_fit is None
 
 
 def test_sigma_estimate_is_not_biased_by_few_acs(rng):
@@ -100,3 +118,29 @@ def test_lm_factors_equal_the_standalone_ones(rng, method):
     assert np.allclose(H, lm_refine(H0, pb.x1, pb.x2, A_n, pb.basis, pw, aw))
     ref = variance_factors(H, pb.x1, pb.x2, A_n, pb.basis, pw, aw)
     assert np.allclose(f, ref, rtol=1e-6)
+
+
+def test_t_weights_discount_a_bad_affine_among_few(rng, monkeypatch):
+    """Five ACs (too few for a points-only check), one affine 30 % off: the t
+    model gives it a small weight and the others nearly full ones, and the H
+    is better than with the Gaussian model (median over 60 planes)."""
+    import hafpipe.estimate as est
+
+    def run(tdof):
+        monkeypatch.setattr(est, "AFFINE_T_DOF", tdof)
+        errors, w_bad, w_good = [], [], []
+        r = np.random.default_rng(5)
+        for _ in range(60):
+            s, x1, x2, A = model_noise(r, 5, sigma_rel=0.02)
+            A[0] = A[0] @ (np.eye(2) + r.normal(0, 0.3, (2, 2)))
+            pb = prepare(x1, x2, A, None, "ha", True, 1.0, None)
+            H = pb.fit(refine=True)
+            errors.append(float(transfer_error(pb.to_pixels(H), s.x1, s.x2).mean()))
+            w_bad.append(pb.affine_t_weight[0])
+            w_good.append(np.median(pb.affine_t_weight[1:]))
+        return np.median(errors), np.median(w_bad), np.median(w_good)
+
+    e_t, bad, good = run(4.0)
+    e_gauss, _, _ = run(0.0)
+    assert bad < 0.3 < 0.8 < good
+    assert e_t < 0.9 * e_gauss
