@@ -16,9 +16,12 @@ weights, compare each group's weighted squared residuals with its redundancy
 σ_rel, repeat (:meth:`Problem.variance_component_sigma`). The redundancy is
 what keeps a fit from a handful of ACs honest: a fit through six points
 absorbs most of their noise, and judging the affines by the small point
-residuals left would discount them. This makes HA degrade towards DLT when
-the affines are poor and gain when they are good. Gross affine errors are
-removed first, against a fit from the points alone where there are enough
+residuals left would discount them. Affine errors are heavy-tailed, so each
+AC's affine error is modelled as multivariate t (ν = :data:`AFFINE_T_DOF`):
+the estimate also gives every AC an EM weight that discounts the few far-off
+ones. This makes HA degrade towards DLT when the affines are poor and gain
+when they are good. Gross affine errors are removed first, against a fit
+from the points alone where there are enough
 (:meth:`Problem.gate_affine_outliers`). Affines derived from
 the points themselves (Delaunay/3PT, local fits) have errors correlated with
 the point noise that no residual can reveal: each point's noise enters the

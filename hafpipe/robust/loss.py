@@ -31,9 +31,10 @@ inlier set, the minimum support and the adaptive stopping use it). For MSAC
   fit; the inlier threshold τ only decides which points are reported as
   inliers and when to stop sampling (their "reference threshold").
 
-The MAGSAC++ loss and weight are tabulated once over ``r²/τ² ∈ [0, 1]`` and
-linearly interpolated (as the authors' implementation does with its gamma
-tables), which keeps scoring a batch of models a few vectorised operations.
+The MAGSAC++ loss and weight are tabulated once over ``r²/τ_max² ∈ [0, 1]``
+and linearly interpolated by direct indexing (the authors' implementation
+also reads its gamma values from tables), which keeps scoring a batch of
+models a few vectorised operations on the points below the cut-off.
 """
 from __future__ import annotations
 
@@ -124,25 +125,39 @@ class MagsacLoss(Loss):
 
     def cost_(self, r2):
         # Tables are over s = r²/τ_max² ∈ [0, 1]; beyond 1 (and NaN) the loss is τ_max².
-        s = np.multiply(r2, 1.0 / self.t2, out=r2)
-        np.nan_to_num(s, copy=False, nan=1.0, posinf=1.0)
-        rho = np.interp(s, self._grid, self._rho, right=1.0)
-        np.multiply(rho, self.t2, out=r2)
+        # Only the entries below the cut-off are interpolated (most are outliers).
+        near = r2 < self.t2                     # False for NaN
+        vals = _lookup(self._rho, r2[near] * (1.0 / self.t2))
+        r2.fill(self.t2)
+        r2[near] = vals * self.t2
         return r2
 
     def weights(self, r2):
-        s = np.nan_to_num(np.asarray(r2, np.float64) / self.t2, nan=1.0, posinf=1.0)
-        return np.interp(s, self._grid, self._w, right=0.0)
+        r2 = np.asarray(r2, np.float64)
+        near = r2 < self.t2
+        w = np.zeros(r2.shape)
+        w[near] = _lookup(self._w, r2[near] * (1.0 / self.t2))
+        return w
+
+
+def _lookup(table, s):
+    """Linear interpolation of a table over the uniform grid of [0, 1] at s ∈ [0, 1)
+    (a direct index: several times faster than ``np.interp``'s search)."""
+    m = len(table) - 1
+    x = s * m
+    i = np.minimum(x.astype(np.intp), m - 1)
+    x -= i
+    lo = table[i]
+    return lo + x * (table[i + 1] - lo)
 
 
 @lru_cache(maxsize=8)
 def _magsac_tables(dof: int):
     """(grid s = r²/τ_max², loss/τ_max², weight) over s ∈ [0, 1]; loss(1) = 1, weight(0) = 1."""
-    from scipy.special import gammainc, gammaincc
-    from scipy.stats import chi2
+    from scipy.special import gammainc, gammaincc, gammaincinv
 
     a = (dof - 1) / 2.0
-    k2 = float(chi2.ppf(0.99, dof))       # τ_max = k σ_max
+    k2 = 2.0 * float(gammaincinv(dof / 2.0, 0.99))   # χ²_0.99(ν); τ_max = k σ_max
     K = k2 / 2.0
     s = np.linspace(0.0, 1.0, _TABLE_SIZE)
     u = s * K                              # r²/(2σ_max²) = (r²/τ_max²)·k²/2

@@ -68,7 +68,7 @@ class Estimator(Protocol):
         (they count as outliers). If ``out`` (B, N) float64 is given the
         result is written into it and returned (lets the caller reuse one
         buffer: fresh large arrays cost page faults in the hot loop).
-    refine(inliers, model=None, final=False[, weights=None]) -> model or None
+    refine(inliers, model=None, final=False[, weights=None, repeat=False]) -> model or None
         A model fitted to the data points selected by the boolean mask
         ``inliers`` (N,); ``model`` is the current best model (a starting
         point for iterative methods, may be ignored). ``final=False`` is the
@@ -118,8 +118,9 @@ class RansacResult:
         solver are counted).
     n_inliers : int
     score : float — robust cost ``Σ ρ(r²)`` of ``model`` over all N data
-        points (MSAC's ``min(r², t²)`` or the MAGSAC++ loss, both ``t²`` per
-        outlier: lower is better, ``N·t²`` means no inlier).
+        points (MSAC's ``min(r², t²)``, or the MAGSAC++ loss, which reaches
+        ``max_threshold²`` at that residual): lower is better; N times the
+        cap means nothing fits.
     refinements : int — calls to ``estimator.refine`` (local optimisation
         and final).
     threshold : float — the inlier threshold ``t`` (not squared).
@@ -315,7 +316,7 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
             models = models[ok]
             if pos.size:
                 r2 = estimator.residuals(models, out=scratch.get("r2", (pos.size, n)))
-                # The loss in place: an inlier (r < t) costs less than t², and NaN → t².
+                # The loss in place: an inlier costs less than in_cost; NaN gets the cap.
                 loss.cost_(r2)
                 cost[pos] = r2.sum(axis=1)
                 rows[pos] = np.arange(pos.size)
@@ -383,8 +384,8 @@ def _local_optimisation(estimator, model, cost_row, cost, loss: Loss, rng, itera
 
     ``cost_row`` is the loss row of ``model``; the fits use the points below
     the loss's cut-off (``loss.t2``). A weighted loss re-weights every fit
-    from the residuals of the previous model (σ-consensus++ of MAGSAC++). Returns (model,
-    cost_row, cost, n_inliers, n_refits).
+    from the residuals of the previous model (σ-consensus++ of MAGSAC++).
+    Returns (model, cost_row, cost, n_inliers, n_refits).
     """
     t2 = loss.t2
     nref = 0
