@@ -43,7 +43,7 @@ DATA ?= ../shared/data
 eval: $(STAMP)
 	$(HAFPIPE) eval vgg $(DATA)/vgg/model_house --out docs/results --json docs/results/vgg.json
 	$(HAFPIPE) eval adelaide $(DATA)/adelaidermf_h --out docs/results --json docs/results/adelaide.json
-	$(HAFPIPE) eval homogr $(DATA)/homogr --out docs/results --json docs/results/homogr.json
+	$(HAFPIPE) eval homogr $(DATA)/homogr --out docs/results --seeds 5 --sweep 1,3,4,6 --json docs/results/homogr.json
 
 ## data-samples: regenerate data_samples/ (deterministic; --check compares bytes)
 data-samples: $(STAMP)

@@ -204,6 +204,7 @@ class Problem:
         ref = self.reference_fit(idx, scale)
         if ref is not None:
             self.gate_affine_outliers(ref, idx)
+            self.set_affine_sigma(self.affine_sigma)   # the gate into the weights
         est = self.variance_component_sigma(idx, scale, start)
         if est is None:
             return False
@@ -222,10 +223,10 @@ class Problem:
         point and affine terms (:func:`hafpipe.solvers.refine.variance_factors`)
         and rescale σ_rel by √(f_affine / f_point); ``iterations`` times (a
         fixed count, so that the result is a function of the data and not of
-        where a stopping test happens to fall; from the previous estimate it
-        changes by well under 1 % after the first few). Affine errors have heavy tails (a refinement
-        pulled by an occlusion or a plane edge is off by far more than the
-        median), so each AC's affine error is modelled as multivariate t with
+        where a stopping test happens to fall; after the first few steps it
+        changes by well under 1 %). Affine errors have heavy tails (a
+        refinement pulled by an occlusion or a plane edge is off by far more
+        than the median), so each AC's affine error is modelled as multivariate t with
         :data:`AFFINE_T_DOF` degrees of freedom, i.e. a Gaussian of its own
         scale: every iteration also updates the AC's weight to the EM value
         ``ω_i = (ν + 4) / (ν + r_i²)`` (r_i² its affine residual in units of
