@@ -21,8 +21,9 @@ Methods (:data:`METHODS`), all with the same inlier threshold
   ``magsac`` (OpenCV USAC_MAGSAC), and ``poselib`` / ``gcransac`` when the
   optional packages ``poselib`` / ``pygcransac`` can be imported
   (``pip install hafpipe[peers]``; skipped otherwise);
-* hafpipe — ``dlt`` (4-point LO-MSAC), ``dlt@refined`` (the same on the
-  matches whose AC the refinement accepted, with their refined points),
+* hafpipe — ``dlt`` (4-point LO-RANSAC scored by ``[estimate] scoring``),
+  ``dlt@refined`` (the same on the matches whose AC the refinement
+  accepted, with their refined points),
   ``ha@asift`` (HA, 2 ACs, ASIFT frames), ``ha@refined`` (HA on the
   accepted refined ACs and their points);
 * ablation — ``opencv@refined``, ``magsac@refined``: the OpenCV peers on

@@ -1,6 +1,7 @@
-"""Robust estimation: generic batched LO-MSAC and sequential multi-plane RANSAC.
+"""Robust estimation: generic batched LO-RANSAC and sequential multi-plane RANSAC.
 
-* :func:`ransac` — generic over the small :class:`Estimator` protocol;
+* :func:`ransac` — generic over the small :class:`Estimator` protocol, with
+  MSAC or MAGSAC++ scoring (:mod:`hafpipe.robust.loss`);
 * :class:`HomographyEstimator`, :func:`ransac_homography` — plane homographies
   from points / affine correspondences with any solver of
   :data:`hafpipe.solvers.SOLVERS`;

@@ -1,4 +1,5 @@
-"""Generic, batched LO-MSAC and the homography estimator built on it.
+"""Generic, batched LO-RANSAC (MSAC or MAGSAC++ scoring) and the homography
+estimator built on it.
 
 :func:`ransac` knows nothing about homographies: it draws minimal samples,
 asks an :class:`Estimator` to solve and score them, and keeps the best model
