@@ -63,6 +63,10 @@ def flatten_rows(*blocks: np.ndarray) -> np.ndarray:
     return np.concatenate(mats, axis=-2)
 
 
+#: Row count above which :func:`homogeneous_solve` reduces the system by QR first.
+QR_FIRST_ROWS = 64
+
+
 def homogeneous_solve(B: np.ndarray, x1: np.ndarray | None = None):
     """Minimise ‖B h‖ subject to ‖h‖ = 1 (the smallest right singular vector).
 
@@ -84,6 +88,10 @@ def homogeneous_solve(B: np.ndarray, x1: np.ndarray | None = None):
     if m < 9:
         pad = np.zeros(B.shape[:-2] + (9 - m, 9))
         B = np.concatenate([B, pad], axis=-2)
+    elif m > QR_FIRST_ROWS:
+        # Tall systems: B = QR has the singular values and right singular
+        # vectors of the 9×9 R, without forming Q or U (m·81 work, not m·9²·…).
+        B = np.linalg.qr(B, mode="r")
     _, sv, vt = np.linalg.svd(B, full_matrices=False)
     h = vt[..., -1, :]
     H = h.reshape(h.shape[:-1] + (3, 3))
