@@ -268,9 +268,9 @@ class Problem:
         t_model = bool(AFFINE_T_DOF and np.isfinite(AFFINE_T_DOF))
         for it in range(iterations):
             w = unit * np.sqrt(omega) / sigma
-            # warm-started: a few LM steps suffice until the last iteration
+            # one LM step per σ update (a joint iteration), a full LM at the last
             H, (fp, fa) = lm_refine(H, x1, x2, A, self.basis, pw, w, factors=True,
-                                    max_iterations=30 if it == iterations - 1 else 3)
+                                    max_iterations=30 if it == iterations - 1 else 1)
             if fp is None or fa is None or not (fp > _EXACT and fa > _EXACT):
                 return None    # no redundancy, or noise-free data: nothing to estimate
             # the affines' own scale², σ²·f_a: independent of how right σ_p is
