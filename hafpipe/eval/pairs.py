@@ -1,7 +1,14 @@
 """The pipeline's correspondences of an image pair, for the evaluations: ASIFT
 matches with their affines and their photometrically refined ACs, cached as
 versioned npz files (keyed by the matcher's config and the images' bytes), so
-that a rerun costs no matching."""
+that a rerun costs no matching.
+
+The refinement is :func:`~hafpipe.features.refine_affine.refine_affines` with
+its defaults: a fixed 15 px patch half-size, no epipolar correction (the
+evaluations give F only to the methods that use it). The pipeline's
+``affine`` stage sizes its patches from the keypoint scale instead (about
+25 px on Model House), which measured worse on the dense Model House
+protocol (HA@refined 0.853 against 0.832 px, 2026-12-12)."""
 from __future__ import annotations
 
 import logging
