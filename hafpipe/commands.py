@@ -143,7 +143,8 @@ affine_cmd = _stage_command(
                                 type=click.Choice(["delaunay", "asift", "refined"]),
                                 help="AC source (repeatable); default: affine.sources."),))
 estimate_cmd = _stage_command(
-    "estimate", "H of every plane by every method: OpenCV, MAGSAC, 3PT, HA, HAF (estimates.json).")
+    "estimate", "H of every plane by every method: OpenCV, MAGSAC, 3PT, HA, HAF (estimates.json). "
+    "hafpipe's own RANSAC scores with MAGSAC++ (estimate.scoring = magsac | msac).")
 normals_cmd = _stage_command(
     "normals", "Plane and per-point surface normals, calibrated runs only (normals.json).")
 render_cmd = _stage_command(
