@@ -27,6 +27,19 @@ def common(f):
     return f
 
 
+def pair_inputs(f):
+    """IMAGE1 IMAGE2, --cameras, --matches: the inputs of ``match`` and ``run``."""
+    f = click.option("--matches", "matches_file", type=click.Path(dir_okay=False, path_type=Path),
+                     default=None,
+                     help="External correspondences instead of matching (text "
+                          "'x1 y1 x2 y2 [label]', AdelaideRMF .mat or _pts.txt).")(f)
+    f = click.option("--cameras", nargs=2, type=click.Path(dir_okay=False, path_type=Path),
+                     default=None, metavar="P1 P2",
+                     help="Oxford-style 3×4 projection matrices of the two views.")(f)
+    f = click.argument("image2", type=IMAGE)(f)
+    return click.argument("image1", type=IMAGE)(f)
+
+
 def _progress(ctx, label):
     quiet = (ctx.obj or {}).get("quiet", False)
     if quiet:
@@ -75,12 +88,7 @@ def _stage_command(name: str, summary: str, extra_options=()):
 
 
 @click.command("match")
-@click.argument("image1", type=IMAGE)
-@click.argument("image2", type=IMAGE)
-@click.option("--cameras", nargs=2, type=click.Path(dir_okay=False, path_type=Path), default=None,
-              metavar="P1 P2", help="Oxford-style 3×4 projection matrices of the two views.")
-@click.option("--matches", "matches_file", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="External correspondences instead of matching.")
+@pair_inputs
 @common
 @click.pass_context
 def match_cmd(ctx, image1, image2, cameras, matches_file, out_dir, preset, overrides, force):
@@ -101,13 +109,7 @@ def match_cmd(ctx, image1, image2, cameras, matches_file, out_dir, preset, overr
 
 
 @click.command("run")
-@click.argument("image1", type=IMAGE)
-@click.argument("image2", type=IMAGE)
-@click.option("--cameras", nargs=2, type=click.Path(dir_okay=False, path_type=Path), default=None,
-              metavar="P1 P2", help="Oxford-style 3×4 projection matrices of the two views.")
-@click.option("--matches", "matches_file", type=click.Path(dir_okay=False, path_type=Path),
-              default=None,
-              help="External correspondences (text 'x1 y1 x2 y2 [label]', AdelaideRMF .mat or _pts.txt).")
+@pair_inputs
 @click.option("--until", type=click.Choice(STAGES), default=None, help="Stop after this stage.")
 @common
 @click.pass_context

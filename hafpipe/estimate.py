@@ -111,12 +111,15 @@ class Problem:
         self.x1 = self.norm.points1(x1)
         self.x2 = self.norm.points2(x2)
         self.A = None
+        self.affine_scale = None   # ‖A_i‖_F / 2, the scale of an entry's noise
         if solver.uses_affines:
             self.A = self.norm.affines(A)
+            self.affine_scale = np.linalg.norm(self.A, axis=(1, 2)) / 2.0
         self.basis = None
         if solver.uses_fundamental:
             self.basis = plane_compatible_basis(rank2(self.norm.fundamental(F)))
         self.point_sigma = float(point_sigma)
+        self.point_w = np.full(self.n, 1.0 / (self.point_sigma * self.norm.k2))
         self.affine_weights = affine_weights
         self.affine_sigma_auto = affine_sigma is None
         # 0 for ACs whose affine contradicts the points (their point rows stay).
@@ -130,15 +133,12 @@ class Problem:
 
     # -- weights ---------------------------------------------------------
     def set_affine_sigma(self, sigma_rel: float):
-        """Set σ_rel and recompute the row weights (normalized units)."""
+        """Set σ_rel and recompute the affine row weights (normalized units)."""
         self.affine_sigma = float(sigma_rel)
-        self.point_w = np.full(self.n, 1.0 / (self.point_sigma * self.norm.k2))
         if self.A is None:
             self.affine_w = None
             return
-        scale = np.linalg.norm(self.A, axis=(1, 2)) / 2.0
-        scale = np.maximum(scale, 1e-12)
-        w = 1.0 / (self.affine_sigma * scale)
+        w = 1.0 / (self.affine_sigma * np.maximum(self.affine_scale, 1e-12))
         if self.affine_weights is not None:
             w = w * self.affine_weights
         self.affine_w = w * self.affine_gate * np.sqrt(self.affine_t_weight)
@@ -285,9 +285,8 @@ class Problem:
 
     def _affine_residuals2(self, Hn, idx):
         """Squared relative affine residuals Σ_rc ((A(H) − A)_rc / (‖A‖_F/2))², (len(idx),)."""
-        A = self.A[idx]
-        ra = (affine_from_homography(Hn, self.x1[idx]) - A) / (
-            np.linalg.norm(A, axis=(1, 2))[:, None, None] / 2.0)
+        ra = (affine_from_homography(Hn, self.x1[idx]) - self.A[idx]) / (
+            self.affine_scale[idx][:, None, None])
         return np.sum(ra ** 2, axis=(1, 2))
 
     def gate_affine_outliers(self, Hn, idx=None):

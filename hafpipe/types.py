@@ -8,44 +8,40 @@ import numpy as np
 from .errors import InputError
 
 
-def as_points(x, name: str, n: int | None = None) -> np.ndarray:
-    """Return ``x`` as a finite float64 array of shape (N, 2)."""
+def as_finite_array(x, name: str, shape: tuple, what: str | None = None) -> np.ndarray:
+    """Return ``x`` as a finite float64 array of ``shape`` (``None``: any size).
+
+    ``what`` names the expected value in the message of a non-numeric input
+    (default "a numeric (…) array" with ``shape``'s text, N for None).
+    """
+    text = "(" + ", ".join("N" if d is None else str(d) for d in shape) + ")"
     try:
         a = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a numeric (N, 2) array: {exc}") from None
-    if a.ndim != 2 or a.shape[1] != 2:
-        raise InputError(f"{name} must have shape (N, 2), got {a.shape}")
-    if n is not None and a.shape[0] != n:
-        raise InputError(f"{name} has {a.shape[0]} rows, expected {n}")
+        raise InputError(f"{name} must be {what or f'a numeric {text} array'}: {exc}") from None
+    if a.ndim != len(shape) or any(d is not None and d != s for d, s in zip(shape, a.shape)):
+        raise InputError(f"{name} must have shape {text}, got {a.shape}")
     if not np.all(np.isfinite(a)):
         raise InputError(f"{name} contains NaN or inf")
+    return a
+
+
+def as_points(x, name: str, n: int | None = None) -> np.ndarray:
+    """Return ``x`` as a finite float64 array of shape (N, 2)."""
+    a = as_finite_array(x, name, (None, 2))
+    if n is not None and a.shape[0] != n:
+        raise InputError(f"{name} has {a.shape[0]} rows, expected {n}")
     return a
 
 
 def as_affines(A, n: int, name: str = "affines") -> np.ndarray:
     """Return ``A`` as a finite float64 array of shape (N, 2, 2)."""
-    try:
-        a = np.asarray(A, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a numeric (N, 2, 2) array: {exc}") from None
-    if a.shape != (n, 2, 2):
-        raise InputError(f"{name} must have shape ({n}, 2, 2), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise InputError(f"{name} contains NaN or inf")
-    return a
+    return as_finite_array(A, name, (n, 2, 2), what="a numeric (N, 2, 2) array")
 
 
 def as_matrix3(M, name: str) -> np.ndarray:
     """Return ``M`` as a finite, non-zero float64 (3, 3) array."""
-    try:
-        a = np.asarray(M, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a numeric (3, 3) array: {exc}") from None
-    if a.shape != (3, 3):
-        raise InputError(f"{name} must have shape (3, 3), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise InputError(f"{name} contains NaN or inf")
+    a = as_finite_array(M, name, (3, 3))
     if not np.any(a):
         raise InputError(f"{name} is all zeros")
     return a

@@ -83,9 +83,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import datetime as _dt
-import hashlib
 import io
-import json
 import logging
 import math
 import os
@@ -441,14 +439,6 @@ class PairResult:
 
 # --------------------------------------------------------------------------- matches cache
 
-def _file_digest(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def cached_matches(pair: Pair, match_cfg: dict, cache_dir: Path | None, grey=None):
     """ASIFT matches of a pair, from the cache when it is up to date.
 
@@ -462,9 +452,10 @@ def cached_matches(pair: Pair, match_cfg: dict, cache_dir: Path | None, grey=Non
     -------
     matches : Matches; seconds : float (of the original matching); cached : bool.
     """
-    fp = hashlib.sha256(json.dumps(
-        {"match": match_cfg, "image1": _file_digest(pair.image1),
-         "image2": _file_digest(pair.image2)}, sort_keys=True, default=str).encode()).hexdigest()
+    from ..pipeline import file_digest, stable_hash
+
+    fp = stable_hash({"match": match_cfg, "image1": file_digest(pair.image1),
+                      "image2": file_digest(pair.image2)})
     path = None
     if cache_dir is not None:
         path = Path(cache_dir) / f"{pair.dataset}_{pair.name}.npz"

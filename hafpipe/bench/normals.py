@@ -694,9 +694,8 @@ def rhe_speed_on_run(root, plane_id: int, reference_normal=None, n_pairs: int = 
     """
     from ..io import schema
     from ..pipeline import Workspace
-    from ..solvers.rhe import rhe, rhe_bruteforce, rhe_many
     from ..stages.estimate import _RHEContext
-    from .rhe_speed import RHESpeed, _timed
+    from .rhe_speed import alpha_differences, time_rhe_pairs
 
     ws = Workspace(Path(root))
     cfg = schema.load_json(ws.root / "config.resolved.json", "hafpipe.config", 1)["config"]
@@ -708,7 +707,6 @@ def rhe_speed_on_run(root, plane_id: int, reference_normal=None, n_pairs: int = 
         raise HafpipeError(f"plane {plane_id} has no RHE edge")
     rng = np.random.default_rng(seed)
     pairs = edges[np.sort(rng.choice(len(edges), min(n_pairs, len(edges)), replace=False))]
-    E = len(pairs)
     args = (ctx.g1, ctx.g2, ctx.K1, ctx.K2, ctx.R, ctx.t)
     patch = int(cfg["estimate"]["rhe_patch_size"])
     # Only the points of the timed pairs: rhe_many triangulates every point it
@@ -717,38 +715,19 @@ def rhe_speed_on_run(root, plane_id: int, reference_normal=None, n_pairs: int = 
     pairs = pairs.reshape(-1, 2)
     x1, x2 = ctx.x1[used], ctx.x2[used]
 
-    rhe_many(*args, x1, x2, pairs[:1], patch_size=patch)        # warm-up
-    runs = [_timed(lambda: rhe_many(*args, x1, x2, pairs, patch_size=patch))
-            for _ in range(repeats)]
-    fast = runs[0][0]
-    single = [np.median([_timed(lambda: rhe(*args, x1[[i, j]], x2[[i, j]], patch_size=patch))[1]
-                         for _ in range(repeats)]) for i, j in pairs]
-    brute, brute_wall, brute_cpu = _timed(lambda: [
-        rhe_bruteforce(*args, x1[[i, j]], x2[[i, j]], patch_size=patch,
-                       step=np.radians(brute_step_deg)) for i, j in pairs])
-    both = [(f, b) for f, b in zip(fast, brute) if f.ok and b.ok]
-    dal = [abs((f.alpha - b.alpha + np.pi / 2) % np.pi - np.pi / 2) for f, b in both]
-    worst = {}
-    if dal:
-        f, b = both[int(np.argmax(dal))]
-        worst = {"alpha_diff_deg": deg(max(dal)), "fast_ncc": f.score, "brute_ncc": b.score}
-
     def err(results):
         if reference_normal is None:
             return float("nan")
         e = [angle_deg(r.normal, reference_normal) for r in results if r.ok]
         return float(np.median(e)) if e else float("nan")
 
-    speed = RHESpeed(
-        n_pairs=E,
-        fast_ms=float(np.median([r[1] for r in runs])) * 1e3 / E,
-        fast_cpu_ms=float(np.median([r[2] for r in runs])) * 1e3 / E,
-        fast_single_ms=float(np.median(single)) * 1e3,
-        brute_ms=brute_wall * 1e3 / E, brute_cpu_ms=brute_cpu * 1e3 / E,
-        max_alpha_diff_deg=deg(max(dal)) if dal else float("nan"),
-        fast_normal_err_deg=err(fast), brute_normal_err_deg=err(brute),
-        fast_evaluations=float(np.mean([r.n_evaluations for r in fast])),
-        brute_evaluations=float(np.mean([r.n_evaluations for r in brute])))
+    speed, fast, brute = time_rhe_pairs(args, x1, x2, pairs, repeats, brute_step_deg, err,
+                                        patch_size=patch)
+    worst = {}
+    diffs = alpha_differences(fast, brute)
+    if diffs:
+        d, f, b = max(diffs, key=lambda t: t[0])
+        worst = {"alpha_diff_deg": deg(d), "fast_ncc": f.score, "brute_ncc": b.score}
     return speed, len(edges), worst
 
 

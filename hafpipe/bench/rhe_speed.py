@@ -172,8 +172,6 @@ def rhe_speed(n_pairs: int = 10, patch_size: int = 61, coarse: int = 36,
     -------
     RHESpeed.
     """
-    from ..solvers.rhe import rhe, rhe_bruteforce, rhe_many
-
     if n_pairs < 1 or repeats < 1:
         raise InputError(f"n_pairs and repeats must be ≥ 1, got {n_pairs}, {repeats}")
     rng = np.random.default_rng(seed)
@@ -187,34 +185,59 @@ def rhe_speed(n_pairs: int = 10, patch_size: int = 61, coarse: int = 36,
         if len(pairs) == n_pairs:
             break
     pairs = np.array(pairs, dtype=np.int64)
-    E = len(pairs)
     args = (img1, img2, scene.K1, scene.K2, scene.R, scene.t)
-    opts = dict(patch_size=patch_size, coarse=coarse)
 
+    def normal_error(results):
+        return float(np.nanmedian([_pair_normal_error(r, scene) for r in results]))
+
+    return time_rhe_pairs(args, x1, x2, pairs, repeats, brute_step_deg, normal_error,
+                          patch_size=patch_size, coarse=coarse)[0]
+
+
+def alpha_differences(fast, brute):
+    """[(|α_fast − α_brute| in radians, fast result, brute result)] of the pairs
+    both solved (α of the same plane is periodic with period π)."""
+    return [(abs((f.alpha - b.alpha + np.pi / 2) % np.pi - np.pi / 2), f, b)
+            for f, b in zip(fast, brute) if f.ok and b.ok]
+
+
+def time_rhe_pairs(args, x1, x2, pairs, repeats, brute_step_deg, normal_error, **opts):
+    """Time fast RHE against the brute-force reference on the same point pairs.
+
+    ``args`` = (img1, img2, K1, K2, R, t); ``pairs`` (E, 2) indices into
+    ``x1``, ``x2``; ``opts`` the options of :func:`~hafpipe.solvers.rhe.rhe`
+    (``patch_size`` is also the brute force's); ``normal_error(results)`` the
+    median normal error (degrees) of a list of results. The batched fast RHE
+    runs ``repeats`` times after a warm-up (median reported), one call per
+    pair ``repeats`` times per pair, the brute force once.
+
+    Returns
+    -------
+    (RHESpeed, fast results, brute-force results)
+    """
+    from ..solvers.rhe import rhe, rhe_bruteforce, rhe_many
+
+    E = len(pairs)
     rhe_many(*args, x1, x2, pairs[:1], **opts)          # warm-up (imports, caches)
     runs = [_timed(lambda: rhe_many(*args, x1, x2, pairs, **opts)) for _ in range(repeats)]
     fast = runs[0][0]
-    fast_ms = float(np.median([r[1] for r in runs])) * 1e3 / E
-    fast_cpu = float(np.median([r[2] for r in runs])) * 1e3 / E
-
     single = [np.median([_timed(lambda: rhe(*args, x1[[i, j]], x2[[i, j]], **opts))[1]
                          for _ in range(repeats)]) for i, j in pairs]
     brute, brute_wall, brute_cpu = _timed(lambda: [
-        rhe_bruteforce(*args, x1[[i, j]], x2[[i, j]], patch_size=patch_size,
+        rhe_bruteforce(*args, x1[[i, j]], x2[[i, j]], patch_size=opts["patch_size"],
                        step=np.radians(brute_step_deg)) for i, j in pairs])
-    both = [(f, b) for f, b in zip(fast, brute) if f.ok and b.ok]
-    # α of the same plane is periodic with period π.
-    dal = [abs((f.alpha - b.alpha + np.pi / 2) % np.pi - np.pi / 2) for f, b in both]
-    return RHESpeed(
-        n_pairs=E, fast_ms=fast_ms, fast_cpu_ms=fast_cpu,
+    dal = [d for d, _, _ in alpha_differences(fast, brute)]
+    speed = RHESpeed(
+        n_pairs=E,
+        fast_ms=float(np.median([r[1] for r in runs])) * 1e3 / E,
+        fast_cpu_ms=float(np.median([r[2] for r in runs])) * 1e3 / E,
         fast_single_ms=float(np.median(single)) * 1e3,
         brute_ms=brute_wall * 1e3 / E, brute_cpu_ms=brute_cpu * 1e3 / E,
         max_alpha_diff_deg=float(np.degrees(max(dal))) if dal else float("nan"),
-        fast_normal_err_deg=float(np.nanmedian([_pair_normal_error(r, scene) for r in fast])),
-        brute_normal_err_deg=float(np.nanmedian([_pair_normal_error(r, scene) for r in brute])),
+        fast_normal_err_deg=normal_error(fast), brute_normal_err_deg=normal_error(brute),
         fast_evaluations=float(np.mean([r.n_evaluations for r in fast])),
-        brute_evaluations=float(np.mean([r.n_evaluations for r in brute])),
-    )
+        brute_evaluations=float(np.mean([r.n_evaluations for r in brute])))
+    return speed, fast, brute
 
 
 @click.command("rhe")

@@ -1,1 +1,43 @@
 """Readers of the public data-set layouts (directories, not single files)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import InputError
+
+
+def discover(directory, probe, label: str, item: str, expected: str, names=None,
+             sort_key=None) -> list:
+    """The items of a data-set folder, the same way for every layout.
+
+    ``probe(folder)`` returns the item a folder holds, or None. ``directory``
+    is either one item's folder or a folder of them (sub-folders in the order
+    of ``sort_key``, default their paths). ``names`` keeps these items, in
+    that order.
+
+    Raises
+    ------
+    InputError
+        No such folder (``"<label> folder not found"``), no item in it
+        (``expected`` describes the layout), or an unknown name.
+    """
+    root = Path(directory)
+    if not root.is_dir():
+        raise InputError(f"{label} folder not found: {root}")
+    single = probe(root)
+    if single is not None:
+        items = [single]
+    else:
+        dirs = sorted((d for d in root.iterdir() if d.is_dir()), key=sort_key)
+        items = [x for x in (probe(d) for d in dirs) if x is not None]
+    if not items:
+        raise InputError(f"{root}: no {label} {item} (expected {expected})")
+    if names is not None:
+        known = {x.name: x for x in items}
+        wanted = list(names)
+        missing = [n for n in wanted if n not in known]
+        if missing:
+            raise InputError(f"{root}: no {item} {', '.join(missing)} "
+                             f"(found: {', '.join(known)})")
+        items = [known[n] for n in wanted]
+    return items

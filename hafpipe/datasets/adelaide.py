@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..io.matches import Matches, read_adelaide_images, read_matches
+from . import discover
 
 __all__ = ["AdelaideSequence", "find_sequences", "read_sequence"]
 
@@ -89,26 +90,8 @@ def find_sequences(directory, names=None) -> list[AdelaideSequence]:
         Missing folder, no sequence in it, an unknown name in ``names``, or a
         sequence without its images (neither PNG files nor a ``.mat``).
     """
-    root = Path(directory)
-    if not root.is_dir():
-        raise InputError(f"AdelaideRMF folder not found: {root}")
-    single = _sequence(root)
-    if single is not None:
-        seqs = [single]
-    else:
-        seqs = [s for s in (_sequence(d) for d in sorted(root.iterdir()) if d.is_dir())
-                if s is not None]
-    if not seqs:
-        raise InputError(f"{root}: no AdelaideRMF sequence (expected <seq>/<seq>.mat or "
-                         f"<seq>/<seq>_pts.txt)")
-    if names is not None:
-        wanted = list(names)
-        known = {s.name: s for s in seqs}
-        missing = [n for n in wanted if n not in known]
-        if missing:
-            raise InputError(f"{root}: no sequence {', '.join(missing)} "
-                             f"(found: {', '.join(known)})")
-        seqs = [known[n] for n in wanted]
+    seqs = discover(directory, _sequence, "AdelaideRMF", "sequence",
+                    "<seq>/<seq>.mat or <seq>/<seq>_pts.txt", names)
     for s in seqs:
         if (s.image1 is None or s.image2 is None) and s.mat is None:
             raise InputError(f"{s.root}: images {s.name}A.png / {s.name}B.png not found "

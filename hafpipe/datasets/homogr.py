@@ -23,6 +23,7 @@ import numpy as np
 from ..errors import InputError
 from ..io.matches import read_pts_txt
 from ..io.matrices import read_homography
+from . import discover
 
 __all__ = ["HomogrPair", "HomogrTruth", "find_pairs", "read_truth"]
 
@@ -91,26 +92,9 @@ def find_pairs(directory, names=None) -> list[HomogrPair]:
     InputError
         Missing folder, no pair in it, incomplete pair, unknown name.
     """
-    root = Path(directory)
-    if not root.is_dir():
-        raise InputError(f"homogr folder not found: {root}")
-    single = _pair(root)
-    if single is not None:
-        pairs = [single]
-    else:
-        dirs = sorted((d for d in root.iterdir() if d.is_dir()), key=lambda d: d.name.lower())
-        pairs = [p for p in (_pair(d) for d in dirs) if p is not None]
-    if not pairs:
-        raise InputError(f"{root}: no homogr pair (expected <pair>/<pair>_model.txt, "
-                         f"<pair>A.*, <pair>B.*, <pair>_pts.txt)")
-    if names is not None:
-        known = {p.name: p for p in pairs}
-        wanted = list(names)
-        missing = [n for n in wanted if n not in known]
-        if missing:
-            raise InputError(f"{root}: no pair {', '.join(missing)} (found: {', '.join(known)})")
-        pairs = [known[n] for n in wanted]
-    return pairs
+    return discover(directory, _pair, "homogr", "pair",
+                    "<pair>/<pair>_model.txt, <pair>A.*, <pair>B.*, <pair>_pts.txt", names,
+                    sort_key=lambda d: d.name.lower())
 
 
 def read_truth(pair: HomogrPair) -> HomogrTruth:

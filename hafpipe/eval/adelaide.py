@@ -79,7 +79,7 @@ from ..errors import InputError
 from ..metrics import misclassification
 from ..robust.merge import merge_interleaved, mixing_index, reassign_and_refit  # noqa: F401
 from . import report
-from .cli import NameList
+from .cli import NameList, report_options
 
 log = logging.getLogger(__name__)
 
@@ -644,11 +644,7 @@ def run(directory, out_dir="docs/results", methods=None, seeds=5, repeats=1,
 
 
 @click.command("adelaide")
-@click.argument("directory", type=click.Path(path_type=Path))
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
-              default=Path("docs/results"), show_default=True, help="Output folder.")
-@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="Write the JSON here [default: OUT/adelaide.json].")
+@report_options("Write the JSON here [default: OUT/adelaide.json].")
 @click.option("--methods", type=NameList(list(METHODS)), default=None,
               help=f"Comma-separated, the first is the reported default "
                    f"({', '.join(METHODS)}) [default: all].")

@@ -55,7 +55,7 @@ import numpy as np
 from ..errors import HafpipeError, InputError
 from ..metrics import mean_transfer_error
 from . import report
-from .cli import NameList
+from .cli import NameList, config_option, report_options
 from .pairs import PairMatches, pair_matches
 
 log = logging.getLogger(__name__)
@@ -559,13 +559,8 @@ def run(directory, out_dir="docs/results", config=None, methods=None, seeds=1, p
 
 
 @click.command("homogr")
-@click.argument("directory", type=click.Path(path_type=Path))
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
-              default=Path("docs/results"), show_default=True, help="Output folder.")
-@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="Write the JSON here [default: OUT/homogr.json].")
-@click.option("--config", "config", default=None,
-              help="Config preset name (configs/NAME.toml) or TOML file.")
+@report_options("Write the JSON here [default: OUT/homogr.json].")
+@config_option
 @click.option("--methods", type=NameList(list(METHODS)), default=None,
               help=f"Comma-separated ({', '.join(METHODS)}) [default: all; peers only "
                    "where installed].")

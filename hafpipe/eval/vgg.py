@@ -86,6 +86,7 @@ from ..errors import HafpipeError, InputError
 from ..geometry import homography_from_plane, transfer_error
 from ..metrics import rms_transfer_error
 from . import report
+from .cli import config_option, report_options
 from .pairs import PairMatches, pair_matches
 
 log = logging.getLogger(__name__)
@@ -1070,13 +1071,8 @@ class MethodList(click.ParamType):
 
 
 @click.command("vgg")
-@click.argument("directory", type=click.Path(path_type=Path))
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
-              default=Path("docs/results"), show_default=True, help="Output folder.")
-@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="Also write the JSON summary to this file.")
-@click.option("--config", "config", default=None,
-              help="Config preset name (configs/NAME.toml) or TOML file.")
+@report_options("Also write the JSON summary to this file.")
+@config_option
 @click.option("--pairs", type=click.IntRange(min=1), default=None,
               help="Evaluate only the first N consecutive pairs.")
 @click.option("--draws", type=click.IntRange(min=1), default=20, show_default=True,

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..types import as_finite_array
 from .matrices import read_matrix, write_matrix
 
 __all__ = ["read_camera", "write_camera", "projection_matrix", "decompose_projection",
@@ -37,14 +38,7 @@ def check_camera(P, name: str = "P") -> np.ndarray:
     InputError
         Wrong shape, NaN/inf, or rank below 3 (no camera projects with it).
     """
-    try:
-        P = np.asarray(P, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a numeric 3×4 matrix: {exc}") from None
-    if P.shape != (3, 4):
-        raise InputError(f"{name} must have shape (3, 4), got {P.shape}")
-    if not np.all(np.isfinite(P)):
-        raise InputError(f"{name} contains NaN or inf")
+    P = as_finite_array(P, name, (3, 4), what="a numeric 3×4 matrix")
     s = np.linalg.svd(P, compute_uv=False)
     if s[0] == 0 or s[2] <= 1e-12 * s[0]:
         raise InputError(f"{name} is rank-deficient (rank < 3): not a camera matrix")
