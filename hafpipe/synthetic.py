@@ -119,3 +119,17 @@ def scene_from_homography(rng, H, n_points=50, size=(800, 600)):
     """Points, images and affines of an arbitrary H (no cameras): for tests."""
     x1 = rng.uniform([0, 0], size, (n_points, 2))
     return x1, apply_homography(H, x1), affine_from_homography(H, x1)
+
+
+def perturb_affines(A, sigma_rel, noise):
+    """Affines with relative error σ: ``A + σ·‖A‖_F/2 · noise``.
+
+    ``noise`` is (N, 2, 2) standard normal, passed in so that callers can
+    reuse one draw at several σ (common random numbers). Each entry gets an
+    error of standard deviation ``σ‖A‖_F/2``, so ``E‖ΔA‖²_F = σ²‖A‖²_F``:
+    the "ACs of σ relative error" of the paper's section 4.1 and of
+    :mod:`hafpipe.estimate`'s weighting model.
+    """
+    A = np.asarray(A, dtype=np.float64)
+    scale = sigma_rel * np.linalg.norm(A, axis=(1, 2)) / 2
+    return A + np.asarray(noise, dtype=np.float64) * scale[:, None, None]

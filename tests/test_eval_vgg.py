@@ -319,7 +319,14 @@ def test_evaluate_exact_data_all_methods_reach_the_floor(synth, tmp_path):
     assert set(doc["relative_to_opencv"]) == {m for _, m in dense}
     sp = doc["sparse"]
     assert set(sp["ha@asift"]) == {"2", "4", "10"} and set(sp["dlt"]) == {"4", "10"}
-    assert max(v for m in sp.values() for v in m.values()) < 1e-6
+    real = {m: v for m, v in sp.items() if m.partition("@")[2] not in vgg.SIMULATED}
+    assert max(v for m in real.values() for v in m.values()) < 1e-6
+    # Simulated ACs on exact points: the error is the ACs' own, first order in σ
+    # (one noise draw scaled to both σ), so 3 % errs about 3× as much as 1 %.
+    for m in ("ha", "haf"):
+        for k in ("2", "4", "10"):
+            lo, hi = sp[f"{m}@sim1"][k], sp[f"{m}@sim3"][k]
+            assert 0 < lo and 2.5 < hi / lo < 3.5, (m, k, lo, hi)
     # Markdown and long-format CSV beside it.
     text = md.read_text()
     assert "## Dense: summary over planes" in text and "| HA (refined) |" in text
@@ -328,7 +335,7 @@ def test_evaluate_exact_data_all_methods_reach_the_floor(synth, tmp_path):
     assert csv_lines[0] == "protocol,pair,plane,method,k,draw,rms_px,n"
     n_sparse = sum(line.startswith("sparse,") for line in csv_lines)
     # 3 planes × 3 draws × (k=2: S ha + S haf; k=4, 10: + 2 dlt + 2 3pt), S sources
-    S = len(vgg.SOURCES)
+    S = len(vgg.SOURCES) + len(vgg.SIMULATED)
     assert n_sparse == 3 * 3 * (2 * S + 2 * (2 * S + 4))
 
 

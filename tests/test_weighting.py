@@ -9,7 +9,7 @@ from hafpipe import estimate_homography
 from hafpipe.estimate import prepare
 from hafpipe.geometry import transfer_error
 from hafpipe.solvers.refine import variance_factors
-from hafpipe.synthetic import random_plane_scene
+from hafpipe.synthetic import perturb_affines, random_plane_scene
 
 
 def model_noise(rng, n, sigma_p=1.0, sigma_rel=0.03, method="ha"):
@@ -17,9 +17,18 @@ def model_noise(rng, n, sigma_p=1.0, sigma_rel=0.03, method="ha"):
     coordinate, each affine entry with σ_rel·‖A‖_F/2."""
     s = random_plane_scene(rng, n_points=n)
     x2 = s.x2 + rng.normal(0, sigma_p, s.x2.shape)
-    scale = np.linalg.norm(s.A, axis=(1, 2))[:, None, None] / 2
-    A = s.A + rng.normal(0, 1, s.A.shape) * sigma_rel * scale
+    A = perturb_affines(s.A, sigma_rel, rng.normal(0, 1, s.A.shape))
     return s, s.x1, x2, A
+
+
+def test_perturb_affines_has_the_relative_error_it_is_given(rng):
+    s = random_plane_scene(rng, n_points=4000)
+    noise = rng.standard_normal(s.A.shape)
+    for sigma in (0.01, 0.03):
+        dA = perturb_affines(s.A, sigma, noise) - s.A
+        rel = np.linalg.norm(dA, axis=(1, 2)) / np.linalg.norm(s.A, axis=(1, 2))
+        assert np.sqrt(np.mean(rel ** 2)) == pytest.approx(sigma, rel=0.03)
+    np.testing.assert_array_equal(perturb_affines(s.A, 0.0, noise), s.A)
 
 
 @pytest.mark.parametrize("method", ["ha", "haf"])

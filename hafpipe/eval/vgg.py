@@ -58,9 +58,12 @@ source; HA and HAF from the k ACs (each source), 3PT (k ≥ 3) and DLT (k ≥ 4)
 from the same k points, all non-robust (:func:`hafpipe.estimate_homography`,
 Delaunay affines with ``affine_sigma_scale = 3``). ``@refined`` variants of
 DLT and 3PT use the refined points of the refined ACs, so that HA/HAF
-``@refined`` can be compared on equal points. The Delaunay ACs of a sparse
-draw are those of the plane's full mesh: they carry information from the
-neighbours of the k points. A failed (degenerate) estimate counts as an
+``@refined`` can be compared on equal points. The simulated sources
+(:data:`SIMULATED`: ``sim1``, ``sim3``) give HA/HAF the ground-truth plane's
+affines with 1 % / 3 % relative error on the matched points: the accuracy a
+method would reach with ACs that good, the yardstick for the real
+sources. The Delaunay ACs of a sparse draw are those of the plane's full
+mesh: they carry information from the neighbours of the k points. A failed (degenerate) estimate counts as an
 infinite error; tables give the median over all draws of all planes, and
 the median *excess over the floor* ``√max(rms² − floor², 0)`` per draw (the
 estimate's own share of the error if it and the ground truth's were
@@ -83,8 +86,9 @@ import click
 import numpy as np
 
 from ..errors import HafpipeError, InputError
-from ..geometry import homography_from_plane, transfer_error
+from ..geometry import affine_from_homography, homography_from_plane, transfer_error
 from ..metrics import rms_transfer_error
+from ..synthetic import perturb_affines
 from . import report
 from .cli import config_option, report_options
 from .pairs import PairMatches, pair_matches
@@ -99,6 +103,9 @@ CONSISTENCY_TOL_PX = 1e-6
 SOURCES = ("delaunay", "delaunay-grid", "asift", "refined")
 #: Grid (px) of the thinned mesh of the ``delaunay-grid`` source.
 DELAUNAY_GRID_PX = 32.0
+#: Simulated AC sources of the sparse protocol: name → relative error σ of
+#: ground-truth-plane affines (:func:`hafpipe.synthetic.perturb_affines`).
+SIMULATED = {"sim1": 0.01, "sim3": 0.03}
 
 #: Dense methods: spec → table label. ``ha``/``haf`` get one entry per source.
 DENSE_LABELS = {
@@ -119,6 +126,8 @@ SPARSE_LABELS = {
     "3pt@refined": ("3PT (refined points)", 3),
     **{f"ha@{s}": (f"HA ({s})", 2) for s in SOURCES},
     **{f"haf@{s}": (f"HAF ({s})", 1) for s in SOURCES},
+    **{f"{m}@{s}": (f"{m.upper()} (simulated ACs, {100 * sig:.0f} %)", k)
+       for m, k in (("ha", 2), ("haf", 1)) for s, sig in SIMULATED.items()},
 }
 
 #: Method families accepted by ``--methods`` (a family selects all its specs).
@@ -738,7 +747,14 @@ def _sparse_plane(specs, corr, idx, truth, plane, options, seed, max_edge_factor
         return []
     sources = {s.partition("@")[2] for s in specs if "@" in s}
     x2s, As = {"asift": corr.x2[idx]}, {}
-    for s in sources:
+    sim = sorted(sources & SIMULATED.keys())
+    if sim:
+        # One standard-normal draw per plane, scaled to each σ (common random numbers).
+        noise = np.random.default_rng((*seed, 0, 0)).standard_normal((len(idx), 2, 2))
+        A_gt = affine_from_homography(plane.H, corr.x1[idx])
+        for s in sim:
+            x2s[s], As[s] = corr.x2[idx], perturb_affines(A_gt, SIMULATED[s], noise)
+    for s in sorted(sources - SIMULATED.keys()):
         try:
             x2s[s], As[s] = _affines(s, corr, idx, truth.F, max_edge_factor)
         except HafpipeError as exc:
@@ -838,7 +854,7 @@ def sparse_ratios(med: dict) -> list[tuple[str, str, dict]]:
     """(numerator, denominator, {k: ratio of medians}) of HA/DLT and HAF/3PT per source."""
     out = []
     for num_family, den in (("ha", "dlt"), ("haf", "3pt")):
-        for s in SOURCES:
+        for s in (*SOURCES, *SIMULATED):
             num = f"{num_family}@{s}"
             for d in ([den, f"{den}@refined"] if s == "refined" else [den]):
                 if num in med and d in med:
@@ -979,7 +995,11 @@ def markdown(result: VGGResult) -> str:
         lines.append("\nFailures (degenerate samples) count as an infinite error in the "
                      "median. Delaunay ACs of a draw come from the plane's full mesh. "
                      "\"refined points\": the points of the refined ACs (x2 moved by the "
-                     "photometric refinement), the points HA/HAF (refined) use.\n")
+                     "photometric refinement), the points HA/HAF (refined) use. "
+                     "\"simulated ACs, σ\": the ground-truth plane H's affines at the "
+                     "points, each entry perturbed by N(0, (σ‖A‖/2)²), on the matched "
+                     "(ASIFT) points that DLT and 3PT use: what HA/HAF would reach with ACs "
+                     "of that relative error on these planes and points.\n")
         exc, _ = sparse_medians(result, excess=True)
         lines.append("\n### Sparse: median excess over the floor, √max(rms² − floor², 0) (px)\n")
         lines.append(report.markdown_table(
@@ -1081,7 +1101,7 @@ class MethodList(click.ParamType):
               help="Seed of the 50 % split, the sparse draws and the 3D plane RANSAC.")
 @click.option("--methods", type=MethodList(), default=None,
               help=f"Comma-separated families ({', '.join(FAMILIES)}) or specs "
-                   "(ha@refined, rhe-min, …); default all.")
+                   "(ha@refined, haf@sim3 for simulated 3 % ACs, rhe-min, …); default all.")
 @click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path),
               default=None, help="Folder of the match caches [default: OUT/cache/vgg-NAME].")
 def vgg_command(directory, out_dir, json_path, config, pairs, draws, seed, methods, cache_dir):
