@@ -127,8 +127,8 @@ def perturb_affines(A, sigma_rel, noise):
     ``noise`` is (N, 2, 2) standard normal, passed in so that callers can
     reuse one draw at several σ (common random numbers). Each entry gets an
     error of standard deviation ``σ‖A‖_F/2``, so ``E‖ΔA‖²_F = σ²‖A‖²_F``:
-    the "ACs of σ relative error" of the paper's section 4.1 and of
-    :mod:`hafpipe.estimate`'s weighting model.
+    the error model behind :mod:`hafpipe.estimate`'s affine weighting, and
+    the simulated AC sources of ``hafpipe eval vgg``.
     """
     A = np.asarray(A, dtype=np.float64)
     scale = sigma_rel * np.linalg.norm(A, axis=(1, 2)) / 2

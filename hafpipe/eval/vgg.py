@@ -60,14 +60,15 @@ Delaunay affines with ``affine_sigma_scale = 3``). ``@refined`` variants of
 DLT and 3PT use the refined points of the refined ACs, so that HA/HAF
 ``@refined`` can be compared on equal points. The simulated sources
 (:data:`SIMULATED`: ``sim1``, ``sim3``) give HA/HAF the ground-truth plane's
-affines with 1 % / 3 % relative error on the matched points: the accuracy a
-method would reach with ACs that good, the yardstick for the real
+affines with 1 % / 3 % relative error on the matched points: the accuracy
+the methods would reach with ACs that good, the yardstick for the real
 sources. The Delaunay ACs of a sparse draw are those of the plane's full
-mesh: they carry information from the neighbours of the k points. A failed (degenerate) estimate counts as an
-infinite error; tables give the median over all draws of all planes, and
-the median *excess over the floor* ``√max(rms² − floor², 0)`` per draw (the
-estimate's own share of the error if it and the ground truth's were
-independent; near the floor plain ratios between methods tend to 1).
+mesh: they carry information from the neighbours of the k points. A failed
+(degenerate) estimate counts as an infinite error; tables give the median
+over all draws of all planes, and the median *excess over the floor*
+``√max(rms² − floor², 0)`` per draw (the estimate's own share of the error
+if it and the ground truth's were independent; near the floor plain ratios
+between methods tend to 1).
 
 Outputs (:func:`run`): ``vgg.md``, ``vgg.csv`` (long format: one row per
 floor, dense estimate and sparse draw) and, with ``--json``, a document with
