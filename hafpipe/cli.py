@@ -48,6 +48,53 @@ class LazyGroup(click.Group):
         return super().get_command(ctx, name)
 
 
+class NameList(click.ParamType):
+    """A comma-separated list of names, optionally from a fixed set of choices."""
+
+    name = "names"
+
+    def __init__(self, choices=None):
+        self.choices = choices
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, (list, tuple)):
+            return list(value)
+        items = [v.strip() for v in str(value).split(",") if v.strip()]
+        if not items:
+            self.fail("expected a comma-separated list", param, ctx)
+        if self.choices is not None:
+            bad = [v for v in items if v not in self.choices]
+            if bad:
+                self.fail(f"unknown {', '.join(bad)} (choose from {', '.join(self.choices)})",
+                          param, ctx)
+        return items
+
+
+class NumberList(click.ParamType):
+    """A comma-separated list of numbers → tuple of floats, each times ``scale``.
+
+    ``valid(v)`` is checked on every scaled value (``requirement`` is the
+    error when one fails); values given as a list or tuple (from Python)
+    are taken as already scaled.
+    """
+
+    name = "list"
+
+    def __init__(self, valid=None, requirement="need one or more numbers", scale=1.0):
+        self.valid, self.requirement, self.scale = valid, requirement, scale
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, (tuple, list)):
+            return tuple(float(v) for v in value)
+        try:
+            vals = tuple(float(v) * self.scale for v in str(value).split(",") if v.strip())
+        except ValueError:
+            self.fail(f"{value!r} is not a comma-separated list of numbers", param, ctx)
+        if not vals or (self.valid is not None and not all(self.valid(v) for v in vals)):
+            self.fail(f"{value!r}: {self.requirement}", param, ctx)
+        return vals
+
+
 @click.group(cls=LazyGroup, lazy=COMMANDS,
              context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("-v", "--verbose", count=True, help="More log output (repeatable).")

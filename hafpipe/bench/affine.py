@@ -97,6 +97,7 @@ from typing import Callable
 import click
 import numpy as np
 
+from ..cli import NameList
 from ..config import load_config
 from ..errors import HafpipeError, InputError
 from ..features import asift
@@ -926,26 +927,10 @@ def run_bench(datasets=DATASETS, out_dir: Path | None = Path("docs/bench"), pres
     return results, md, text
 
 
-class DatasetList(click.ParamType):
-    """Comma-separated names from :data:`DATASETS`."""
-
-    name = "datasets"
-
-    def convert(self, value, param, ctx):
-        if isinstance(value, (list, tuple)):
-            return list(value)
-        names = [s.strip() for s in str(value).split(",") if s.strip()]
-        bad = [s for s in names if s not in DATASETS]
-        if bad or not names:
-            self.fail(f"{value!r}: expected a comma-separated list of {', '.join(DATASETS)}",
-                      param, ctx)
-        return names
-
-
 @click.command("affine")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               default=Path("docs/bench"), show_default=True, help="Output folder.")
-@click.option("--datasets", type=DatasetList(), default=",".join(DATASETS), show_default=True,
+@click.option("--datasets", type=NameList(DATASETS), default=",".join(DATASETS), show_default=True,
               help="Data sets to run (comma-separated).")
 @click.option("--config", "preset", default=None, metavar="NAME|FILE",
               help="Preset name (configs/NAME.toml) or TOML file.")

@@ -52,6 +52,7 @@ from pathlib import Path
 import click
 import numpy as np
 
+from ..cli import NumberList
 from ..errors import EstimationError, InputError
 from ..geometry import affine_from_homography, transfer_error
 from ..synthetic import project, random_plane_scene
@@ -349,23 +350,6 @@ def run(out_dir, seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
     return md
 
 
-class RatioList(click.ParamType):
-    """Comma-separated outlier ratios in percent, e.g. ``50,70,80,90``."""
-
-    name = "percent list"
-
-    def convert(self, value, param, ctx):
-        if isinstance(value, (tuple, list)):
-            return tuple(float(v) for v in value)
-        try:
-            vals = tuple(float(v) / 100.0 for v in str(value).split(",") if v.strip())
-        except ValueError:
-            self.fail(f"{value!r} is not a comma-separated list of numbers", param, ctx)
-        if not vals or any(not 0 <= v < 1 for v in vals):
-            self.fail(f"{value!r}: outlier percentages must be in [0, 100)", param, ctx)
-        return vals
-
-
 @click.command("robustness")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               default=Path("docs/bench"), show_default=True, help="Output folder.")
@@ -373,7 +357,9 @@ class RatioList(click.ParamType):
               help="Data sets per outlier ratio.")
 @click.option("--max-iterations", type=click.IntRange(min=1), default=1000, show_default=True,
               help="Iteration cap of every RANSAC (hafpipe and OpenCV).")
-@click.option("--outliers", "ratios", type=RatioList(), default="50,70,80,90",
+@click.option("--outliers", "ratios",
+              type=NumberList(lambda v: 0 <= v < 1, "outlier percentages must be in [0, 100)",
+                              scale=0.01), default="50,70,80,90",
               show_default=True, help="Outlier percentages.")
 @click.option("--points", type=click.IntRange(min=10), default=1000, show_default=True,
               help="Correspondences per data set.")

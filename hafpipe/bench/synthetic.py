@@ -43,6 +43,7 @@ from pathlib import Path
 import click
 import numpy as np
 
+from ..cli import NumberList
 from ..errors import HafpipeError, InputError
 from ..estimate import estimate_homography
 from ..geometry import apply_homography
@@ -342,27 +343,12 @@ def run(out_dir, planes=100, sigmas=DEFAULT_SIGMAS, points=50, affine_noise=0.02
     return md
 
 
-class FloatList(click.ParamType):
-    """Comma-separated non-negative numbers, e.g. ``0,0.5,1``."""
-
-    name = "list"
-
-    def convert(self, value, param, ctx):
-        if isinstance(value, (tuple, list)):
-            return tuple(float(v) for v in value)
-        try:
-            vals = tuple(float(v) for v in str(value).split(",") if v.strip())
-        except ValueError:
-            self.fail(f"{value!r} is not a comma-separated list of numbers", param, ctx)
-        if not vals or any(not (np.isfinite(v) and v >= 0) for v in vals):
-            self.fail(f"{value!r}: need one or more non-negative numbers", param, ctx)
-        return vals
-
-
 @click.command("synthetic")
 @click.option("--planes", type=click.IntRange(min=1), default=100, show_default=True,
               help="Planes per noise level.")
-@click.option("--sigmas", type=FloatList(), default=",".join(f"{s:g}" for s in DEFAULT_SIGMAS),
+@click.option("--sigmas", type=NumberList(lambda v: np.isfinite(v) and v >= 0,
+                                      "need one or more non-negative numbers"),
+              default=",".join(f"{s:g}" for s in DEFAULT_SIGMAS),
               show_default=True, help="Point noise levels σ (px), comma-separated.")
 @click.option("--points", type=click.IntRange(min=K_NEIGHBOURS + 1), default=50,
               show_default=True, help="Points per plane.")

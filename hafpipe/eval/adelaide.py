@@ -79,7 +79,8 @@ from ..errors import InputError
 from ..metrics import misclassification
 from ..robust.merge import merge_interleaved, mixing_index, reassign_and_refit  # noqa: F401
 from . import report
-from .cli import NameList, report_options
+from ..cli import NameList
+from .cli import report_options
 
 log = logging.getLogger(__name__)
 

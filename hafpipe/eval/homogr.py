@@ -55,7 +55,8 @@ import numpy as np
 from ..errors import HafpipeError, InputError
 from ..metrics import mean_transfer_error
 from . import report
-from .cli import NameList, config_option, report_options
+from ..cli import NameList, NumberList
+from .cli import config_option, report_options
 from .pairs import PairMatches, pair_matches
 
 log = logging.getLogger(__name__)
@@ -569,7 +570,8 @@ def run(directory, out_dir="docs/results", config=None, methods=None, seeds=1, p
 @click.option("--pairs", type=NameList(), default=None, help="Comma-separated subset of pairs.")
 @click.option("--threshold", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Inlier threshold (px) of every method [default: estimate.threshold].")
-@click.option("--sweep", type=str, default=None,
+@click.option("--sweep", type=NumberList(lambda t: t > 0, "thresholds must be positive (px)"),
+              default=None,
               help="Comma-separated further thresholds (px) for the sensitivity table.")
 @click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path),
               default=None, help="Folder of the match caches [default: OUT/cache/homogr].")
@@ -581,11 +583,7 @@ def homogr_command(directory, out_dir, json_path, config, methods, seeds, pairs,
     GC-RANSAC when installed) against hafpipe's DLT and HA (ASIFT and refined
     ACs). Writes homogr.md, homogr.csv and homogr.json into --out.
     """
-    try:
-        sweep = [float(t) for t in sweep.split(",") if t.strip()] if sweep else []
-    except ValueError:
-        raise click.BadParameter(f"not a list of numbers: {sweep!r}", param_hint="--sweep")
     paths = run(directory, out_dir, config=config, methods=methods, seeds=seeds, pairs=pairs,
                 threshold=threshold, json_path=json_path, cache_dir=cache_dir,
-                progress=lambda msg: click.echo(msg, err=True), sweep=sweep)
+                progress=lambda msg: click.echo(msg, err=True), sweep=sweep or ())
     click.echo(f"wrote {paths['md']}")
