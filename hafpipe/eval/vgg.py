@@ -754,7 +754,7 @@ def _sparse_plane(specs, corr, idx, truth, plane, options, seed, max_edge_factor
         noise = np.random.default_rng((*seed, 0, 0)).standard_normal((len(idx), 2, 2))
         A_gt = affine_from_homography(plane.H, corr.x1[idx])
         for s in sim:
-            x2s[s], As[s] = corr.x2[idx], perturb_affines(A_gt, SIMULATED[s], noise)
+            x2s[s], As[s] = x2s["asift"], perturb_affines(A_gt, SIMULATED[s], noise)
     for s in sorted(sources - SIMULATED.keys()):
         try:
             x2s[s], As[s] = _affines(s, corr, idx, truth.F, max_edge_factor)
