@@ -13,6 +13,7 @@ import numpy as np
 
 from ..errors import InputError
 from .atomic import write_image_atomic
+from .schema import require_file
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".pgm", ".ppm", ".pnm")
 """File extensions :func:`read_image` accepts (case-insensitive)."""
@@ -65,16 +66,11 @@ def read_image(path) -> tuple[np.ndarray, np.ndarray]:
     if ext not in IMAGE_EXTENSIONS:
         raise InputError(f"cannot read image {path}: unsupported extension {path.suffix!r} "
                          f"(expected one of {', '.join(IMAGE_EXTENSIONS)})")
-    if not path.exists():
-        raise InputError(f"image {path} does not exist")
-    if path.is_dir():
-        raise InputError(f"image {path} is a folder, not a file")
+    require_file(path, "image")
     try:
         raw = np.fromfile(path, dtype=np.uint8)
     except OSError as exc:
         raise InputError(f"cannot read image {path}: {exc.strerror or exc}") from None
-    if raw.size == 0:
-        raise InputError(f"image {path} is empty (0 bytes)")
     # imdecode instead of imread: no silent None on a path with non-ASCII
     # characters, and the bytes are read once.
     image = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED)

@@ -30,6 +30,7 @@ from ..errors import InputError
 from ..types import as_points
 from .atomic import write_text_atomic
 from .matrices import parse_number_rows
+from .schema import require_file
 
 __all__ = ["Matches", "MATCH_FORMATS", "guess_match_format", "read_matches",
            "read_matches_txt", "read_pts_txt", "read_adelaide_mat", "read_adelaide_images",
@@ -157,12 +158,7 @@ def read_pts_txt(path) -> Matches:
 def _loadmat(path: Path) -> dict:
     from scipy.io import loadmat
 
-    if not path.exists():
-        raise InputError(f"MAT file {path} does not exist")
-    if path.is_dir():
-        raise InputError(f"MAT file {path} is a folder, not a file")
-    if path.stat().st_size == 0:
-        raise InputError(f"MAT file {path} is empty (0 bytes)")
+    require_file(path, "MAT file")
     try:
         return loadmat(path)
     except NotImplementedError:

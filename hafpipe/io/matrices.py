@@ -14,13 +14,11 @@ import numpy as np
 
 from ..errors import InputError
 from .atomic import write_text_atomic
+from .schema import require_file
 
 
 def _read_text(path: Path, what: str) -> str:
-    if not path.exists():
-        raise InputError(f"{what} file {path} does not exist")
-    if path.is_dir():
-        raise InputError(f"{what} file {path} is a folder, not a file")
+    require_file(path, f"{what} file")
     data = path.read_bytes()
     if not data.strip():
         raise InputError(f"{what} file {path} is empty")

@@ -92,7 +92,9 @@ def _check_payload(path, names) -> None:
         raise InputError(f"cannot write {path}: field names {clash} are reserved")
 
 
-def _check_exists(path: Path, what: str) -> None:
+def require_file(path: Path, what: str) -> None:
+    """One-line InputError unless ``path`` is an existing, non-empty file
+    (``what`` names it in the message: "image", "MAT file", …)."""
     if not path.exists():
         raise InputError(f"{what} {path} does not exist")
     if path.is_dir():
@@ -180,7 +182,7 @@ def load_npz(path, kind: str, max_version: int, min_version: int = 1) -> Documen
         max_version]``.
     """
     path = Path(path)
-    _check_exists(path, "file")
+    require_file(path, "file")
     try:
         z = np.load(path, allow_pickle=False)
         if isinstance(z, np.ndarray):
@@ -245,7 +247,7 @@ def read_json(path) -> Any:
         Missing, empty, not UTF-8 or not valid JSON (with line and column).
     """
     path = Path(path)
-    _check_exists(path, "file")
+    require_file(path, "file")
     try:
         text = path.read_bytes().decode("utf-8")
     except UnicodeDecodeError:
