@@ -25,7 +25,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import DegenerateConfigurationError, InputError
-from .geometry import fundamental_from_pose, homogeneous, skew, triangulate
+from .geometry import fundamental_from_pose, homogeneous, sampson_error, skew, triangulate
 from .types import as_points
 
 __all__ = [
@@ -352,15 +352,6 @@ def _rodrigues(w):
     return np.eye(3) + np.sin(th) * k + (1 - np.cos(th)) * (k @ k)
 
 
-def _sampson(E, n1h, n2h):
-    """Sampson distances (N,) of normalized points to ``x̂2ᵀ E x̂1 = 0``."""
-    Ex1 = n1h @ E.T
-    Etx2 = n2h @ E
-    num = np.einsum("ni,ni->n", n2h, Ex1)
-    den = np.sqrt(Ex1[:, 0] ** 2 + Ex1[:, 1] ** 2 + Etx2[:, 0] ** 2 + Etx2[:, 1] ** 2)
-    return num / np.maximum(den, 1e-300)
-
-
 def _refine_pose(R, t, n1h, n2h):
     """Gauss–Newton/LM on the Sampson error over R (3 dof) and t/‖t‖ (2 dof)."""
     from scipy.optimize import least_squares
@@ -376,7 +367,7 @@ def _refine_pose(R, t, n1h, n2h):
 
     def res(p):
         Rp, tp = pose(p)
-        return _sampson(skew(tp) @ Rp, n1h, n2h)
+        return sampson_error(skew(tp) @ Rp, n1h, n2h)
 
     sol = least_squares(res, np.zeros(5), method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
     return pose(sol.x)
@@ -451,7 +442,7 @@ def pose_from_essential(K1, K2, x1, x2, threshold: float = 1.0,
         R, t = _refine_pose(R, t, homogeneous(n1[inl]), homogeneous(n2[inl]))
         Ek = skew(t) @ R
         # Inliers of the refined model: Sampson distance and cheirality.
-        d = np.abs(_sampson(Ek, homogeneous(n1), homogeneous(n2))) * focal
+        d = np.abs(sampson_error(Ek, homogeneous(n1), homogeneous(n2))) * focal
         _, R2, t2, m2 = cv2.recoverPose(Ek, n1, n2, np.eye(3),
                                         mask=(d <= threshold).astype(np.uint8)[:, None])
         if np.allclose(R2, R, atol=1e-6):

@@ -35,8 +35,8 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import DegenerateConfigurationError, InputError
-from .geometry import (Normalization, affine_from_homography, apply_homography,
-                       normalize_homography, plane_compatible_basis)
+from .geometry import (Normalization, affine_from_homography, normalize_homography,
+                       plane_compatible_basis)
 from .solvers import SOLVERS, Solver, refine_homography
 from .types import as_affines, as_matrix3, as_points
 
@@ -331,7 +331,7 @@ class Problem:
 
 def prepare(x1, x2, affines=None, F=None, method="ha", normalize=True,
             point_sigma=1.0, affine_sigma=None, affine_weights=None,
-            normalization=None, affine_sigma_scale=1.0) -> Problem:
+            affine_sigma_scale=1.0) -> Problem:
     """Validate inputs and build a :class:`Problem` (used by the API and RANSAC)."""
     solver = get_solver(method)
     x1 = as_points(x1, "x1")
@@ -359,8 +359,7 @@ def prepare(x1, x2, affines=None, F=None, method="ha", normalize=True,
         affine_weights = np.asarray(affine_weights, dtype=np.float64)
         if affine_weights.shape != (n,) or not np.all(np.isfinite(affine_weights)):
             raise InputError(f"affine_weights must be a finite ({n},) array")
-    if normalization is None and normalize:
-        normalization = _normalization(x1, x2)
+    normalization = _normalization(x1, x2) if normalize else None
     return Problem(solver, x1, x2, A, F, normalization, point_sigma, affine_sigma,
                    affine_weights, affine_sigma_scale)
 

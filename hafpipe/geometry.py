@@ -44,6 +44,25 @@ def transfer_error(H: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
     return np.linalg.norm(apply_homography(H, x1) - x2, axis=-1)
 
 
+def sampson_error(F: np.ndarray, h1: np.ndarray, h2: np.ndarray,
+                  absolute: bool = False) -> np.ndarray:
+    """Sampson (first-order geometric) distance to ``x2ᵀ F x1 = 0``, shape (N,).
+
+    ``h1``, ``h2`` (N, 3) homogeneous points (last coordinate 1): the distance
+    is in their units (pixels, or normalized coordinates for an essential
+    matrix). Signed (the sign of ``x2ᵀ F x1``) unless ``absolute``. The
+    squared gradient norm is floored at 1e-300 before the root, so a point at
+    both epipoles gives a huge but finite value.
+    """
+    Fx1 = h1 @ F.T
+    Ftx2 = h2 @ F
+    num = np.einsum("ni,ni->n", h2, Fx1)
+    if absolute:
+        num = np.abs(num)
+    den = Fx1[:, 0] ** 2 + Fx1[:, 1] ** 2 + Ftx2[:, 0] ** 2 + Ftx2[:, 1] ** 2
+    return num / np.sqrt(np.maximum(den, 1e-300))
+
+
 def affine_from_homography(H: np.ndarray, x1: np.ndarray) -> np.ndarray:
     """Local affine transformation of a homography at points of image 1.
 
@@ -165,16 +184,6 @@ class Normalization:
     def denormalize_homography(self, Hn):
         """H = T2⁻¹ H' T1 (batched over leading dims)."""
         return np.linalg.inv(self.T2) @ Hn @ self.T1
-
-    @property
-    def pixel_scale2(self) -> float:
-        """Normalized units of image 2 per pixel."""
-        return self.k2
-
-    @property
-    def affine_scale(self) -> float:
-        """Factor by which normalization multiplies affine entries."""
-        return self.k2 / self.k1
 
 
 def plane_compatible_basis(F: np.ndarray):

@@ -6,6 +6,10 @@ import threading
 
 import numpy as np
 
+#: Largest batch·N of one RANSAC residual evaluation
+#: (:data:`hafpipe.robust.ransac.MAX_BATCH_ELEMENTS` is this constant).
+MAX_BATCH_ELEMENTS = 1 << 20
+
 
 class _Scratch(threading.local):
     """Per-thread reusable float64 buffers for the hot loop.
@@ -18,7 +22,9 @@ class _Scratch(threading.local):
     are not kept.
     """
 
-    cap = 1 << 21
+    #: The largest request of the hot loop is RANSAC's homogeneous transfer
+    #: buffer, (3·batch, N) with batch·N ≤ MAX_BATCH_ELEMENTS: keep it.
+    cap = 3 * MAX_BATCH_ELEMENTS
 
     def __init__(self):
         self.pool = {}

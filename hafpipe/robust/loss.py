@@ -39,7 +39,7 @@ models a few vectorised operations on the points below the cut-off.
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -79,8 +79,9 @@ class Loss:
         self.max_threshold = self.threshold if max_threshold is None else float(max_threshold)
         self.t2 = self.max_threshold ** 2
 
-    @property
+    @cached_property
     def inlier_cost(self) -> float:
+        # Computed once (the subclass's tables exist only after Loss.__init__).
         return float(self.cost_(np.array([self.inlier_t2]))[0])
 
     def cost_(self, r2: np.ndarray) -> np.ndarray:

@@ -25,7 +25,7 @@ def _residuals(Hs, x1, x2) -> np.ndarray:
     """(K, N) transfer errors, +inf where not finite."""
     if not len(Hs):
         return np.empty((0, len(x1)))
-    R = np.stack([transfer_error(H, x1, x2) for H in Hs])
+    R = transfer_error(np.stack(Hs), x1, x2)
     return np.where(np.isfinite(R), R, np.inf)
 
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import EstimationError, InputError
 from ..estimate import Problem, prepare
-from ..scratch import scratch
+from ..scratch import MAX_BATCH_ELEMENTS, scratch
 from ..solvers.refine import lm_refine
 from .loss import Loss, make_loss
 
@@ -36,8 +36,8 @@ __all__ = ["Estimator", "RansacResult", "ransac", "required_iterations",
            "HomographyEstimator", "ransac_homography"]
 
 
-#: Largest batch·N of one residual evaluation (memory of a batch: 4 such arrays).
-MAX_BATCH_ELEMENTS = 1 << 20
+# MAX_BATCH_ELEMENTS (from hafpipe.scratch, whose buffer cap is sized from it):
+# largest batch·N of one residual evaluation (memory of a batch: 4 such arrays).
 #: Size of the first batch (then doubling up to ``batch_size``).
 INITIAL_BATCH = 16
 
@@ -337,9 +337,9 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
                 stop = min(stop, j)
                 break
         if batch_best >= 0:
+            # cnt: the inliers of batch_best, counted by the last pass of the loop above
             row = r2[rows[batch_best]].copy()
             model, c = models[rows[batch_best]], float(cost[batch_best])
-            cnt = int(np.count_nonzero(row < in_cost))
             if cnt >= min_support and lo_iterations > 0:
                 model, row, c, cnt, nref = _local_optimisation(
                     estimator, model, row, c, loss, lo_rng, lo_iterations, lo_cap, k)

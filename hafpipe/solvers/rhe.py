@@ -218,16 +218,25 @@ def _masked_ncc(a, ma, b, mb, min_valid):
     mu = (a * m).sum(-1, keepdims=True) / np.maximum(n, 1.0)[..., None]
     a, b = a - mu, b - mu
     am, bm = a * m, b * m
-    sa, sb = am.sum(-1), bm.sum(-1)
+    full = ma.shape[-1]
+    return _ncc_from_sums(n, am.sum(-1), bm.sum(-1), (am * b).sum(-1), (am * a).sum(-1),
+                          (bm * b).sum(-1), min_valid * full)
+
+
+def _ncc_from_sums(n, sa, sb, sab, saa, sbb, min_count):
+    """Masked NCC from its sums over the common valid pixels (any float dtype,
+    kept): n = Σ m, sa = Σ m a, sb = Σ m b, sab = Σ m a b, saa = Σ m a², sbb = Σ m b².
+
+    Flat patches score 0; fewer than ``min_count`` valid pixels ``INVALID_SCORE``.
+    """
     nn = np.maximum(n, 1.0)
-    cov = (am * b).sum(-1) - sa * sb / nn
-    va = (am * a).sum(-1) - sa * sa / nn
-    vb = (bm * b).sum(-1) - sb * sb / nn
+    cov = sab - sa * sb / nn
+    va = saa - sa * sa / nn
+    vb = sbb - sb * sb / nn
     den = np.sqrt(np.maximum(va, 0.0) * np.maximum(vb, 0.0))
     tiny = 1e-12 * nn
     ncc = np.where(den > tiny, cov / np.where(den > tiny, den, 1.0), 0.0)
-    full = ma.shape[-1]
-    return np.where(n >= min_valid * full, ncc, INVALID_SCORE)
+    return np.where(n >= min_count, ncc, INVALID_SCORE)
 
 
 class _Level:
@@ -241,8 +250,7 @@ class _Level:
 
     def __init__(self, coef, a, ma, mu, side):
         self.side = side
-        self.M = a.shape[1]
-        self.full = a.shape[1]
+        self.M = a.shape[1]                 # pixels per patch
         self.coef = np.ascontiguousarray(coef.reshape(2, -1), dtype=np.float32)   # (2, 8M)
         maf = ma.astype(np.float32)
         # NCC is invariant to an offset per patch: centring both images on the
@@ -330,14 +338,7 @@ class _Scorer:
         s_bb = (bp * bp) @ L.maf[:, :, None]      # Σ m b²
         sa, saa, n = s_ok[..., 0], s_ok[..., 1], s_ok[..., 2]
         sab, sb, sbb = s_b[..., 0], s_b[..., 1], s_bb[..., 0]
-        nn = np.maximum(n, 1.0)
-        cov = sab - sa * sb / nn
-        va = saa - sa * sa / nn
-        vb = sbb - sb * sb / nn
-        den = np.sqrt(np.maximum(va, 0.0) * np.maximum(vb, 0.0))
-        tiny = 1e-12 * nn
-        ncc = np.where(den > tiny, cov / np.where(den > tiny, den, 1.0), 0.0)
-        ncc = np.where(n >= self.min_valid * L.full, ncc, INVALID_SCORE)
+        ncc = _ncc_from_sums(n, sa, sb, sab, saa, sbb, self.min_valid * L.M)
         self.n_evaluations += K
         return ncc.T.astype(np.float64)                                  # (K, 2)
 
@@ -604,12 +605,12 @@ def rhe_bruteforce(image1, image2, K1, K2, R, t, x1_pair, x2_pair, patch_size: i
     q, a, ma = _patch_grid(img1, x1c, int(patch_size))
     P = int(patch_size)
     h2, w2 = img2.shape
-    rays = np.concatenate([q, np.ones(q.shape[:-1] + (1,))], axis=-1) @ np.linalg.inv(K1).T
+    qh = np.concatenate([q, np.ones(q.shape[:-1] + (1,))], axis=-1)
+    rays = qh @ np.linalg.inv(K1).T
     p1, p2 = X
     u = (p2 - p1) / np.linalg.norm(p2 - p1)
     alphas = np.arange(step / 2, np.pi, step)
     ncc = np.empty((len(alphas), 2))
-    qh = np.concatenate([q, np.ones(q.shape[:-1] + (1,))], axis=-1)
     for k, alpha in enumerate(alphas):
         # Step 1: the third point and the plane through p1, p2, p3.
         n_alpha = np.cos(alpha) * pencil.e_a + np.sin(alpha) * pencil.e_b

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from ..errors import EstimationError, InputError
-from ..geometry import fundamental_from_pose
+from ..geometry import fundamental_from_pose, sampson_error
 from ..io import schema
 from ..pipeline import StageTimer, Workspace, skip_or_log
 from . import match as match_stage
@@ -32,11 +32,7 @@ def sampson_distance(F, x1, x2):
     """First-order geometric distance (px) of each match to F, shape (N,)."""
     h1 = np.hstack([x1, np.ones((len(x1), 1))])
     h2 = np.hstack([x2, np.ones((len(x2), 1))])
-    Fx1 = h1 @ F.T
-    Ftx2 = h2 @ F
-    num = np.einsum("ij,ij->i", h2, Fx1)
-    den = Fx1[:, 0] ** 2 + Fx1[:, 1] ** 2 + Ftx2[:, 0] ** 2 + Ftx2[:, 1] ** 2
-    return np.abs(num) / np.sqrt(np.maximum(den, 1e-300))
+    return sampson_error(F, h1, h2, absolute=True)
 
 
 def calibration(cfg: dict, inputs: dict):
