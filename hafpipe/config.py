@@ -10,7 +10,6 @@ from the environment; seeds have fixed defaults.
 from __future__ import annotations
 
 import copy
-import json
 import tomllib
 from pathlib import Path
 
@@ -166,8 +165,3 @@ def load_config(preset: str | Path | None = None, overrides: list[str] | None = 
             value = rhs
         cfg = merge(cfg, {section: {key: value}}, f"override {item!r}")
     return cfg
-
-
-def section_json(cfg: dict, section: str) -> str:
-    """Canonical JSON of one section (for fingerprints)."""
-    return json.dumps(cfg[section], sort_keys=True)

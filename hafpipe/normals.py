@@ -62,7 +62,7 @@ def _affine_system(K1, K2, R, t, X, A):
     a11, a12, a21, a22.
     """
     K1inv = np.linalg.inv(K1)
-    Hinf = K2 @ R @ np.linalg.inv(K1)          # infinite homography K2 R K1⁻¹
+    Hinf = K2 @ R @ K1inv                      # infinite homography K2 R K1⁻¹
     e = K2 @ t                                 # epipole of image 2 (unnormalized)
     # G[n, k] = X_k H∞ + e (K1⁻ᵀ e_k)ᵀ, shape (N, 3, 3, 3) = (N, k, r, c).
     G = X[:, :, None, None] * Hinf + (e[:, None] * K1inv[:, None, :])[None]

@@ -12,8 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import (affine_from_homography, apply_homography, fundamental_from_pose,
-                       homography_from_plane)
+from .geometry import affine_from_homography, fundamental_from_pose, homography_from_plane
 
 
 @dataclass(frozen=True)
@@ -113,12 +112,6 @@ def project(P, X):
     """Project (N, 3) world points with a 3×4 matrix; returns (N, 2)."""
     x = np.hstack([X, np.ones((len(X), 1))]) @ P.T
     return x[:, :2] / x[:, 2:3]
-
-
-def scene_from_homography(rng, H, n_points=50, size=(800, 600)):
-    """Points, images and affines of an arbitrary H (no cameras): for tests."""
-    x1 = rng.uniform([0, 0], size, (n_points, 2))
-    return x1, apply_homography(H, x1), affine_from_homography(H, x1)
 
 
 def perturb_affines(A, sigma_rel, noise):

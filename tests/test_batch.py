@@ -14,7 +14,7 @@ SAMPLES = ROOT / "data_samples"
 VGG = ROOT.parent / "shared" / "data" / "vgg" / "model_house"
 
 
-def sequence(tmp_path, n=3):
+def sequence(tmp_path, n=3, cameras=True):
     """An Oxford-style sequence: images/seq.00N.png and 3D/seq.00N.P (views 0, 1, 0, …)."""
     seq = tmp_path / "seq"
     (seq / "images").mkdir(parents=True)
@@ -22,7 +22,8 @@ def sequence(tmp_path, n=3):
     for i in range(n):
         j = 1 + (i % 2)
         shutil.copy(SAMPLES / f"corner_{j}.png", seq / "images" / f"seq.{i:03d}.png")
-        shutil.copy(SAMPLES / f"corner_{j}.P", seq / "3D" / f"seq.{i:03d}.P")
+        if cameras:
+            shutil.copy(SAMPLES / f"corner_{j}.P", seq / "3D" / f"seq.{i:03d}.P")
     return seq
 
 
@@ -36,6 +37,25 @@ def test_makefile_lists_every_stage_of_every_pair(tmp_path):
             assert f"{tmp_path / 'out' / pair}/{f}:" in text
     assert "--cameras" in text and "002-003" not in text
 
+
+
+def test_preset_intrinsics_make_pairs_without_P_files_calibrated(tmp_path):
+    """[cameras] K1 in the preset calibrates the run (as `hafpipe run` decides):
+    the makefile must then produce normals.json too, without --cameras."""
+    from hafpipe.batch import makefile_text
+
+    seq = sequence(tmp_path, cameras=False)
+    out = tmp_path / "out"
+    uncal = makefile_text(seq, out, "hafpipe", None)
+    assert "normals.json" not in uncal and "--cameras" not in uncal
+    preset = tmp_path / "k.toml"
+    preset.write_text("[cameras]\nK1 = [[660.0, 0.0, 319.5], [0.0, 660.0, 239.5], [0.0, 0.0, 1.0]]\n")
+    text = makefile_text(seq, out, "hafpipe", str(preset))
+    for pair in ("000-001", "001-002"):
+        d = out / pair
+        assert f"{d}/normals.json: {d}/estimates.json" in text
+        assert f"{d}/render/render.json: {d}/normals.json" in text
+    assert "--cameras" not in text
 
 @pytest.mark.skipif(not VGG.is_dir(), reason="../shared/data/vgg is absent")
 def test_model_house_layout_is_discovered():

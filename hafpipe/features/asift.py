@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, fields, replace
 from typing import Callable, Mapping
 
 import cv2
@@ -204,9 +204,6 @@ class MatchConfig:
             raise InputError(f"unknown match option(s): {', '.join(unknown)} "
                              f"(known: {', '.join(sorted(known))})")
         return cls(**dict(values))
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
     @property
     def n_tilts(self) -> int:

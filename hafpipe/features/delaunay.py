@@ -26,21 +26,36 @@ from ..geometry import Normalization, affine_from_homography, plane_compatible_b
 from ..solvers import three_point
 
 
+def _delaunay(x: np.ndarray, max_edge_factor: float):
+    """Delaunay mesh of points (N, 2): (mesh, triangles (T, 3) int64, short (T,) bool).
+
+    ``short`` marks the triangles whose longest edge is at most
+    ``max_edge_factor`` × the median edge length (the others bridge gaps of
+    the plane's support). None when there is no mesh (fewer than 3 points,
+    or qhull fails: all points collinear/coincident).
+    """
+    if len(x) < 3:
+        return None
+    try:
+        mesh = Delaunay(x)
+    except Exception:  # qhull: all points collinear/coincident
+        return None
+    tri = mesh.simplices.astype(np.int64)
+    e = np.stack([np.linalg.norm(x[tri[:, i]] - x[tri[:, (i + 1) % 3]], axis=1)
+                  for i in range(3)], axis=1)
+    return mesh, tri, e.max(axis=1) <= max_edge_factor * np.median(e)
+
+
 def delaunay_triangles(x: np.ndarray, max_edge_factor: float = 4.0) -> np.ndarray:
     """Delaunay triangles (T, 3) of points (N, 2), dropping sliver/long ones.
 
     Triangles with an edge longer than ``max_edge_factor`` × the median edge
     length (they bridge gaps of the plane's support) are removed.
     """
-    if len(x) < 3:
+    d = _delaunay(x, max_edge_factor)
+    if d is None:
         return np.empty((0, 3), dtype=np.int64)
-    try:
-        tri = Delaunay(x).simplices.astype(np.int64)
-    except Exception:  # qhull: all points collinear/coincident
-        return np.empty((0, 3), dtype=np.int64)
-    e = np.stack([np.linalg.norm(x[tri[:, i]] - x[tri[:, (i + 1) % 3]], axis=1)
-                  for i in range(3)], axis=1)
-    keep = e.max(axis=1) <= max_edge_factor * np.median(e)
+    _, tri, keep = d
     return tri[keep]
 
 
@@ -74,16 +89,10 @@ def grid_delaunay_affines(x1, x2, F, cell: float, max_edge_factor=4.0):
     """
     empty = (np.empty(0, np.int64), np.empty((0, 2, 2)), np.empty(0, np.int64))
     sub = grid_thin(x1, cell)
-    if len(sub) < 3:
+    d = _delaunay(x1[sub], max_edge_factor)
+    if d is None:
         return empty
-    try:
-        mesh = Delaunay(x1[sub])
-    except Exception:  # qhull: collinear or coincident points
-        return empty
-    tri = mesh.simplices.astype(np.int64)
-    e = np.stack([np.linalg.norm(x1[sub][tri[:, i]] - x1[sub][tri[:, (i + 1) % 3]], axis=1)
-                  for i in range(3)], axis=1)
-    usable = e.max(axis=1) <= max_edge_factor * np.median(e)
+    mesh, tri, usable = d
     H, ok = _three_point_homographies(x1, x2, F, sub[tri])
     usable &= ok
     s = mesh.find_simplex(x1)

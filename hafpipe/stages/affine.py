@@ -95,7 +95,7 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
             add(on_plane[asift_ok], m["A"][on_plane[asift_ok]], "asift",
                 np.full(int(asift_ok.sum()), np.nan))
         if "refined" in section["sources"]:
-            add(*_refined(ws, m, on_plane, dl_mean, cfg))
+            add(*_refined(ws, m, f["F"], on_plane, dl_mean, cfg))
     empty = {"A": (0, 2, 2), "x2": (0, 2)}
     arrays = {k: (np.concatenate(v) if v else np.empty(empty.get(k, (0,))))
               for k, v in rows.items()}
@@ -109,8 +109,8 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
     return out
 
 
-def _refined(ws, m, on_plane, dl_mean, cfg):
-    """Photometric refinement of one initial AC per plane point."""
+def _refined(ws, m, F, on_plane, dl_mean, cfg):
+    """Photometric refinement of one initial AC per plane point (F: for ``affine.epipolar``)."""
     from ..features.refine_affine import refine_affines
 
     inputs = match_stage.load_inputs(ws)
@@ -122,7 +122,7 @@ def _refined(ws, m, on_plane, dl_mean, cfg):
     ok = np.all(np.isfinite(A0), axis=(1, 2))
     idx = on_plane[ok]
     section = cfg["affine"]
-    radius = patch_radius(m["size1"][idx] if "size1" in m else np.full(len(idx), np.nan), section)
+    radius = patch_radius(m["size1"][idx], section)
     r = refine_affines(g1, g2, m["x1"][idx], m["x2"][idx], A0[ok], patch_radius=radius,
                        min_ncc=section["refine_min_ncc"])
     keep = np.asarray(r.accepted, bool)
@@ -131,8 +131,7 @@ def _refined(ws, m, on_plane, dl_mean, cfg):
         # Closest ACs consistent with F at the (refined) pairs (BMVC 2016).
         from ..features.epipolar import correct_affines
 
-        A = correct_affines(fundamental_stage.load(ws)["F"], m["x1"][idx], x2, A,
-                            points=False)[2]
+        A = correct_affines(F, m["x1"][idx], x2, A, points=False)[2]
     return idx, A, "refined", ncc, x2
 
 

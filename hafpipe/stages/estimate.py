@@ -100,12 +100,13 @@ def scoring_options(section) -> dict:
     return opts
 
 
-def estimate_plane(method, x1, x2, A, F, section, derived=False, quality=None):
+def estimate_plane(method, x1, x2, A, F, section, derived=False, quality=None, scoring=None):
     """One method on one plane's points; returns (H, inlier mask).
 
     ``derived``: the ACs were computed from the points (Delaunay/3PT), so
     their estimated σ is inflated by :data:`DERIVED_AFFINE_SIGMA_SCALE`.
     ``quality``: (N,) per-AC weights of the affine rows, or None.
+    ``scoring``: :func:`scoring_options` of ``section`` if already computed.
     """
     if method in OPENCV:
         H, mask = cv2.findHomography(x1, x2, OPENCV[method], section["threshold"],
@@ -119,26 +120,27 @@ def estimate_plane(method, x1, x2, A, F, section, derived=False, quality=None):
                           max_iterations=section["max_iterations"], seed=section["seed"],
                           refine=section["refine"], affine_weights=quality,
                           affine_sigma_scale=DERIVED_AFFINE_SIGMA_SCALE if derived else 1.0,
-                          **scoring_options(section))
+                          **(scoring or scoring_options(section)))
     return r.H, np.asarray(r.inliers, bool)
 
 
 def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
     section = cfg["estimate"]
     specs = [parse_method(s) for s in section["methods"]]
-    scoring_options(section)
+    scoring = scoring_options(section)
     fp = ws.fingerprint("estimate", cfg, ("match", "fundamental", "segment", "affine"),
                         FORMAT_VERSION)
     out = ws.path("estimate")
     if skip_or_log(ws, "estimate", fp, overwrite):
         return out
     m = match_stage.load(ws)
-    F = fundamental_stage.load(ws)["F"]
+    f = fundamental_stage.load(ws)
+    F = f["F"]
     planes = segment_stage.load(ws)
     aff = affine_stage.load(ws)
     n = len(m["x1"])
     t_start = time.perf_counter()
-    rhe_ctx = _RHEContext(ws, cfg) if any(name in RHE for name, _ in specs) else None
+    rhe_ctx = _RHEContext(ws, cfg, f, m) if any(name in RHE for name, _ in specs) else None
     by_source = {}
     records = []
     for k in range(len(planes["H"])):
@@ -157,12 +159,12 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
                         raise HafpipeError(f"no {wanted or 'affine'} ACs available")
                     if source not in by_source:
                         by_source[source] = affine_stage.select(aff, source, n)
-                    A, quality, x2_src = (a[idx] for a in by_source[source])
+                    A, q, x2_src = (a[idx] for a in by_source[source])
                     sel = np.all(np.isfinite(A), axis=(1, 2))
                     A = A[sel]
                     quality = None
                     if section["quality_weights"]:
-                        q = by_source[source][1][idx][sel]
+                        q = q[sel]
                         quality = np.where(np.isfinite(q), np.clip(q, 0.0, 1.0), 1.0)
                     entry["affine_source"] = source
                 if name in RHE:
@@ -171,9 +173,10 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
                 elif A is not None:
                     # Refined ACs come with refined points in image 2.
                     H, inl = estimate_plane(name, x1[sel], x2_src[sel], A, F, section,
-                                            derived=source == "delaunay", quality=quality)
+                                            derived=source == "delaunay", quality=quality,
+                                            scoring=scoring)
                 else:
-                    H, inl = estimate_plane(name, x1, x2, None, F, section)
+                    H, inl = estimate_plane(name, x1, x2, None, F, section, scoring=scoring)
                 err = transfer_error(H, x1, x2)
                 entry.update(H=H.tolist(), n_inliers=int(inl.sum()),
                              rms_px=float(np.sqrt(np.mean(err ** 2))),
@@ -232,20 +235,26 @@ def rhe_edges(x1, idx, max_edges: int, min_edge_px: float, seed=0) -> np.ndarray
 
 
 class _RHEContext:
-    """RHE over the Delaunay edges of each plane, computed once for rhe and rhe-min."""
+    """RHE over the Delaunay edges of each plane, computed once for rhe and rhe-min.
 
-    def __init__(self, ws, cfg):
+    ``f``, ``m``: fundamental.npz and matches.npz if already loaded (read from
+    ``ws`` otherwise).
+    """
+
+    def __init__(self, ws, cfg, f=None, m=None):
         from ..io import images as img_io
 
         self.section = cfg["estimate"]
-        f = fundamental_stage.load(ws)
+        if f is None:
+            f = fundamental_stage.load(ws)
         if not bool(f["calibrated"]):
             raise InputError("estimate: rhe needs calibrated cameras (--cameras P1 P2)")
         self.K1, self.K2, self.R, self.t = f["K1"], f["K2"], f["R"], f["t"]
         inputs = match_stage.load_inputs(ws)
         self.g1 = img_io.read_image(inputs["image1"]["path"])[0]
         self.g2 = img_io.read_image(inputs["image2"]["path"])[0]
-        m = match_stage.load(ws)
+        if m is None:
+            m = match_stage.load(ws)
         self.x1, self.x2 = m["x1"], m["x2"]
         self.cache = {}
 

@@ -82,7 +82,7 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False, progress=None) -> Pat
 
             g1, _ = img_io.read_image(inputs["image1"]["path"])
             g2, _ = img_io.read_image(inputs["image2"]["path"])
-            m = asift.match(g1, g2, asift_config(cfg["match"]), progress=progress)
+            m = asift.match(g1, g2, cfg["match"], progress=progress)
             n = len(m.x1)
             data = dict(x1=m.x1, x2=m.x2, A=m.A, ratio=m.ratio, size1=m.size1,
                         labels=np.full(n, -1, dtype=np.int64))
@@ -93,11 +93,6 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False, progress=None) -> Pat
     schema.save_npz(out, KIND, FORMAT_VERSION, fingerprint=fp, source=source,
                     seconds=timer.seconds, **data)
     return out
-
-
-def asift_config(section: dict) -> dict:
-    """The matcher's options from the ``[match]`` config section."""
-    return dict(section)
 
 
 def load(ws: Workspace) -> dict:

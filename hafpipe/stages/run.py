@@ -24,16 +24,16 @@ def run_pipeline(image1, image2, out_dir, cfg: dict, cameras=None, matches_file=
     Stages whose outputs are up to date are skipped unless ``overwrite``.
     Returns the path of ``summary.json``.
     """
-    from . import match, summary
+    from . import fundamental, match, summary
 
     ws = Workspace(Path(out_dir))
     ws.ensure()
     match.record_inputs(ws, image1, image2, cameras, matches_file)
     save_config(ws, cfg)
-    calibrated = cameras is not None or bool(cfg["cameras"]["K1"])
     wall = {}
     for name in stages:
-        if name == "normals" and not calibrated:
+        # The fundamental stage decides (and stores) whether the run is calibrated.
+        if name == "normals" and not bool(fundamental.load(ws)["calibrated"]):
             log.info("normals: skipped (uncalibrated: give --cameras or [cameras] K1)")
             continue
         if progress:

@@ -11,31 +11,26 @@ KIND = "hafpipe.summary"
 
 
 def write(ws: Workspace, cfg: dict, wall: dict | None = None) -> Path:
-    from . import estimate, fundamental, match, segment
+    from . import affine, estimate, fundamental, match, segment
+    from . import normals as normals_stage
 
     inputs = match.load_inputs(ws)
     m = match.load(ws)
     f = fundamental.load(ws)
     seg = segment.load(ws)
     est = estimate.load(ws) if ws.exists("estimate") else {"planes": []}
-    normals = {}
-    if ws.exists("normals"):
-        from . import normals as normals_stage
-
-        normals = {p["id"]: p for p in normals_stage.load(ws)["planes"]}
+    nrm = normals_stage.load(ws) if ws.exists("normals") else {"planes": []}
+    normals = {p["id"]: p for p in nrm["planes"]}
     stage_seconds = {
         "match": float(m["seconds"]), "fundamental": float(f["seconds"]),
         "segment": float(seg["seconds"]),
     }
-    for name in ("affine",):
-        if ws.exists(name):
-            from . import affine
-
-            stage_seconds[name] = float(affine.load(ws)["seconds"])
+    if ws.exists("affine"):
+        stage_seconds["affine"] = float(affine.load(ws)["seconds"])
     if ws.exists("estimate"):
         stage_seconds["estimate"] = float(est["seconds"])
     if normals:
-        stage_seconds["normals"] = float(normals_stage.load(ws)["seconds"])
+        stage_seconds["normals"] = float(nrm["seconds"])
     planes = []
     for rec in est["planes"]:
         p = {"id": rec["id"], "n_inliers": rec["n_inliers"], "inliers": rec["inliers"],
