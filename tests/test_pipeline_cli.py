@@ -232,3 +232,19 @@ def test_bad_scoring_is_one_line_error_and_keeps_outputs(run_dir, samples):
     assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1
     assert "unknown scoring" in r.stderr
     assert (out / "estimates.json").read_bytes() == before
+
+
+def test_quality_weights_leave_unrated_asift_acs_at_full_weight(run_dir, samples):
+    """ASIFT ACs carry no quality (NaN): with quality_weights they keep weight 1
+    (they used to be averaged as 0, which switched every affine row off)."""
+    out = samples / "quality"
+    shutil.copytree(run_dir, out)
+    r = hafpipe("estimate", "--out", out, "--config", "fast", "--force",
+                "--set", "estimate.quality_weights=true",
+                "--set", 'estimate.methods=["ha@asift", "ha@delaunay"]')
+    assert r.returncode == 0, r.stderr
+    est = json.loads((out / "estimates.json").read_text())
+    for plane in est["planes"]:
+        for spec in ("ha@asift", "ha@delaunay"):
+            entry = plane["methods"][spec]
+            assert entry["H"] is not None and entry["rms_px"] < 1.0, (spec, entry)

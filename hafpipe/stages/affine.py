@@ -155,8 +155,8 @@ def load(ws: Workspace) -> dict:
 def select(aff: dict, source: str, n: int):
     """Per-match ACs of one source.
 
-    Returns A (n, 2, 2) with NaN where the source has none, quality (n,) and
-    x2 (n, 2) (refined points for the refined source, NaN where none).
+    Returns A (n, 2, 2) with NaN where the source has none, quality (n,)
+    (NaN where the source rates none: ASIFT) and x2 (n, 2) (refined points for the refined source, NaN where none).
     Several ACs of one point (Delaunay) are averaged.
     """
     sid = SOURCES.index(source)
@@ -164,11 +164,11 @@ def select(aff: dict, source: str, n: int):
     A, _ = mean_per_point(n, aff["point"][rows], aff["A"][rows])
     x2 = np.full((n, 2), np.nan)
     x2[aff["point"][rows]] = aff["x2"][rows]
-    q = np.full(n, np.nan)
-    if rows.any():
-        qsum = np.bincount(aff["point"][rows], weights=np.nan_to_num(aff["quality"][rows]),
-                           minlength=n)
-        cnt = np.bincount(aff["point"][rows], minlength=n)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            q = qsum / cnt
+    # Mean quality over a point's rows that have one (NaN: none, e.g. ASIFT).
+    qv, pt = aff["quality"][rows], aff["point"][rows]
+    rated = np.isfinite(qv)
+    cnt = np.bincount(pt[rated], minlength=n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q = np.bincount(pt[rated], weights=qv[rated], minlength=n) / cnt
+    q[cnt == 0] = np.nan
     return A, q, x2
