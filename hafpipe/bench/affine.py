@@ -100,6 +100,7 @@ import numpy as np
 from ..cli import NameList
 from ..config import load_config
 from ..errors import HafpipeError, InputError
+from ..eval.report import markdown_table
 from ..features import asift
 from ..features.delaunay import delaunay_affines, delaunay_triangles, mean_per_point
 from ..features.epipolar import correct_affines
@@ -110,7 +111,8 @@ from ..io.atomic import write_text_atomic
 from ..io.images import read_image
 from ..io.matrices import read_homography
 from ..stages.estimate import estimate_plane
-from .affine_speed import _timed, relative_affine_error
+from .affine_speed import relative_affine_error
+from .common import DATA_ROOT, PROJECT_ROOT, mean_transfer_vs_truth, timed
 
 log = logging.getLogger(__name__)
 
@@ -150,8 +152,6 @@ ECC_TIMING_ACS = 200
 
 CACHE_KIND = "hafpipe.bench.affine_matches"
 CACHE_VERSION = 1
-
-_ROOT = Path(__file__).resolve().parents[2]
 
 
 # --------------------------------------------------------------------------- ground truth
@@ -212,7 +212,7 @@ def _single_plane(x1, x2):
 
 def default_data_root() -> Path:
     """``../shared/data`` beside the project root."""
-    return (_ROOT / ".." / "shared" / "data").resolve()
+    return DATA_ROOT.resolve()
 
 
 def _data_samples_pairs(folder: Path) -> list[Pair]:
@@ -331,7 +331,8 @@ def load_pairs(datasets, data_root=None, data_samples=None, notes=None) -> list[
     root = Path(data_root) if data_root is not None else default_data_root()
     notes = [] if notes is None else notes
     where = {
-        "data_samples": Path(data_samples) if data_samples is not None else _ROOT / "data_samples",
+        "data_samples": (Path(data_samples) if data_samples is not None
+                         else PROJECT_ROOT / "data_samples"),
         "graf": root / "oxford_affine" / "graf",
         "homogr": root / "homogr",
         "model_house": root / "vgg" / "model_house",
@@ -489,8 +490,7 @@ def _quantile(v, q):
 def _plane_error(plane: TruePlane, H: np.ndarray, x1_fit: np.ndarray) -> float:
     """The homography error of the module docstring, in pixels."""
     if plane.check is None:
-        return float(np.mean(np.linalg.norm(apply_homography(H, x1_fit)
-                                            - apply_homography(plane.H, x1_fit), axis=1)))
+        return mean_transfer_vs_truth(H, plane.H, x1_fit)
     e = np.linalg.norm(apply_homography(H, plane.check[0]) - plane.check[1], axis=1)
     return float(np.sqrt(np.mean(e ** 2)) if plane.check_stat == "rms" else np.mean(e))
 
@@ -576,8 +576,8 @@ def evaluate_pair(pair: Pair, cfg: dict, cache_dir=None, sparse_points=SPARSE_PO
     radius = aff["refine_patch_radius"]
     wall = cpu = math.nan
     if len(ci):
-        wall, cpu, r = _timed(lambda: refine_affines(g1, g2, xc1, xc2, m.A[ci], radius,
-                                                     min_ncc=aff["refine_min_ncc"]), 1)
+        r, wall, cpu = timed(lambda: refine_affines(g1, g2, xc1, xc2, m.A[ci], radius,
+                                                    min_ncc=aff["refine_min_ncc"]))
         acc = np.asarray(r.accepted, bool)
         A_ref = np.where(acc[:, None, None], r.A, np.nan)
         x2_ref = np.where(acc[:, None], r.x2, np.nan)
@@ -597,8 +597,8 @@ def evaluate_pair(pair: Pair, cfg: dict, cache_dir=None, sparse_points=SPARSE_PO
     ecc_ms = ecc_cpu_ms = math.nan
     if ecc_n and len(ci):
         sub = np.random.default_rng(seed).permutation(len(ci))[:ecc_n]
-        w, c, _ = _timed(lambda: refine_affines(g1, g2, xc1[sub], xc2[sub], m.A[ci][sub], radius,
-                                                method="ecc", min_ncc=aff["refine_min_ncc"]), 1)
+        _, w, c = timed(lambda: refine_affines(g1, g2, xc1[sub], xc2[sub], m.A[ci][sub], radius,
+                                               method="ecc", min_ncc=aff["refine_min_ncc"]))
         ecc_ms, ecc_cpu_ms = 1e3 * w / len(sub), 1e3 * c / len(sub)
 
     # --- 1. accuracy: J at each source's own x1 (epipolar correction moves it)
@@ -688,13 +688,6 @@ def _cell(row: dict) -> str:
     return text + (f" ({row['n_failed']} failed)" if row["n_failed"] else "")
 
 
-def _md_table(header: list[str], rows: list[list[str]], align_left: int = 1) -> str:
-    out = ["| " + " | ".join(header) + " |",
-           "|" + "|".join("---" if i < align_left else "---:" for i in range(len(header))) + "|"]
-    out += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(out) + "\n"
-
-
 def _source_key(name: str) -> str:
     if name.startswith("delaunay"):
         return "delaunay-grid" if name.endswith("grid") else "delaunay"
@@ -749,9 +742,11 @@ def render_markdown(results: list[PairResult], command: str, notes: list[str],
     lines += ["## 1. AC accuracy", "",
               "Median relative error per data set and source (median over the pairs' medians):", ""]
     summ = summary_accuracy(acc)
-    lines.append(_md_table(["data set", "pairs"] + list(ACCURACY_SOURCES),
-                           [[e["dataset"], str(e["pairs"])] + [_pct(e[s]) for s in ACCURACY_SOURCES]
-                            for e in summ], 2))
+    header = ["data set", "pairs"] + list(ACCURACY_SOURCES)
+    lines.append(markdown_table(header,
+                                [[e["dataset"], str(e["pairs"])]
+                                 + [_pct(e[s]) for s in ACCURACY_SOURCES] for e in summ],
+                                align="ll".ljust(len(header), "r")))
     target = [r for r in acc if r["source"] == "refined"
               and (r["dataset"], r["pair"]) in (("graf", "1-2"), ("data_samples", "corner"))]
     if target:
@@ -762,11 +757,11 @@ def render_markdown(results: list[PairResult], command: str, notes: list[str],
     lines += ["Per pair (correct = matches within 3 px of the true H; ACs = correct matches with "
               "an AC of the source; accepted = share of the correct matches whose refinement "
               "was accepted):", ""]
-    lines.append(_md_table(
+    lines.append(markdown_table(
         ["data set", "pair", "source", "matches", "correct", "ACs", "accepted", "median", "p90"],
         [[r["dataset"], r["pair"], r["source"], str(r["n_matches"]), str(r["n_correct"]),
           str(r["n_acs"]), _pct(r["accepted_share"]), _pct(r["err_median"]), _pct(r["err_p90"])]
-         for r in acc], 3))
+         for r in acc], align="lllrrrrrr"))
 
     lines += ["## 2. Effect on the homographies", "",
               "Each plane's methods run on the same points: its correct matches that have an AC "
@@ -812,20 +807,21 @@ def render_markdown(results: list[PairResult], command: str, notes: list[str],
                 cells.append(_num(float(np.median(v))) if v else "—")
             table.append([f"**{ds} median**", "", "", ""] + cells)
         lines += [f"### Setting `{setting}`: {title}", ""]
-        lines.append(_md_table(["data set", "pair", "plane", "points"] + labels, table, 3))
+        header = ["data set", "pair", "plane", "points"] + labels
+        lines.append(markdown_table(header, table, align="lll".ljust(len(header), "r")))
 
     lines += ["## 3. Refinement speed", "",
               "Batched LK refinement of each pair's correct matches (one timed call; wall and "
               "CPU ms per AC on a shared machine), per-patch ECC on "
               f"≤ {ECC_TIMING_ACS} of them; ASIFT matching time of the pair for scale "
               "(from the cache's first run).", ""]
-    lines.append(_md_table(
+    lines.append(markdown_table(
         ["data set", "pair", "ACs", "accepted", "LK ms/AC wall", "LK ms/AC CPU",
          "ECC ms/AC wall", "ECC ms/AC CPU", "ASIFT s"],
         [[r["dataset"], r["pair"], str(r["n_acs"]), _pct(r["accepted_share"]),
           _num(r["lk_ms_per_ac_wall"]), _num(r["lk_ms_per_ac_cpu"]),
           _num(r["ecc_ms_per_ac_wall"]), _num(r["ecc_ms_per_ac_cpu"]),
-          _num(r["match_seconds"], "{:.1f}")] for r in spd], 2))
+          _num(r["match_seconds"], "{:.1f}")] for r in spd], align="llrrrrrrr"))
     return "\n".join(lines)
 
 
@@ -869,8 +865,8 @@ def _code_state() -> str:
     from .. import __version__
 
     def git(*args):
-        return subprocess.run(["git", "-C", str(_ROOT), *args], capture_output=True, text=True,
-                              timeout=10, check=True).stdout.strip()
+        return subprocess.run(["git", "-C", str(PROJECT_ROOT), *args], capture_output=True,
+                              text=True, timeout=10, check=True).stdout.strip()
 
     try:
         head = git("rev-parse", "--short", "HEAD")

@@ -28,9 +28,6 @@ import csv
 import dataclasses
 import io
 import math
-import os
-import tempfile
-import time
 from pathlib import Path
 
 import click
@@ -40,25 +37,14 @@ import numpy as np
 from ..features.epipolar import affine_epipolar_residual, correct_affines
 from ..features.refine_affine import RefineOptions, as_grey_float32, refine_affines
 from ..geometry import affine_from_homography, apply_homography
+from ..io.atomic import write_text_atomic
 from ..synthetic import project, random_plane_scene
+from .common import DATA_ROOT, best_timed, procedural_texture
 
 GRAF_SUBDIR = Path("oxford_affine") / "graf"
 
 
 # --------------------------------------------------------------------------- data
-
-def procedural_texture(rng: np.random.Generator, shape=(600, 800)) -> np.ndarray:
-    """Band-pass noise texture in [0, 1], float32 (H, W).
-
-    Sum of Gaussian-filtered white noise at σ = 1.5, 4 and 12 px, each
-    normalized: detail at several scales, no dominant orientation.
-    """
-    img = np.zeros(shape, np.float32)
-    for sigma in (1.5, 4.0, 12.0):
-        n = cv2.GaussianBlur(rng.standard_normal(shape).astype(np.float32), (0, 0), sigma)
-        img += n / n.std()
-    return (img - img.min()) / (img.max() - img.min())
-
 
 def synthetic_warp_pair(rng: np.random.Generator, size=(800, 600), H=None):
     """A texture and its image under a homography: ``img2(H x) = img1(x)``.
@@ -75,7 +61,8 @@ def synthetic_warp_pair(rng: np.random.Generator, size=(800, 600), H=None):
     w, h = size
     if H is None:
         H = np.array([[0.9, 0.15, 30.0], [-0.1, 1.05, 10.0], [2e-4, -1e-4, 1.0]])
-    img1 = procedural_texture(rng, (h, w))
+    # band-pass noise, equally weighted at σ = 1.5, 4 and 12 px: no dominant orientation
+    img1 = procedural_texture(rng, (w, h), sigmas=(1.5, 4.0, 12.0), slope=0.0)
     img2 = cv2.warpPerspective(img1, H, (w, h), flags=cv2.INTER_CUBIC)
     return img1, img2, np.asarray(H, float)
 
@@ -137,8 +124,7 @@ def sift_similarity_acs(img1, img2, ratio=0.8):
 
 def default_graf_dir() -> Path:
     """``../shared/data/oxford_affine/graf`` beside the project root."""
-    root = Path(__file__).resolve().parents[2]
-    return (root / ".." / "shared" / "data" / GRAF_SUBDIR).resolve()
+    return (DATA_ROOT / GRAF_SUBDIR).resolve()
 
 
 def load_graf(folder) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -155,25 +141,14 @@ def load_graf(folder) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
 
 # --------------------------------------------------------------------------- measurement
 
-def _timed(fn, repeats):
-    """Best wall time of ``repeats`` calls, the CPU time of that call, and its result."""
-    best = (math.inf, math.inf, None)
-    for _ in range(max(1, repeats)):
-        w0, c0 = time.perf_counter(), time.process_time()
-        out = fn()
-        w, c = time.perf_counter() - w0, time.process_time() - c0
-        if w < best[0]:
-            best = (w, c, out)
-    return best
-
-
 def _measure(scenario, img1, img2, H, x1, x2, A, radius, options, method, repeats,
              correct=None):
     """One table row: speed per AC and accuracy before/after (accepted & correct)."""
     n = len(x1)
     correct = np.ones(n, bool) if correct is None else correct
     opts = dataclasses.replace(options or RefineOptions(), method=method)
-    wall, cpu, res = _timed(lambda: refine_affines(img1, img2, x1, x2, A, radius, opts), repeats)
+    res, wall, cpu = best_timed(lambda: refine_affines(img1, img2, x1, x2, A, radius, opts),
+                                repeats)
     A_true = affine_from_homography(H, x1)
     keep = res.accepted & correct
     e0 = relative_affine_error(A[correct], A_true[correct])
@@ -365,19 +340,6 @@ def markdown_table(rows: list[dict], fmt: str = "{:.4g}") -> str:
     return "\n".join(out) + "\n"
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    """Write via a temp file in the same folder and rename (no half files)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def _csv(rows: list[dict]) -> str:
     buf = io.StringIO()
     if rows:
@@ -419,7 +381,8 @@ def affine_speed_command(ctx, n, radius, ecc_n, repeats, seed, graf_dir, no_graf
             + markdown_table(epi_ref))
     click.echo(text)
     if out is not None:
-        _write_atomic(out / "affine_speed.csv", _csv(rows))
-        _write_atomic(out / "affine_speed.md", text)
-        _write_atomic(out / "epipolar_gain.csv", _csv(epi))
-        _write_atomic(out / "epipolar_gain_refined.csv", _csv(epi_ref))
+        out.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(out / "affine_speed.csv", _csv(rows))
+        write_text_atomic(out / "affine_speed.md", text)
+        write_text_atomic(out / "epipolar_gain.csv", _csv(epi))
+        write_text_atomic(out / "epipolar_gain_refined.csv", _csv(epi_ref))

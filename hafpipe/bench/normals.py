@@ -52,9 +52,11 @@ import click
 import numpy as np
 
 from ..errors import HafpipeError, InputError
-from ..geometry import apply_homography, transfer_error
+from ..eval.report import markdown_table
+from ..geometry import transfer_error
 from ..normals import (angle_between, normal_from_homography, normals_from_affines,
                        robust_mean_normal)
+from .common import DATA_ROOT, PROJECT_ROOT, mean_transfer_vs_truth
 
 log = logging.getLogger(__name__)
 
@@ -85,9 +87,8 @@ CLASS_TOL_DEG = 25.0
 
 CSV_HEADER = ("dataset", "run", "plane", "quantity", "method", "value")
 
-_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_DATA = _ROOT.parent / "shared" / "data"
-SAMPLES = _ROOT / "data_samples"
+DEFAULT_DATA = DATA_ROOT
+SAMPLES = PROJECT_ROOT / "data_samples"
 
 
 # ---------------------------------------------------------------------------
@@ -296,15 +297,6 @@ def match_planes(found: np.ndarray, true: np.ndarray, ignore=(255, -1)):
     chosen = {pm.found_id for pm in best.values()}
     unmatched = [(k, tid, n) for k, (tid, n) in majority.items() if k not in chosen]
     return best, unmatched
-
-
-def mean_transfer_vs_truth(H, H_true, x1) -> float:
-    """Mean distance (px) between the points mapped by H and by the true H."""
-    if H is None or len(x1) == 0:
-        return float("nan")
-    d = np.linalg.norm(apply_homography(np.asarray(H, float), x1)
-                       - apply_homography(np.asarray(H_true, float), x1), axis=1)
-    return float(np.mean(d))
 
 
 def rms_transfer(H, x1, x2) -> float:
@@ -681,7 +673,7 @@ def rhe_speed_on_run(root, plane_id: int, reference_normal=None, n_pairs: int = 
     mesh, at least ``estimate.rhe_min_edge_px`` long), ``n_pairs`` of them
     drawn with ``seed``; the patch size is ``estimate.rhe_patch_size``. The
     timing harness and table are those of :mod:`hafpipe.bench.rhe_speed`
-    (:func:`~hafpipe.bench.rhe_speed._timed`,
+    (:func:`~hafpipe.bench.common.timed`,
     :class:`~hafpipe.bench.rhe_speed.RHESpeed`); the normal errors are
     against ``reference_normal`` (NaN without one).
 
@@ -752,10 +744,8 @@ def fmt(x, digits: int = 2) -> str:
 
 
 def md_table(header, rows) -> str:
-    lines = ["| " + " | ".join(header) + " |",
-             "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|"]
-    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
+    """A markdown table: first column left-aligned, the others right."""
+    return markdown_table(header, rows)
 
 
 def _csv_value(v) -> str:

@@ -10,7 +10,6 @@ the accuracy of both is reported too.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,30 +17,10 @@ import click
 import numpy as np
 
 from ..errors import InputError
+from ..io.atomic import write_text_atomic
 from ..normals import angle_between
 from ..synthetic import PlaneScene, random_plane_scene
-
-
-def procedural_texture(rng: np.random.Generator, size=(800, 600), octaves: int = 6,
-                       slope: float = 0.5) -> np.ndarray:
-    """A natural-looking grey texture in [0, 1], shape (height, width), float32.
-
-    Sum of Gaussian-blurred white noise at scales σ = 1, 2, 4, … px, each
-    octave normalized and weighted by ``σ**slope`` (``slope`` 0.5–1 is close
-    to the spectra of natural images; 0 gives more fine detail), so that NCC
-    has both a sharp peak and a wide basin.
-    """
-    import cv2
-
-    w, h = size
-    img = np.zeros((h, w), np.float32)
-    for k in range(octaves):
-        sigma = 2.0 ** k
-        noise = rng.standard_normal((h, w)).astype(np.float32)
-        blurred = cv2.GaussianBlur(noise, (0, 0), sigma)
-        img += blurred / (blurred.std() + 1e-12) * sigma ** slope
-    img -= img.min()
-    return img / img.max()
+from .common import procedural_texture, timed
 
 
 def textured_plane_pair(rng: np.random.Generator, texture=None, image_size=(800, 600),
@@ -144,13 +123,6 @@ class RHESpeed:
         return "\n".join(lines)
 
 
-def _timed(fn):
-    """(result, wall seconds, CPU seconds) of ``fn()``."""
-    w0, c0 = time.perf_counter(), time.process_time()
-    out = fn()
-    return out, time.perf_counter() - w0, time.process_time() - c0
-
-
 def rhe_speed(n_pairs: int = 10, patch_size: int = 61, coarse: int = 36,
               brute_step_deg: float = 0.25, seed: int = 0, texture=None,
               min_pixel_distance: float = 40.0, repeats: int = 3) -> RHESpeed:
@@ -219,11 +191,11 @@ def time_rhe_pairs(args, x1, x2, pairs, repeats, brute_step_deg, normal_error, *
 
     E = len(pairs)
     rhe_many(*args, x1, x2, pairs[:1], **opts)          # warm-up (imports, caches)
-    runs = [_timed(lambda: rhe_many(*args, x1, x2, pairs, **opts)) for _ in range(repeats)]
+    runs = [timed(lambda: rhe_many(*args, x1, x2, pairs, **opts)) for _ in range(repeats)]
     fast = runs[0][0]
-    single = [np.median([_timed(lambda: rhe(*args, x1[[i, j]], x2[[i, j]], **opts))[1]
+    single = [np.median([timed(lambda: rhe(*args, x1[[i, j]], x2[[i, j]], **opts))[1]
                          for _ in range(repeats)]) for i, j in pairs]
-    brute, brute_wall, brute_cpu = _timed(lambda: [
+    brute, brute_wall, brute_cpu = timed(lambda: [
         rhe_bruteforce(*args, x1[[i, j]], x2[[i, j]], patch_size=opts["patch_size"],
                        step=np.radians(brute_step_deg)) for i, j in pairs])
     dal = [d for d, _, _ in alpha_differences(fast, brute)]
@@ -267,6 +239,4 @@ def rhe_speed_command(n_pairs, patch_size, coarse, brute_step_deg, repeats, seed
     if out is not None:
         path = Path(out)
         path.mkdir(parents=True, exist_ok=True)
-        tmp = path / "rhe_speed.md.tmp"
-        tmp.write_text(text + "\n", encoding="utf-8")
-        tmp.replace(path / "rhe_speed.md")
+        write_text_atomic(path / "rhe_speed.md", text + "\n")

@@ -40,7 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cameras import pair_projections
 from ..geometry import affine_from_homography, fundamental_from_pose, homography_from_plane
+from ..synthetic import look_at
 
 BACKGROUND_LABEL = 255
 """Label of pixels that see no plane (sky)."""
@@ -205,19 +207,6 @@ class Scene:
         return homography_from_plane(self.camera1.K, self.camera2.K, R, t, n, d)
 
 
-def _look_at(centre: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Rotation scene → camera of a camera at ``centre`` looking at ``target``, no roll.
-
-    The scene's Y axis is up; camera axes x right, y down, z forward.
-    """
-    z = target - centre
-    z = z / np.linalg.norm(z)
-    x = np.cross(z, [0.0, 1.0, 0.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    return np.stack([x, y, z])
-
-
 def _rot_y(deg: float) -> np.ndarray:
     c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
@@ -298,7 +287,7 @@ def corner_scene(wall_angle_deg: float = 90.0, distance: float = 12.0,
     for az, f, (cx, cy) in zip(azimuths_deg, focal, principal):
         h = _rot_y(az) @ exterior
         centre = np.array([0.0, camera_height, 0.0]) + distance * h
-        R = _look_at(centre, target)
+        R = look_at(centre, target, 0.0)      # no roll; the scene's Y axis is up
         K = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
         cams.append(Camera(K=K, R=R, t=-R @ centre, width=image_size[0], height=image_size[1]))
     return Scene(patches=(*walls, ground), camera1=cams[0], camera2=cams[1],
@@ -676,6 +665,7 @@ def scene_truth(scene: Scene, labels=None) -> dict:
     """
     R, t = scene.relative_pose
     K1, K2 = scene.camera1.K, scene.camera2.K
+    P1, P2 = pair_projections(K1, K2, R, t)
     R1, t1 = scene.scene_to_camera1
     planes = []
     for k, p in enumerate(scene.patches):
@@ -716,8 +706,7 @@ def scene_truth(scene: Scene, labels=None) -> dict:
                   "camera_1": f"{scene.name}_1.P", "camera_2": f"{scene.name}_2.P",
                   "labels_1": "labels_1.png", "labels_2": "labels_2.png"},
         "K1": K1, "K2": K2, "R": R, "t": t,
-        "P1": K1 @ np.hstack([np.eye(3), np.zeros((3, 1))]),
-        "P2": K2 @ np.hstack([R, t[:, None]]),
+        "P1": P1, "P2": P2,
         "F": fundamental_from_pose(K1, K2, R, t),
         "rotation_deg": rot_deg,
         "baseline": float(np.linalg.norm(t)),

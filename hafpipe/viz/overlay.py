@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..types import as_matrix3, as_points
-from .colors import OUTLIER_RGB, darker, plane_color_bgr
+from .colors import darker, plane_color_bgr
 
 __all__ = [
     "as_bgr_image", "side_by_side", "draw_legend", "caption_strip", "plane_caption",
@@ -33,7 +33,7 @@ __all__ = [
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 _SHIFT = 4                      # sub-pixel bits for cv2 drawing (1/16 px)
 _ONE = 1 << _SHIFT
-_OUTLIER_BGR = tuple(reversed(OUTLIER_RGB))
+_OUTLIER_BGR = plane_color_bgr(-1)
 
 
 # --------------------------------------------------------------------------- inputs
@@ -837,8 +837,13 @@ def draw_normals(img, x, normals, K, R=None, t=None, X=None, labels=None,
     out = as_bgr_image(img)
     x = as_points(x, "x")
     lab = _as_labels(labels, len(x))
-    base, tip, valid, n_oriented, _ = _arrows(x, normals, K, R, t, X, labels, length,
-                                              length_fraction, face_camera)
+    arrows = _arrows(x, normals, K, R, t, X, labels, length, length_fraction, face_camera)
+    return _draw_arrows(out, x, lab, arrows, step, draw_points, legend, keep)
+
+
+def _draw_arrows(out, x, lab, arrows, step, draw_points, legend, keep) -> np.ndarray:
+    """The drawing of :func:`draw_normals` on ``out`` (modified), given ``_arrows(…)``."""
+    base, tip, valid, n_oriented, _ = arrows
     if keep is None:
         step = max(out.shape[:2]) / 14.0 if step is None else step
         keep = grid_thin(x, step, lab)
@@ -944,15 +949,15 @@ def normals_overlay_pair(img1, img2, x1, x2, normals, K, R, t=None, X=None, labe
     lab = _as_labels(labels, len(x1))
     K2 = K if K2 is None else K2
     # one 3D length for both images (from camera-1 depths), one subset of points
-    _, _, valid1, n_oriented, length = _arrows(x1, normals, K, None, None, X, labels,
-                                               length, length_fraction, True)
-    valid2 = _arrows(x2, normals, K2, R, t, X, labels, length, length_fraction, True)[2]
+    # (the arrows with the computed length are those with the length given as None)
+    arrows1 = _arrows(x1, normals, K, None, None, X, labels, length, length_fraction, True)
+    _, _, valid1, n_oriented, length = arrows1
+    arrows2 = _arrows(x2, normals, K2, R, t, X, labels, length, length_fraction, True)
+    valid2 = arrows2[2]
     step = max(a.shape[:2]) / 14.0 if step is None else step
     keep = grid_thin(x1, step, lab)
-    common = dict(X=X, labels=labels, length=length, length_fraction=length_fraction,
-                  keep=keep, legend=False)
-    o1 = draw_normals(a, x1, normals, K, **common)
-    o2 = draw_normals(b, x2, normals, K2, R=R, t=t, **common)
+    o1 = _draw_arrows(a, x1, lab, arrows1, None, True, False, keep)
+    o2 = _draw_arrows(b, x2, lab, arrows2, None, True, False, keep)
     canvas, _ = side_by_side(o1, o2, layout)
     if legend:
         entries = plane_caption(lab, _mean_normals(n_oriented, lab), true_normals,
