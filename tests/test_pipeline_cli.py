@@ -248,3 +248,23 @@ def test_quality_weights_leave_unrated_asift_acs_at_full_weight(run_dir, samples
         for spec in ("ha@asift", "ha@delaunay"):
             entry = plane["methods"][spec]
             assert entry["H"] is not None and entry["rms_px"] < 1.0, (spec, entry)
+
+
+def test_normalize_option_reaches_hafpipe_solvers(run_dir, samples):
+    """estimate.normalize=false runs the LIN forms: a different fit, still accurate."""
+    out = samples / "lin"
+    shutil.copytree(run_dir, out)
+    r = hafpipe("estimate", "--out", out, "--config", "fast", "--force",
+                "--set", "estimate.normalize=false", "--set", 'estimate.methods=["dlt", "ha"]')
+    assert r.returncode == 0, r.stderr
+    lin = json.loads((out / "estimates.json").read_text())["planes"]
+    r = hafpipe("estimate", "--out", out, "--config", "fast", "--force",
+                "--set", 'estimate.methods=["dlt", "ha"]')
+    assert r.returncode == 0, r.stderr
+    norm = json.loads((out / "estimates.json").read_text())["planes"]
+    differs = False
+    for a, b in zip(lin, norm):
+        for spec in ("dlt", "ha"):
+            assert a["methods"][spec]["rms_px"] < 1.0
+            differs |= a["methods"][spec]["H"] != b["methods"][spec]["H"]
+    assert differs

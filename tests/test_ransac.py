@@ -69,6 +69,15 @@ def test_exact_inliers_found_exactly(method, scoring):
 
 
 @pytest.mark.parametrize("method", METHODS)
+def test_unnormalized_lin_forms_also_exact(method):
+    """normalize=False (the paper's LIN forms on raw pixels): same inliers, exact H."""
+    s, x1, x2, A, truth = planted(1)
+    r = ransac_homography(x1, x2, A, s.F, method, threshold=2.0, seed=0, normalize=False)
+    np.testing.assert_array_equal(r.inliers, truth)
+    assert h_error(r.H, s) < 1e-6
+
+
+@pytest.mark.parametrize("method", METHODS)
 def test_noisy_inliers_recovered(method):
     s, x1, x2, A, truth = planted(2, n_inliers=150, n_outliers=100, noise=0.5,
                                   affine_noise=0.02, gap=30.0)

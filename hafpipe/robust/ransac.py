@@ -617,7 +617,7 @@ def default_min_inliers(sample_size: int) -> int:
 def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
                       confidence=0.999, max_iterations=10000, seed=0, refine=True,
                       point_sigma=None, affine_sigma=None, affine_weights=None, *,
-                      affine_sigma_scale=1.0, min_inliers=None,
+                      affine_sigma_scale=1.0, min_inliers=None, normalize=True,
                       batch_size=64, scoring="magsac", max_threshold=None) -> RansacResult:
     """Robust homography from correspondences with outliers (LO-RANSAC).
 
@@ -650,6 +650,8 @@ def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
         derived from the points themselves, see :mod:`hafpipe.estimate`).
     min_inliers : support needed for success; default
         ``max(4, sample_size + 1)``.
+    normalize : Hartley-normalize the data first (the paper's "Norm" forms;
+        False: raw pixel coordinates, the "LIN" forms).
     batch_size : samples solved per numpy call (speed only).
     scoring : "magsac" (default; MAGSAC++: σ-marginalised loss and
         re-weighted fits, as the pipeline's ``estimate.scoring``) or "msac"
@@ -676,7 +678,7 @@ def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
     _check_parameters(threshold, confidence, max_iterations)
     if point_sigma is None:
         point_sigma = threshold / 2.0
-    problem = prepare(x1, x2, affines, F, method, True, point_sigma, affine_sigma,
+    problem = prepare(x1, x2, affines, F, method, normalize, point_sigma, affine_sigma,
                       affine_weights, affine_sigma_scale=affine_sigma_scale)
     est = HomographyEstimator(problem, lm=refine)
     min_support = default_min_inliers(est.sample_size) if min_inliers is None else int(min_inliers)

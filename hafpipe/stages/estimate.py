@@ -118,7 +118,8 @@ def estimate_plane(method, x1, x2, A, F, section, derived=False, quality=None, s
     r = ransac_homography(x1, x2, affines=A, F=F, method=method,
                           threshold=section["threshold"], confidence=section["confidence"],
                           max_iterations=section["max_iterations"], seed=section["seed"],
-                          refine=section["refine"], affine_weights=quality,
+                          refine=section["refine"], normalize=section["normalize"],
+                          affine_weights=quality,
                           affine_sigma_scale=DERIVED_AFFINE_SIGMA_SCALE if derived else 1.0,
                           **(scoring or scoring_options(section)))
     return r.H, np.asarray(r.inliers, bool)
