@@ -4,6 +4,20 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import InputError
+from ..io.images import IMAGE_EXTENSIONS
+
+
+def find_image(folder: Path, stem: str) -> Path | None:
+    """The image ``<stem>.<ext>`` in ``folder``, or None.
+
+    ``ext`` is one that :func:`hafpipe.io.images.read_image` reads
+    (:data:`~hafpipe.io.images.IMAGE_EXTENSIONS`, case-insensitive); of
+    several such files the first extension in that order wins (then the
+    file name).
+    """
+    found = [p for p in sorted(Path(folder).iterdir())
+             if p.stem == stem and p.suffix.lower() in IMAGE_EXTENSIONS and p.is_file()]
+    return min(found, key=lambda p: IMAGE_EXTENSIONS.index(p.suffix.lower()), default=None)
 
 
 def discover(directory, probe, label: str, item: str, expected: str, names=None,

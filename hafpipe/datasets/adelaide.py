@@ -21,11 +21,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..io.matches import Matches, read_adelaide_images, read_matches
-from . import discover
+from . import discover, find_image
 
 __all__ = ["AdelaideSequence", "find_sequences", "read_sequence"]
-
-IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".ppm", ".pgm")
 
 
 @dataclass(frozen=True)
@@ -50,14 +48,6 @@ class AdelaideSequence:
     mat: Path | None
 
 
-def _image(root: Path, stem: str) -> Path | None:
-    for ext in IMAGE_EXTENSIONS:
-        p = root / f"{stem}{ext}"
-        if p.is_file():
-            return p
-    return None
-
-
 def _sequence(root: Path) -> AdelaideSequence | None:
     name = root.name
     mat = root / f"{name}.mat"
@@ -66,8 +56,8 @@ def _sequence(root: Path) -> AdelaideSequence | None:
     if mat is None and not pts.is_file():
         return None
     return AdelaideSequence(name=name, root=root, matches=mat or pts,
-                            image1=_image(root, f"{name}A"), image2=_image(root, f"{name}B"),
-                            mat=mat)
+                            image1=find_image(root, f"{name}A"),
+                            image2=find_image(root, f"{name}B"), mat=mat)
 
 
 def find_sequences(directory, names=None) -> list[AdelaideSequence]:

@@ -23,11 +23,9 @@ import numpy as np
 from ..errors import InputError
 from ..io.matches import read_pts_txt
 from ..io.matrices import read_homography
-from . import discover
+from . import discover, find_image
 
 __all__ = ["HomogrPair", "HomogrTruth", "find_pairs", "read_truth"]
-
-IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".ppm", ".pgm", ".pnm")
 
 
 @dataclass(frozen=True)
@@ -57,19 +55,12 @@ class HomogrTruth:
     xb: np.ndarray
 
 
-def _image(root: Path, stem: str) -> Path | None:
-    for p in sorted(root.iterdir()):
-        if p.is_file() and p.stem == stem and p.suffix.lower() in IMAGE_EXTENSIONS:
-            return p
-    return None
-
-
 def _pair(root: Path) -> HomogrPair | None:
     name = root.name
     model = root / f"{name}_model.txt"
     if not model.is_file():
         return None
-    a, b = _image(root, f"{name}A"), _image(root, f"{name}B")
+    a, b = find_image(root, f"{name}A"), find_image(root, f"{name}B")
     points = root / f"{name}_pts.txt"
     missing = [what for what, p in (("image A", a), ("image B", b), ("points", points))
                if p is None or not p.is_file()]

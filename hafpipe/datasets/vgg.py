@@ -4,8 +4,9 @@ A sequence directory holds, per view ``NNN``:
 
 * a projection matrix ``<name>.NNN.P`` or ``NNN.P``, in ``3D/``, ``2D/`` or
   the directory itself (3×4, x ≃ P X);
-* an image ``<name>.NNN.{pgm,jpg,png,ppm}`` or ``NNN.{…}`` in ``images/`` or
-  the directory itself (views without an image are skipped);
+* an image ``<name>.NNN.{pgm,jpg,png,ppm}`` or ``NNN.{…}`` (any extension of
+  :data:`hafpipe.io.images.IMAGE_EXTENSIONS`) in ``images/`` or the directory
+  itself (views without an image are skipped);
 * optionally Harris corners ``*.NNN.corners`` (``x y`` per line);
 
 and, optionally, ``*.nview-corners`` (one row per 3D point, one column per
@@ -23,8 +24,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..io.cameras import read_camera as read_P
-
-IMAGE_EXTS = (".pgm", ".png", ".jpg", ".jpeg", ".ppm", ".tif", ".tiff")
+from ..io.images import IMAGE_EXTENSIONS
 _VIEW = re.compile(r"(?:^|[._-])(\d{3,})$")
 
 
@@ -91,27 +91,27 @@ class Sequence:
 
     def view_column(self, view: View) -> int:
         """Column of ``view`` in the nview table (views are numbered from 000)."""
-        return int(view.id) - min(int(v.id) for v in self.all_ids())
+        return int(view.id) - min(int(v.id) for v in self.views)
 
-    def corner_tracks(self, view: View, table: np.ndarray | None = None) -> np.ndarray:
+    def corner_tracks(self, view: View, table: np.ndarray | None = None,
+                      corners: np.ndarray | None = None) -> np.ndarray:
         """(n_points,) corner index of every 3D point in ``view``, −1 where unseen.
 
-        Raises :class:`InputError` when the nview table has no column for the
-        view or names a corner that the view's ``.corners`` file lacks.
+        ``table`` and ``corners`` (the view's :meth:`corners`) are read when
+        not given. Raises :class:`InputError` when the nview table has no
+        column for the view or names a corner that the view's ``.corners``
+        file lacks.
         """
         table = self.track_table() if table is None else table
         col = self.view_column(view)
         if col >= table.shape[1]:
             raise InputError(f"{self.nview}: {table.shape[1]} columns, none for view {view.id}")
         idx = table[:, col]
-        n = len(self.corners(view))
+        n = len(self.corners(view) if corners is None else corners)
         if idx.max(initial=-1) >= n:
             raise InputError(f"{self.nview}: corner {int(idx.max())} of view {view.id} "
                              f"is beyond the {n} corners of {view.corners}")
         return idx
-
-    def all_ids(self):
-        return self.views
 
 
 def _read_table(path: Path, cols: int) -> np.ndarray:
@@ -137,7 +137,7 @@ def read_sequence(root) -> Sequence:
             continue
         for p in sorted(d.iterdir()):
             vid = _view_id(p)
-            if p.suffix.lower() in IMAGE_EXTS and vid:
+            if p.suffix.lower() in IMAGE_EXTENSIONS and vid:
                 images.setdefault(vid, p)
             elif p.suffix == ".P" and vid:
                 Ps.setdefault(vid, p)
@@ -150,7 +150,7 @@ def read_sequence(root) -> Sequence:
             elif p.suffix == ".p3d":
                 p3d = p3d or p
     if not images:
-        raise InputError(f"{root}: no images ({', '.join(IMAGE_EXTS)}) found")
+        raise InputError(f"{root}: no images ({', '.join(IMAGE_EXTENSIONS)}) found")
     nview = nview or nview_backup
     ids = sorted(set(images) | set(Ps), key=int)
     views = [View(i, images.get(i), Ps.get(i), corners.get(i)) for i in ids]

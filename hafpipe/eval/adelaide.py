@@ -183,10 +183,6 @@ METHODS = {
 
 DEFAULT_METHOD = "ha"
 
-#: σ inflation of affines derived from the points (√(points per affine) ≈ 3,
-#: as for the pipeline's Delaunay ACs; see :mod:`hafpipe.estimate`).
-DERIVED_AFFINE_SIGMA_SCALE = 3.0
-
 
 # --------------------------------------------------------------------------
 # affine correspondences for the given points
@@ -202,7 +198,8 @@ class SequenceACs:
     ncc : (N,) float — NCC of the accepted AC (NaN elsewhere).
     A_neighbour : (N, 2, 2) local neighbour fits (identity where degenerate).
     neighbour_ok : (N,) bool — the neighbour fit was well posed.
-    refined : bool — the refinement module was available.
+    refined : bool — the refined source holds refined ACs (always, since
+        the refinement is part of hafpipe; reported as ``refined_acs``).
     seconds : float — time to compute both.
     """
 
@@ -236,8 +233,6 @@ def sequence_affines(grey1, grey2, x1, x2, options: AdelaideOptions = AdelaideOp
     Returns
     -------
     SequenceACs
-        When :mod:`hafpipe.features.refine_affine` cannot be imported the
-        refined source falls back to the neighbour fits (``refined`` False).
 
     Notes
     -----
@@ -247,6 +242,7 @@ def sequence_affines(grey1, grey2, x1, x2, options: AdelaideOptions = AdelaideOp
     NCC is kept.
     """
     from ..features.delaunay import neighbour_affines
+    from ..features.refine_affine import refine_affines
 
     t0 = time.perf_counter()
     x1 = np.asarray(x1, np.float64)
@@ -256,19 +252,12 @@ def sequence_affines(grey1, grey2, x1, x2, options: AdelaideOptions = AdelaideOp
     A_nb = neighbour_affines(x1, x2, options.neighbour_k)
     nb_ok = np.all(np.isfinite(A_nb), axis=(1, 2))
     A_nb = np.where(nb_ok[:, None, None], A_nb, eye)
-    try:
-        from ..features.refine_affine import refine_affines
-    except ImportError:
-        log.warning("hafpipe.features.refine_affine unavailable: HA uses neighbour-fit ACs")
-        return SequenceACs(A=A_nb.copy(), valid=nb_ok.copy(), ncc=np.full(n, np.nan),
-                           A_neighbour=A_nb, neighbour_ok=nb_ok, refined=False,
-                           seconds=time.perf_counter() - t0)
     A = A_nb.copy()
     best = np.full(n, -np.inf)
     for start in (np.array(eye), A_nb):
         r = refine_affines(grey1, grey2, x1, x2, start, patch_radius=options.refine_patch_radius,
                            min_ncc=options.refine_min_ncc)
-        accepted = np.asarray(getattr(r, "accepted", r.converged), bool)
+        accepted = r.accepted
         ncc = np.asarray(r.ncc, np.float64)
         better = accepted & np.isfinite(ncc) & (ncc > best)
         A[better] = np.asarray(r.A)[better]
@@ -320,6 +309,7 @@ def segment(x1, x2, acs: SequenceACs | None, method: str = DEFAULT_METHOD,
     Segmentation
     """
     from ..robust.sequential import segment_planes
+    from ..stages.estimate import DERIVED_AFFINE_SIGMA_SCALE
 
     try:
         spec = METHODS[method]
@@ -334,8 +324,8 @@ def segment(x1, x2, acs: SequenceACs | None, method: str = DEFAULT_METHOD,
         A, w = acs.for_source(spec.acs)
         kw = dict(affines=A, affine_weights=w)
         if spec.acs == "neighbour":
-            # Derived from the points: inflate their estimated σ (see
-            # hafpipe.estimate, "affine_sigma_scale").
+            # Derived from the points: inflate their estimated σ as for the
+            # pipeline's Delaunay ACs (see hafpipe.estimate, "affine_sigma_scale").
             kw["affine_sigma_scale"] = DERIVED_AFFINE_SIGMA_SCALE
     t0 = time.perf_counter()
     res = segment_planes(x1, x2, method=spec.solver, threshold=options.find_threshold,
@@ -399,7 +389,7 @@ def evaluate(directory, methods=None, seeds: int = 5, repeats: int = 1,
     """
     from ..datasets.adelaide import find_sequences, read_sequence
 
-    methods = _check_methods(methods)
+    methods = report.check_methods(methods, METHODS)
     if int(seeds) != seeds or seeds < 1:
         raise InputError(f"seeds must be a positive integer, got {seeds}")
     if int(repeats) != repeats or repeats < 1:
@@ -443,17 +433,6 @@ def evaluate(directory, methods=None, seeds: int = 5, repeats: int = 1,
             progress(f"{seq.name}: " + ", ".join(f"{k} {100 * v:.1f} %" for k, v in errs.items()))
     result.seconds = time.perf_counter() - t_start
     return result
-
-
-def _check_methods(methods) -> list:
-    if methods is None:
-        return list(METHODS)
-    methods = list(dict.fromkeys(methods))
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown or not methods:
-        raise InputError(f"unknown method(s) {', '.join(unknown) or '(none)'} "
-                         f"(known: {', '.join(METHODS)})")
-    return methods
 
 
 def summary(result: AdelaideResult, method: str) -> dict:

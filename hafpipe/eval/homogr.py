@@ -95,11 +95,7 @@ def available_methods(methods=None) -> tuple[list[str], dict[str, str]]:
     ``methods`` None selects :data:`DEFAULT_METHODS`; peers whose package is
     not importable are skipped (not an error).
     """
-    wanted = list(DEFAULT_METHODS) if methods is None else list(dict.fromkeys(methods))
-    unknown = [m for m in wanted if m not in METHODS]
-    if unknown or not wanted:
-        raise InputError(f"unknown method(s) {', '.join(unknown) or '(none)'} "
-                         f"(known: {', '.join(METHODS)})")
+    wanted = report.check_methods(methods, METHODS, DEFAULT_METHODS)
     run, skipped = [], {}
     for m in wanted:
         if m in _OPTIONAL and not _importable(_OPTIONAL[m]):
@@ -188,8 +184,6 @@ def estimate(method: str, data: PairData, section: dict, seed: int = 0, F=None) 
 
     section = dict(section, seed=int(seed))
     name, _, source = method.partition("@")
-    if name in ("opencv", "magsac") and not source:
-        return _opencv(name, data.x1, data.x2, section, seed)
     if name == "poselib":
         return _poselib(data.x1, data.x2, section, seed)
     if name == "gcransac":
@@ -421,18 +415,8 @@ def _timing(result) -> dict:
     runs = [r for r in result.runs if r["threshold_px"] == result.threshold]
     if not runs or "opencv" not in result.methods:
         return {}
-    by = {}
-    for r in runs:
-        by.setdefault((r["method"], r["pair"]), []).append(r["seconds"])
-    out = {}
-    for m in result.methods:
-        times = [t for (mm, _), ts in by.items() if mm == m for t in ts]
-        ratios = [np.median(by[m, p]) / np.median(by["opencv", p])
-                  for (mm, p) in by if mm == m and ("opencv", p) in by
-                  and np.median(by["opencv", p]) > 0]
-        if times:
-            out[m] = (float(np.median(times)), float(np.median(ratios)) if ratios else math.nan)
-    return out
+    return report.median_times(((r["method"], r["pair"], r["seconds"]) for r in runs),
+                               result.methods)
 
 
 def markdown(result: HomogrResult) -> str:

@@ -1,7 +1,9 @@
 """Writing an evaluation's outputs: markdown, long-format CSV and JSON, atomically.
 
 Every ``hafpipe eval …`` command ends with :func:`write_report`; the small
-formatting helpers keep the tables of all evaluations alike.
+formatting helpers keep the tables of all evaluations alike, and
+:func:`median_times` / :func:`check_methods` are shared by their summaries
+and argument checks.
 """
 from __future__ import annotations
 
@@ -13,9 +15,13 @@ import platform
 from datetime import datetime, timezone
 from pathlib import Path
 
+import numpy as np
+
+from ..errors import InputError
 from ..io.atomic import write_json_atomic, write_text_atomic
 
-__all__ = ["write_report", "csv_text", "markdown_table", "fmt", "json_safe", "run_header"]
+__all__ = ["write_report", "csv_text", "markdown_table", "fmt", "json_safe", "run_header",
+           "median_times", "check_methods"]
 
 
 def fmt(value, digits: int = 3) -> str:
@@ -78,6 +84,45 @@ def json_safe(obj):
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
+
+
+def median_times(samples, methods, reference: str = "opencv") -> dict:
+    """method → (median seconds, median over groups of its time / the reference's).
+
+    ``samples``: (method, group, seconds) triples, a group being the data one
+    estimate ran on (a pair, a plane); a method's time on a group is the
+    median of its samples there. Methods without samples are left out; the
+    ratio is NaN where no group has a positive reference time.
+    """
+    by: dict = {}
+    for method, group, seconds in samples:
+        by.setdefault((method, group), []).append(seconds)
+    med = {key: np.median(v) for key, v in by.items()}
+    out = {}
+    for m in methods:
+        times = [t for (mm, _), ts in by.items() if mm == m for t in ts]
+        ratios = [med[m, g] / med[reference, g] for (mm, g) in by
+                  if mm == m and (reference, g) in by and med[reference, g] > 0]
+        if times:
+            out[m] = (float(np.median(times)), float(np.median(ratios)) if ratios else math.nan)
+    return out
+
+
+def check_methods(methods, known, default=None) -> list:
+    """``methods`` without repeats (None: ``default``, else all of ``known``).
+
+    Raises
+    ------
+    InputError
+        An unknown name, or no method at all.
+    """
+    wanted = list(known if default is None else default) if methods is None \
+        else list(dict.fromkeys(methods))
+    unknown = [m for m in wanted if m not in known]
+    if unknown or not wanted:
+        raise InputError(f"unknown method(s) {', '.join(unknown) or '(none)'} "
+                         f"(known: {', '.join(known)})")
+    return wanted
 
 
 def cpu_model() -> str:

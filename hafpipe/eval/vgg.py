@@ -56,8 +56,9 @@ plane's ground-truth corner matches.
 k and plane, seeded) among the plane's correspondences that have every AC
 source; HA and HAF from the k ACs (each source), 3PT (k ≥ 3) and DLT (k ≥ 4)
 from the same k points, all non-robust (:func:`hafpipe.estimate_homography`,
-Delaunay affines with ``affine_sigma_scale = 3``). ``@refined`` variants of
-DLT and 3PT use the refined points of the refined ACs, so that HA/HAF
+Delaunay affines with ``affine_sigma_scale`` =
+:data:`hafpipe.stages.estimate.DERIVED_AFFINE_SIGMA_SCALE`, 3). ``@refined``
+variants of DLT and 3PT use the refined points of the refined ACs, so that HA/HAF
 ``@refined`` can be compared on equal points. The simulated sources
 (:data:`SIMULATED`: ``sim1``, ``sim3``) give HA/HAF the ground-truth plane's
 affines with 1 % / 3 % relative error on the matched points: the accuracy
@@ -420,14 +421,14 @@ def pair_truth(seq, view1, view2, planes, X, table, options: VGGOptions = VGGOpt
     """
     from ..cameras import camera_from_P, fundamental_from_cameras, relative_pose
 
-    P1, P2 = seq.projection(view1), seq.projection(view2)
-    cam1, cam2 = cameras or (camera_from_P(P1), camera_from_P(P2))
+    cam1, cam2 = cameras or (camera_from_P(seq.projection(view1)),
+                             camera_from_P(seq.projection(view2)))
     R, t = relative_pose(cam1, cam2)
     F = fundamental_from_cameras(cam1, cam2)
     c1, c2 = seq.corners(view1), seq.corners(view2)
-    tr1, tr2 = seq.corner_tracks(view1, table), seq.corner_tracks(view2, table)
-    if len(tr1) != len(X):
-        raise InputError(f"{seq.nview}: {len(tr1)} rows but {len(X)} 3D points in {seq.p3d}")
+    tr1 = seq.corner_tracks(view1, table, corners=c1)
+    tr2 = seq.corner_tracks(view2, table, corners=c2)
+    _check_rows(seq, tr1, X)
     out = []
     for k, pl in enumerate(planes):
         ids = pl.points[(tr1[pl.points] >= 0) & (tr2[pl.points] >= 0)]
@@ -449,6 +450,12 @@ def pair_truth(seq, view1, view2, planes, X, table, options: VGGOptions = VGGOpt
                               fit_floor_px=_dlt_rms(x1, x2), consistency_px=consistency))
     return PairTruth(name=f"{view1.id}-{view2.id}", view1=view1, view2=view2, K1=cam1.K,
                      K2=cam2.K, R=R, t=t, F=F, planes=out)
+
+
+def _check_rows(seq, table, X) -> None:
+    """InputError unless the nview table has one row per 3D point."""
+    if len(table) != len(X):
+        raise InputError(f"{seq.nview}: {len(table)} rows but {len(X)} 3D points in {seq.p3d}")
 
 
 def _dlt_rms(x1, x2) -> float:
@@ -549,12 +556,10 @@ def _dense_one(spec, corr, fit, truth, plane, section, max_edge_factor):
 
     name, _, source = spec.partition("@")
     x1, x2, A = corr.x1[fit], corr.x2[fit], None
-    if name in ("ha", "haf") or source == "refined":
+    if name in ("ha", "haf"):
         x2, A = _affines(source, corr, fit, truth.F, max_edge_factor)
         ok = np.all(np.isfinite(A), axis=(1, 2)) & np.all(np.isfinite(x2), axis=1)
         x1, x2, A = x1[ok], x2[ok], A[ok]
-        if name not in ("ha", "haf"):
-            A = None
     H, inl = estimate_plane(name, x1, x2, A, truth.F, section,
                             derived=source.startswith("delaunay"))
     return rms_transfer_error(H, plane.x1, plane.x2), int(np.sum(inl)), len(x1)
@@ -580,16 +585,18 @@ def _rhe(specs, corr, fit, all_idx, truth, plane, grey, section):
     return {s: out[s] for s in specs}, len(res), len(edges)
 
 
-def _sparse_one(spec, x1, x2s, As, F, k, plane):
-    """RMS error on the ground-truth corners of a non-robust fit on k correspondences."""
+def _sparse_one(spec, x1, x2s, As, F, plane):
+    """RMS error on the ground-truth corners of a non-robust fit on the points ``x1``."""
     from ..estimate import estimate_homography
+    from ..stages.estimate import DERIVED_AFFINE_SIGMA_SCALE
 
     name, _, source = spec.partition("@")
     x2 = x2s[source or "asift"]
     A = As.get(source) if name in ("ha", "haf") else None
+    derived = source.startswith("delaunay")
     try:
         H = estimate_homography(x1, x2, A, F if name in ("3pt", "haf") else None, method=name,
-                                affine_sigma_scale=3.0 if source.startswith("delaunay") else 1.0)
+                                affine_sigma_scale=DERIVED_AFFINE_SIGMA_SCALE if derived else 1.0)
     except HafpipeError:
         return math.inf
     e = rms_transfer_error(H, plane.x1, plane.x2)
@@ -606,7 +613,6 @@ class VGGResult:
     sequence: str
     command: str
     planes3d: list
-    pairs: list = field(default_factory=list)       # PairTruth
     plane_rows: list = field(default_factory=list)  # per pair and plane: counts, floors
     dense: list = field(default_factory=list)       # {pair, plane, method, rms_px, …}
     sparse: list = field(default_factory=list)      # {pair, plane, method, k, draw, rms_px}
@@ -660,8 +666,7 @@ def evaluate(directory, config=None, pairs: int | None = None, methods=None,
     if pairs is not None:
         view_pairs = view_pairs[:pairs]
     X, table = seq.points3d(), seq.track_table()
-    if len(table) != len(X):
-        raise InputError(f"{seq.nview}: {len(table)} rows but {len(X)} 3D points in {seq.p3d}")
+    _check_rows(seq, table, X)
     planes3d = fit_world_planes(X, options)
     if not planes3d:
         raise InputError(f"{directory}: no plane of ≥ {options.plane_min_points} 3D points")
@@ -672,16 +677,26 @@ def evaluate(directory, config=None, pairs: int | None = None, methods=None,
                        dense_methods=dense_specs, sparse_methods=sparse_specs,
                        ks=tuple(options.ks), draws=options.draws, options=options,
                        config=None if config is None else str(config))
+    rhe_specs = [s for s in dense_specs if s.startswith("rhe")]
     timing = {"match": 0.0, "refine": 0.0, "dense": 0.0, "rhe": 0.0, "sparse": 0.0}
+    cameras = {}   # view id → Camera: each P file decomposed once
+
+    def camera(view):
+        if view.id not in cameras:
+            cameras[view.id] = camera_from_P(seq.projection(view))
+        return cameras[view.id]
+
     for ip, (v1, v2) in enumerate(view_pairs):
-        cams = (camera_from_P(seq.projection(v1)), camera_from_P(seq.projection(v2)))
-        truth = pair_truth(seq, v1, v2, planes3d, X, table, options, cameras=cams)
-        result.pairs.append(truth)
+        truth = pair_truth(seq, v1, v2, planes3d, X, table, options,
+                           cameras=(camera(v1), camera(v2)))
         if not truth.planes:
             log.warning("pair %s: no plane with %d ground-truth corners", truth.name,
                         options.min_corners)
             continue
-        grey = (img_io.read_image(v1.image)[0], img_io.read_image(v2.image)[0])
+        # Only RHE needs the images here (the matcher reads them itself when
+        # its cache misses).
+        grey = ((img_io.read_image(v1.image)[0], img_io.read_image(v2.image)[0])
+                if rhe_specs else None)
         if correspondences is not None:
             corr = correspondences(v1, v2)
         else:
@@ -719,7 +734,6 @@ def evaluate(directory, config=None, pairs: int | None = None, methods=None,
                 rec["seconds"] = time.perf_counter() - t1
                 result.dense.append(rec)
             timing["dense"] += time.perf_counter() - t0
-            rhe_specs = [s for s in dense_specs if s.startswith("rhe")]
             if rhe_specs:
                 t0 = time.perf_counter()
                 try:
@@ -780,7 +794,7 @@ def _sparse_plane(specs, corr, idx, truth, plane, options, seed, max_edge_factor
                     continue
                 rows.append({"pair": truth.name, "plane": plane.name, "method": spec,
                              "label": SPARSE_LABELS[spec][0], "k": k, "draw": draw,
-                             "rms_px": _sparse_one(spec, x1, x2d, Ad, truth.F, k, plane)})
+                             "rms_px": _sparse_one(spec, x1, x2d, Ad, truth.F, plane)})
     return rows
 
 
@@ -789,16 +803,9 @@ def _sparse_plane(specs, corr, idx, truth, plane, options, seed, max_edge_factor
 # --------------------------------------------------------------------------
 def dense_timing(result) -> dict:
     """method → (median seconds, median over planes of its time / OpenCV RSC's)."""
-    t = {(r["pair"], r["plane"], r["method"]): r["seconds"] for r in result.dense
-         if "seconds" in r}
-    out = {}
-    for m in result.dense_methods:
-        times = [v for (p, q, mm), v in t.items() if mm == m]
-        ratios = [v / t[p, q, "opencv"] for (p, q, mm), v in t.items()
-                  if mm == m and t.get((p, q, "opencv"), 0) > 0]
-        if times:
-            out[m] = (float(np.median(times)), float(np.median(ratios)) if ratios else math.nan)
-    return out
+    return report.median_times(((r["method"], (r["pair"], r["plane"]), r["seconds"])
+                                for r in result.dense if "seconds" in r),
+                               result.dense_methods)
 
 
 def _dense_by_plane(result: VGGResult) -> dict:
@@ -834,7 +841,7 @@ def sparse_medians(result: VGGResult, excess: bool = False):
     the estimate if it and the ground truth's own error were independent (an
     approximation, for reading ratios between methods near the floor).
     """
-    fl = {(r["pair"], r["plane"]): r["floor_px"] for r in result.plane_rows}
+    fl = floors(result)   # sparse draws exist on evaluated planes only
     med, fails = {}, {}
     for m in result.sparse_methods:
         for k in result.ks:
