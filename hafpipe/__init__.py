@@ -9,7 +9,7 @@ Public API::
 Conventions: x2 ≃ H x1; ``affines[i, r, c] = ∂x2_r/∂x1_c``; x2ᵀ F x1 = 0.
 """
 from .errors import DegenerateConfigurationError, EstimationError, HafpipeError, InputError
-from .estimate import estimate_homography
+from .solvers.problem import estimate_homography
 from .geometry import affine_from_homography
 from .types import AffineCorrespondences
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Regenerate the bundled synthetic sample data in ``data_samples/``.
 
-Renders the building-corner stereo pair of :func:`hafpipe.render.scene.corner_scene`
+Renders the building-corner stereo pair of :func:`hafpipe.synthetic.rendered.corner_scene`
 (two textured walls at 90° and the textured ground, two calibrated 640×480
 views) and writes::
 
@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     from hafpipe.errors import HafpipeError
-    from hafpipe.render.scene import write_scene
+    from hafpipe.synthetic.rendered import write_scene
 
     start = time.perf_counter()
     try:

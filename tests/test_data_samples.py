@@ -15,7 +15,7 @@ import pytest
 
 from hafpipe.geometry import apply_homography, homography_from_plane, skew
 from hafpipe.io import decompose_projection, load_truth, read_camera, read_image
-from hafpipe.render import scene as S
+from hafpipe.synthetic import rendered as S
 
 DATA = Path(__file__).resolve().parents[1] / "data_samples"
 FILES = ("corner_1.png", "corner_2.png", "corner_1.P", "corner_2.P", "labels_1.png",

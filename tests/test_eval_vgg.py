@@ -2,7 +2,7 @@
 selection, both protocols on exact data, the report files and the CLI.
 
 The synthetic sequences are written by the tests in the VGG layout: the
-building corner of :mod:`hafpipe.render.scene` (two walls and the ground)
+building corner of :mod:`hafpipe.synthetic.rendered` (two walls and the ground)
 seen by three cameras, 3D points sampled on the planes, their exact
 projections as the corners (shuffled per view, with distractor corners) and
 an nview table with ``*`` where a point is hidden.
@@ -16,12 +16,12 @@ import cv2
 import numpy as np
 import pytest
 
-from hafpipe.cameras import camera_from_P
+from hafpipe.geometry.cameras import camera_from_P
 from hafpipe.datasets.vgg import read_sequence
 from hafpipe.errors import InputError
 from hafpipe.eval import report, vgg
 from hafpipe.geometry import affine_from_homography, apply_homography
-from hafpipe.render.scene import corner_scene, patch_textures, ray_cast, render_view
+from hafpipe.synthetic.rendered import corner_scene, patch_textures, ray_cast, render_view
 
 HOUSE = Path(__file__).resolve().parents[1].parent / "shared/data/vgg/model_house"
 SIZE = (320, 240)

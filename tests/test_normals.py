@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from hafpipe.cameras import triangulate_optimal
+from hafpipe.geometry.cameras import triangulate_optimal
 from hafpipe.errors import DegenerateConfigurationError, InputError
 from hafpipe.geometry import affine_from_homography, homography_from_plane
-from hafpipe.normals import (angle_between, normal_from_homography, normals_from_affines,
+from hafpipe.geometry.normals import (angle_between, normal_from_homography, normals_from_affines,
                              robust_mean_normal)
 from hafpipe.synthetic import default_intrinsics, random_plane_scene
 

@@ -6,7 +6,7 @@ import pytest
 
 import hafpipe
 from hafpipe.errors import EstimationError, InputError
-from hafpipe.estimate import prepare
+from hafpipe.solvers.problem import prepare
 from hafpipe.geometry import transfer_error
 from hafpipe.solvers.refine import _terms, lm_refine
 from hafpipe.robust.ransac import (HomographyEstimator, RansacResult,

@@ -9,7 +9,7 @@ from hafpipe.bench.rhe_speed import (procedural_texture, rhe_speed, rhe_speed_co
                                      textured_plane_pair)
 from hafpipe.errors import DegenerateConfigurationError, InputError
 from hafpipe.geometry import transfer_error
-from hafpipe.normals import angle_between
+from hafpipe.geometry.normals import angle_between
 from hafpipe.solvers.rhe import (RHEOptions, homography_of_angle, rhe, rhe_bruteforce,
                                  rhe_many)
 
@@ -74,7 +74,7 @@ def test_rhe_recovers_the_plane_of_a_rendered_pair(rendered):
 def test_rhe_plane_is_consistent_with_normals_module(rendered):
     """One orientation convention everywhere: RHE, H → (n, d), ACs → n."""
     from hafpipe.geometry import affine_from_homography
-    from hafpipe.normals import normal_from_homography, normals_from_affines
+    from hafpipe.geometry.normals import normal_from_homography, normals_from_affines
 
     scene, im1, im2, pairs = rendered[1]
     i, j = pairs[0]
@@ -315,7 +315,7 @@ def test_rhe_on_model_house_wall():
     """Real images: RHE on point pairs of the plane fitted to the 3D points."""
     import cv2
 
-    from hafpipe.cameras import camera_from_P, relative_pose
+    from hafpipe.geometry.cameras import camera_from_P, relative_pose
 
     a, b = 0, 2
     c1, c2 = (camera_from_P(np.loadtxt(HOUSE / f"3D/house.00{k}.P")) for k in (a, b))

@@ -8,7 +8,7 @@ from hafpipe.errors import InputError
 from hafpipe.geometry import affine_from_homography, transfer_error
 from hafpipe.robust import SegmentationResult, segment_planes
 from hafpipe.robust.ransac import RansacResult
-from hafpipe.estimate import estimate_homography
+from hafpipe.solvers.problem import estimate_homography
 from hafpipe.synthetic import project, random_plane_scene
 
 

@@ -214,7 +214,7 @@ def test_lm_never_increases_the_weighted_cost(method, normalize, rng):
 def test_solvers_are_batched_over_samples(method, offset, homography_error):
     """A batch (B, k) of minimal samples solves in one call, each exactly; the
     degeneracy flag does not depend on where the image origin is."""
-    from hafpipe.estimate import rank2
+    from hafpipe.solvers.problem import rank2
     from hafpipe.geometry import Normalization, plane_compatible_basis
 
     (x1, x2, A, F), H_true = translated(scene_for(8), np.array([offset, offset]),

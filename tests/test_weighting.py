@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hafpipe import estimate_homography
-from hafpipe.estimate import prepare
+from hafpipe.solvers.problem import prepare
 from hafpipe.geometry import transfer_error
 from hafpipe.solvers.refine import variance_factors
 from hafpipe.synthetic import perturb_affines, random_plane_scene
@@ -57,7 +57,7 @@ def test_sigma_estimate_with_many_acs(rng, method, sigma_rel):
 def test_sigma_estimate_of_a_large_set_uses_a_spread_subset(rng):
     """Above VCE_MAX_ACS the estimate comes from a subset: the same σ within
     sampling error, whatever the order, t weights for every AC, and no fit."""
-    from hafpipe.estimate import VCE_MAX_ACS
+    from hafpipe.solvers.problem import VCE_MAX_ACS
 
     s, x1, x2, A = model_noise(rng, 3 * VCE_MAX_ACS, sigma_rel=0.03)
     pb = prepare(x1, x2, A, None, "ha", True, 1.0, None)
@@ -133,7 +133,7 @@ def test_t_weights_discount_a_bad_affine_among_few(rng, monkeypatch):
     """Five ACs (too few for a points-only check), one affine 30 % off: the t
     model gives it a small weight and the others nearly full ones, and the H
     is better than with the Gaussian model (median over 60 planes)."""
-    import hafpipe.estimate as est
+    import hafpipe.solvers.problem as est
 
     def run(tdof):
         monkeypatch.setattr(est, "AFFINE_T_DOF", tdof)

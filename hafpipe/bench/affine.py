@@ -97,7 +97,7 @@ from typing import Callable
 import click
 import numpy as np
 
-from ..cli import NameList
+from ..cli.params import NameList
 from ..config import load_config
 from ..errors import HafpipeError, InputError
 from ..eval.report import markdown_table

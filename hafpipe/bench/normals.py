@@ -9,9 +9,9 @@ pipeline (``hafpipe run``), on two kinds of data:
    the found planes are matched to the true planes by the label image
    (:func:`match_planes`), then per true plane
    * the angular error of the normal from every method's H
-     (:func:`hafpipe.normals.normal_from_homography`), target < 1°;
+     (:func:`hafpipe.geometry.normals.normal_from_homography`), target < 1°;
    * the median angular error of the per-point normals of each AC source
-     (:func:`hafpipe.normals.normals_from_affines`) and of their robust mean;
+     (:func:`hafpipe.geometry.normals.normals_from_affines`) and of their robust mean;
    * the mean transfer error of every method's H against the true H on the
      plane's points (``mean ‖H x1 − H_true x1‖``, 0 for the truth; target
      for RHE MIN < 1 px), with the ratio to OpenCV (the paper's Table 3), and
@@ -54,7 +54,7 @@ import numpy as np
 from ..errors import HafpipeError, InputError
 from ..eval.report import markdown_table
 from ..geometry import transfer_error
-from ..normals import (angle_between, normal_from_homography, normals_from_affines,
+from ..geometry.normals import (angle_between, normal_from_homography, normals_from_affines,
                        robust_mean_normal)
 from .common import DATA_ROOT, PROJECT_ROOT, mean_transfer_vs_truth
 
@@ -454,7 +454,7 @@ def source_point_normals(run: RunData, idx: np.ndarray) -> dict:
     """Per-point normals of each AC source at the matches ``idx``.
 
     The normals are computed as in the ``normals`` stage
-    (:func:`~hafpipe.normals.normals_from_affines`, optimal method), at the
+    (:func:`~hafpipe.geometry.normals.normals_from_affines`, optimal method), at the
     source's own image-2 point (the refined point for refined ACs).
 
     Returns
@@ -605,7 +605,7 @@ def house_references(seq_root: Path, P1) -> tuple:
     -------
     vertical (3,) pointing up, long_dir (3,) or None, how (str).
     """
-    from ..cameras import camera_from_P
+    from ..geometry.cameras import camera_from_P
 
     cam = camera_from_P(np.asarray(P1, float))
     up_cam = np.array([0.0, -1.0, 0.0])

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..io.atomic import write_text_atomic
-from ..normals import angle_between
+from ..geometry.normals import angle_between
 from ..synthetic import PlaneScene, random_plane_scene
 from .common import procedural_texture, timed
 

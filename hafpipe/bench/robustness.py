@@ -52,7 +52,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ..cli import NumberList
+from ..cli.params import NumberList
 from ..errors import EstimationError, InputError
 from ..geometry import affine_from_homography, transfer_error
 from ..synthetic import project, random_plane_scene

@@ -43,9 +43,9 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ..cli import NumberList
+from ..cli.params import NumberList
 from ..errors import HafpipeError, InputError
-from ..estimate import estimate_homography
+from ..solvers.problem import estimate_homography
 from ..geometry import apply_homography
 from ..synthetic import random_plane_scene
 
@@ -66,7 +66,7 @@ UNWEIGHTED_AFFINE_SIGMA = 0.02
 
 #: Inflation of the estimated affine σ when the affines are known to be derived
 #: from the points (regime 3): each point's noise enters the affines of its
-#: k + 1 = 9 neighbourhoods, so √9 (see :mod:`hafpipe.estimate`).
+#: k + 1 = 9 neighbourhoods, so √9 (see :mod:`hafpipe.solvers.problem`).
 DERIVED_SIGMA_SCALE = float(np.sqrt(K_NEIGHBOURS + 1))
 
 REGIMES = {

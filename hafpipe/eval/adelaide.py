@@ -79,8 +79,8 @@ from ..errors import InputError
 from ..metrics import misclassification
 from ..robust.merge import merge_interleaved, mixing_index, reassign_and_refit  # noqa: F401
 from . import report
-from ..cli import NameList
-from .cli import report_options
+from ..cli.params import NameList
+from ..cli.eval import report_options
 
 log = logging.getLogger(__name__)
 
@@ -325,7 +325,7 @@ def segment(x1, x2, acs: SequenceACs | None, method: str = DEFAULT_METHOD,
         kw = dict(affines=A, affine_weights=w)
         if spec.acs == "neighbour":
             # Derived from the points: inflate their estimated σ as for the
-            # pipeline's Delaunay ACs (see hafpipe.estimate, "affine_sigma_scale").
+            # pipeline's Delaunay ACs (see hafpipe.solvers.problem, "affine_sigma_scale").
             kw["affine_sigma_scale"] = DERIVED_AFFINE_SIGMA_SCALE
     t0 = time.perf_counter()
     res = segment_planes(x1, x2, method=spec.solver, threshold=options.find_threshold,

@@ -55,8 +55,8 @@ import numpy as np
 from ..errors import HafpipeError, InputError
 from ..metrics import mean_transfer_error
 from . import report
-from ..cli import NameList, NumberList
-from .cli import config_option, report_options
+from ..cli.params import NameList, NumberList
+from ..cli.eval import config_option, report_options
 from .pairs import PairMatches, pair_matches
 
 log = logging.getLogger(__name__)

@@ -92,7 +92,7 @@ from ..geometry import affine_from_homography, homography_from_plane, transfer_e
 from ..metrics import rms_transfer_error
 from ..synthetic import perturb_affines
 from . import report
-from .cli import config_option, report_options
+from ..cli.eval import config_option, report_options
 from .pairs import PairMatches, pair_matches
 
 log = logging.getLogger(__name__)
@@ -335,14 +335,14 @@ def plane_homography(cam1, cam2, n, d) -> np.ndarray:
 
     Parameters
     ----------
-    cam1, cam2 : :class:`hafpipe.cameras.Camera`.
+    cam1, cam2 : :class:`hafpipe.geometry.cameras.Camera`.
     n : (3,) world normal; d : float.
 
     Returns
     -------
     H : (3, 3), ``H[2, 2] = 1``.
     """
-    from ..cameras import relative_pose
+    from ..geometry.cameras import relative_pose
 
     n = np.asarray(n, dtype=np.float64)
     n1 = cam1.R @ n
@@ -419,7 +419,7 @@ def pair_truth(seq, view1, view2, planes, X, table, options: VGGOptions = VGGOpt
         A ground-truth H that does not map on-plane points exactly (a
         camera/frame inconsistency, never expected).
     """
-    from ..cameras import camera_from_P, fundamental_from_cameras, relative_pose
+    from ..geometry.cameras import camera_from_P, fundamental_from_cameras, relative_pose
 
     cam1, cam2 = cameras or (camera_from_P(seq.projection(view1)),
                              camera_from_P(seq.projection(view2)))
@@ -459,7 +459,7 @@ def _check_rows(seq, table, X) -> None:
 
 
 def _dlt_rms(x1, x2) -> float:
-    from ..estimate import estimate_homography
+    from ..solvers.problem import estimate_homography
 
     try:
         return rms_transfer_error(estimate_homography(x1, x2, method="dlt"), x1, x2)
@@ -587,7 +587,7 @@ def _rhe(specs, corr, fit, all_idx, truth, plane, grey, section):
 
 def _sparse_one(spec, x1, x2s, As, F, plane):
     """RMS error on the ground-truth corners of a non-robust fit on the points ``x1``."""
-    from ..estimate import estimate_homography
+    from ..solvers.problem import estimate_homography
     from ..stages.estimate import DERIVED_AFFINE_SIGMA_SCALE
 
     name, _, source = spec.partition("@")
@@ -646,7 +646,7 @@ def evaluate(directory, config=None, pairs: int | None = None, methods=None,
     -------
     VGGResult
     """
-    from ..cameras import camera_from_P
+    from ..geometry.cameras import camera_from_P
     from ..config import load_config
     from ..datasets.vgg import read_sequence
     from ..io import images as img_io

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
 
-from ..estimate import rank2
+from ..solvers.problem import rank2
 from ..geometry import Normalization, affine_from_homography, plane_compatible_basis
 from ..solvers import three_point
 

@@ -1,6 +1,6 @@
 """Ground truth of a synthetic two-view scene (``truth.json``).
 
-Written by :func:`hafpipe.render.scene.write_scene` (the bundled
+Written by :func:`hafpipe.synthetic.rendered.write_scene` (the bundled
 ``data_samples/truth.json``), read with :func:`load_truth`. Layout: a
 versioned JSON document (kind ``hafpipe.scene_truth``, format version 1; see
 ``docs/data_samples.md``) with the intrinsics ``K1``, ``K2``, the relative
@@ -176,5 +176,5 @@ def load_truth(path) -> SceneTruth:
 
 
 def save_truth(path, truth: dict) -> Path:
-    """Write a truth dict (as made by :func:`hafpipe.render.scene.scene_truth`)."""
+    """Write a truth dict (as made by :func:`hafpipe.synthetic.rendered.scene_truth`)."""
     return save_json(path, TRUTH_KIND, TRUTH_VERSION, truth)

@@ -31,7 +31,7 @@ def _residuals(Hs, x1, x2) -> np.ndarray:
 
 def _fit(x1, x2, H0=None):
     """DLT + LM on all given points; ``H0`` if that fails."""
-    from ..estimate import estimate_homography
+    from ..solvers.problem import estimate_homography
 
     try:
         return estimate_homography(x1, x2, method="dlt", refine=True)

@@ -15,7 +15,7 @@ model are exactly those of the one-sample-at-a-time loop, and with it they
 differ only in when LO runs (see :func:`ransac`).
 
 :class:`HomographyEstimator` implements the protocol on top of
-:class:`hafpipe.estimate.Problem`; :func:`ransac_homography` is the public
+:class:`hafpipe.solvers.problem.Problem`; :func:`ransac_homography` is the public
 entry point.
 """
 from __future__ import annotations
@@ -27,7 +27,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from ..errors import EstimationError, InputError
-from ..estimate import Problem, prepare
+from ..solvers.problem import Problem, prepare
 from ..scratch import MAX_BATCH_ELEMENTS, scratch
 from ..solvers.refine import lm_refine
 from .loss import Loss, make_loss
@@ -644,10 +644,10 @@ def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
     point_sigma : point noise in pixels used to weight point against affine
         rows; default ``threshold / 2`` (a threshold of about two sigma).
     affine_sigma : relative affine noise; None estimates it from the final
-        inlier set (see :mod:`hafpipe.estimate`).
+        inlier set (see :mod:`hafpipe.solvers.problem`).
     affine_weights : optional (N,) per-AC weights of the affine rows.
     affine_sigma_scale : multiplies the estimated affine σ (≈ 3 for affines
-        derived from the points themselves, see :mod:`hafpipe.estimate`).
+        derived from the points themselves, see :mod:`hafpipe.solvers.problem`).
     min_inliers : support needed for success; default
         ``max(4, sample_size + 1)``.
     normalize : Hartley-normalize the data first (the paper's "Norm" forms;

@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 
 from ..errors import InputError
-from ..estimate import prepare
+from ..solvers.problem import prepare
 from .ransac import HomographyEstimator, RansacResult, _check_parameters, ransac
 
 __all__ = ["Plane", "SegmentationResult", "segment_planes"]

@@ -16,7 +16,7 @@ camera 1's centre) and ``e_b = u × e_a`` oriented so that ``e_bᵀ p1 > 0``::
     G_a = K2 t e_aᵀ K1⁻¹,   G_b = K2 ((e_bᵀp1) R + t e_bᵀ) K1⁻¹.
 
 So α ∈ (0, π) covers every plane of the pencil once (n and −n are the same
-plane), ``d_α > 0`` throughout (the orientation of :mod:`hafpipe.normals`),
+plane), ``d_α > 0`` throughout (the orientation of :mod:`hafpipe.geometry.normals`),
 α = π/2 is the plane facing camera 1 most directly and the excluded end
 points α → 0, π are the plane seen edge-on by camera 1. Because H_α is
 linear in (cos α, sin α), the pixels of both patches are mapped for many α
@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..cameras import _as_array, depths, triangulate_optimal
+from ..geometry.cameras import _as_array, depths, triangulate_optimal
 from ..errors import DegenerateConfigurationError, InputError
 from ..geometry import apply_homography, homography_from_plane
 from ..types import as_points

@@ -87,7 +87,7 @@ def resolve_source(aff: dict, wanted: str | None, default: str) -> str | None:
 
 #: Inflation of the estimated affine σ for ACs derived from the points
 #: (Delaunay/3PT): their errors are correlated with the point noise, see
-#: :mod:`hafpipe.estimate`. √(points per affine), about 3.
+#: :mod:`hafpipe.solvers.problem`. √(points per affine), about 3.
 DERIVED_AFFINE_SIGMA_SCALE = 3.0
 
 

@@ -37,7 +37,7 @@ def sampson_distance(F, x1, x2):
 
 def calibration(cfg: dict, inputs: dict):
     """(K1, K2, R, t, source) from the .P files or the config, or None."""
-    from .. import cameras
+    from ..geometry import cameras
 
     if inputs.get("cameras"):
         c1 = cameras.camera_from_P(np.array(inputs["cameras"]["P1"]))
@@ -64,7 +64,7 @@ def _matrix(value, shape, name):
 
 
 def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
-    from .. import cameras
+    from ..geometry import cameras
 
     section = cfg["fundamental"]
     fp = ws.fingerprint("fundamental", cfg, ("inputs", "match"), FORMAT_VERSION,

@@ -4,9 +4,9 @@ Per plane, two estimates in camera-1 coordinates (plane ``nᵀX1 = d``,
 ``nᵀX > 0``, i.e. pointing away from camera 1):
 
 * from its homography — unique once R, t are known
-  (:func:`hafpipe.normals.normal_from_homography`);
+  (:func:`hafpipe.geometry.normals.normal_from_homography`);
 * from its points' ACs — one normal per AC (Barath, Molnár & Hajder 2015,
-  :func:`hafpipe.normals.normals_from_affines`), combined by their geometric
+  :func:`hafpipe.geometry.normals.normals_from_affines`), combined by their geometric
   median on the sphere, with their angular spread (median angle to it).
 
 Writes ``normals.json`` (per plane) and ``point_normals.npz`` (per match).
@@ -21,7 +21,7 @@ import numpy as np
 
 from ..errors import HafpipeError, InputError
 from ..io import schema
-from ..normals import angle_between, normal_from_homography, normals_from_affines, robust_mean_normal
+from ..geometry.normals import angle_between, normal_from_homography, normals_from_affines, robust_mean_normal
 from ..pipeline import Workspace, skip_or_log
 from . import affine as affine_stage
 from . import estimate as estimate_stage

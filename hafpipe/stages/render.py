@@ -68,7 +68,7 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
         save("planes.png", viz.draw_plane_meshes(c1, m["x1"], labels, tris))
     normals = _plane_normals(ws)
     if bool(f["calibrated"]) and normals:
-        from ..cameras import triangulate_optimal
+        from ..geometry.cameras import triangulate_optimal
 
         K1, K2, R, t = f["K1"], f["K2"], f["R"], f["t"]
         on = labels >= 0

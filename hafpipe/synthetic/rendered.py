@@ -40,9 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cameras import pair_projections
+from ..geometry.cameras import pair_projections
 from ..geometry import affine_from_homography, fundamental_from_pose, homography_from_plane
-from ..synthetic import look_at
+from .planes import look_at
 
 BACKGROUND_LABEL = 255
 """Label of pixels that see no plane (sky)."""

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import click
 
-from .config import load_config
-from .datasets.vgg import read_sequence
-from .io.atomic import write_text_atomic
+from ..config import load_config
+from ..datasets.vgg import read_sequence
+from ..io.atomic import write_text_atomic
 
 CHAIN = (("fundamental", "fundamental.npz", "matches.npz"),
          ("segment", "planes.npz", "fundamental.npz"),

@@ -24,9 +24,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .errors import DegenerateConfigurationError, InputError
-from .geometry import fundamental_from_pose, homogeneous, sampson_error, skew, triangulate
-from .types import as_points
+from ..errors import DegenerateConfigurationError, InputError
+from .twoview import fundamental_from_pose, homogeneous, sampson_error, skew, triangulate
+from ..types import as_points
 
 __all__ = [
     "Camera", "camera_from_P", "relative_pose", "fundamental_from_cameras",

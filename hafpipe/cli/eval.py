@@ -5,7 +5,7 @@ from pathlib import Path
 
 import click
 
-from ..cli import LazyGroup
+from .params import LazyGroup
 
 EVALS = {
     "vgg": "hafpipe.eval.vgg:vgg_command",

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import affine_from_homography, fundamental_from_pose, homography_from_plane
+from ..geometry import affine_from_homography, fundamental_from_pose, homography_from_plane
 
 
 @dataclass(frozen=True)
@@ -120,7 +120,7 @@ def perturb_affines(A, sigma_rel, noise):
     ``noise`` is (N, 2, 2) standard normal, passed in so that callers can
     reuse one draw at several σ (common random numbers). Each entry gets an
     error of standard deviation ``σ‖A‖_F/2``, so ``E‖ΔA‖²_F = σ²‖A‖²_F``:
-    the error model behind :mod:`hafpipe.estimate`'s affine weighting, and
+    the error model behind :mod:`hafpipe.solvers.problem`'s affine weighting, and
     the simulated AC sources of ``hafpipe eval vgg``.
     """
     A = np.asarray(A, dtype=np.float64)

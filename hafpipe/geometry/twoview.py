@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import DegenerateConfigurationError
+from ..errors import DegenerateConfigurationError
 
 
 def homogeneous(x: np.ndarray) -> np.ndarray:

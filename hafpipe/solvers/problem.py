@@ -34,11 +34,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import DegenerateConfigurationError, InputError
-from .geometry import (Normalization, affine_from_homography, normalize_homography,
+from ..errors import DegenerateConfigurationError, InputError
+from ..geometry import (Normalization, affine_from_homography, normalize_homography,
                        plane_compatible_basis)
-from .solvers import SOLVERS, Solver, refine_homography
-from .types import as_affines, as_matrix3, as_points
+from . import SOLVERS, Solver, refine_homography
+from ..types import as_affines, as_matrix3, as_points
 
 #: relative affine noise assumed when it cannot be estimated from the data
 DEFAULT_AFFINE_SIGMA = 0.05
@@ -243,7 +243,7 @@ class Problem:
         then those of all of them at the subset's fit) — or None when a group
         has no redundancy, the data are noise-free, or no fit exists.
         """
-        from .solvers.refine import lm_refine
+        from .refine import lm_refine
 
         idx = np.arange(self.n) if idx is None else np.asarray(idx)
         if self.A is None or len(idx) == 0:

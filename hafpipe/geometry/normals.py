@@ -39,8 +39,8 @@ from __future__ import annotations
 import numpy as np
 
 from .cameras import _as_array, depths, triangulate_optimal
-from .errors import DegenerateConfigurationError, InputError
-from .types import as_affines, as_points
+from ..errors import DegenerateConfigurationError, InputError
+from ..types import as_affines, as_points
 
 __all__ = ["normals_from_affines", "normal_from_homography", "robust_mean_normal",
            "angle_between"]
@@ -87,7 +87,7 @@ def normals_from_affines(K1, K2, R, t, x1, x2, A, X=None, method: str = "optimal
     A : (N, 2, 2) local affines, ``A[i, r, c] = ∂x2_r/∂x1_c``.
     X : (N, 3), optional
         Camera-1 coordinates of the points. By default they are triangulated
-        optimally (Hartley–Sturm, :func:`hafpipe.cameras.triangulate_optimal`).
+        optimally (Hartley–Sturm, :func:`hafpipe.geometry.cameras.triangulate_optimal`).
         The affine equations are written at the projections of X (the
         corrected points), where every plane through X maps image 1 to
         image 2 consistently.

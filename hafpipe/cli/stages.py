@@ -9,8 +9,8 @@ from pathlib import Path
 
 import click
 
-from .config import load_config
-from .pipeline import STAGES, Workspace
+from ..config import load_config
+from ..pipeline import STAGES, Workspace
 
 IMAGE = click.Path(exists=False, dir_okay=False, path_type=Path)
 
@@ -68,8 +68,8 @@ def _stage_command(name: str, summary: str, extra_options=()):
     @common
     @click.pass_context
     def cmd(ctx, out_dir, preset, overrides, force, **extra):
-        from .stages.run import save_config, stage_module
-        from .stages import summary as summary_mod
+        from ..stages.run import save_config, stage_module
+        from ..stages import summary as summary_mod
 
         overrides = list(overrides)
         if extra.get("sources"):  # affine --source …: shorthand for affine.sources
@@ -98,8 +98,8 @@ def match_cmd(ctx, image1, image2, cameras, matches_file, out_dir, preset, overr
     Example:
       hafpipe match data_samples/corner_1.png data_samples/corner_2.png --out out/corner
     """
-    from .stages import match
-    from .stages.run import save_config
+    from ..stages import match
+    from ..stages.run import save_config
 
     cfg = load_config(preset, list(overrides))
     ws = Workspace(out_dir)
@@ -126,7 +126,7 @@ def run_cmd(ctx, image1, image2, cameras, matches_file, until, out_dir, preset, 
           --cameras data_samples/corner_1.P data_samples/corner_2.P --out out/corner
       hafpipe run A.png B.png --matches A_B_pts.txt --out out/ab --set segment.threshold=4
     """
-    from .stages.run import run_pipeline
+    from ..stages.run import run_pipeline
 
     cfg = load_config(preset, list(overrides))
     stages = STAGES if until is None else STAGES[: STAGES.index(until) + 1]
@@ -157,7 +157,7 @@ render_cmd = _stage_command(
 @common
 def summary_cmd(out_dir, preset, overrides, force):
     """Collect the run folder's results into DIR/summary.json."""
-    from .stages import summary
+    from ..stages import summary
 
     cfg = load_config(preset, list(overrides))
     click.echo(str(summary.write(Workspace(out_dir), cfg)))

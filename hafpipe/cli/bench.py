@@ -1,9 +1,9 @@
 """``hafpipe bench …`` — benchmark commands (each defined in its own module)."""
 from __future__ import annotations
 
-from ..cli import LazyGroup
-
 import click
+
+from .params import LazyGroup
 
 BENCHES = {
     "synthetic": "hafpipe.bench.synthetic:synthetic_command",

@@ -1,0 +1,78 @@
+"""The ``hafpipe`` command line: a thin click layer over the stages.
+
+Commands are registered here by name and imported only when used, so that
+``hafpipe --help`` and the light commands stay fast (no VTK import). Each
+command module only parses options and calls a library function.
+"""
+from __future__ import annotations
+
+import logging
+import sys
+
+import click
+
+from ..errors import HafpipeError
+from .params import LazyGroup
+
+# name -> "module:attribute" of a click command (or group)
+COMMANDS = {
+    "match": "hafpipe.cli.stages:match_cmd",
+    "fundamental": "hafpipe.cli.stages:fundamental_cmd",
+    "segment": "hafpipe.cli.stages:segment_cmd",
+    "affine": "hafpipe.cli.stages:affine_cmd",
+    "estimate": "hafpipe.cli.stages:estimate_cmd",
+    "normals": "hafpipe.cli.stages:normals_cmd",
+    "render": "hafpipe.cli.stages:render_cmd",
+    "run": "hafpipe.cli.stages:run_cmd",
+    "summary": "hafpipe.cli.stages:summary_cmd",
+    "batch-makefile": "hafpipe.cli.batch:batch_makefile_cmd",
+    "bench": "hafpipe.cli.bench:bench",
+    "eval": "hafpipe.cli.eval:eval_group",
+}
+
+
+@click.group(cls=LazyGroup, lazy=COMMANDS,
+             context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("-v", "--verbose", count=True, help="More log output (repeatable).")
+@click.option("-q", "--quiet", is_flag=True, help="Only errors.")
+@click.version_option(package_name="hafpipe")
+@click.pass_context
+def cli(ctx, verbose, quiet):
+    """hafpipe — planes of a scene from two images via local affine correspondences.
+
+    \b
+    Examples:
+      hafpipe run data_samples/corner_1.png data_samples/corner_2.png --out out/corner
+      hafpipe bench synthetic --planes 100 --out docs/bench
+    """
+    level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    if verbose < 2:  # OpenCV's own log lines would break the one-line errors
+        import cv2
+
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    ctx.ensure_object(dict)
+    ctx.obj["quiet"] = quiet
+
+
+def main(argv=None):
+    """Entry point: user errors become one line on stderr and exit code 2."""
+    try:
+        cli.main(args=argv, prog_name="hafpipe", standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("hafpipe: aborted", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except HafpipeError as exc:
+        click.echo(f"hafpipe: error: {exc}", err=True)
+        sys.exit(2)
+    except OSError as exc:
+        click.echo(f"hafpipe: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
+                   err=True)
+        sys.exit(2)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
