@@ -100,7 +100,7 @@ import numpy as np
 from ..cli.params import NameList
 from ..config import load_config
 from ..errors import HafpipeError, InputError
-from ..eval.report import markdown_table
+from ..report import markdown_table
 from ..features import asift
 from ..features.delaunay import delaunay_affines, delaunay_triangles, mean_per_point
 from ..features.epipolar import correct_affines
@@ -846,7 +846,7 @@ def render_csv(results: list[PairResult]) -> str:
 
 
 def _machine() -> str:
-    from ..eval.report import cpu_model
+    from ..report import cpu_model
 
     cpu = cpu_model()
     load = ""

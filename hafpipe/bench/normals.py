@@ -52,7 +52,7 @@ import click
 import numpy as np
 
 from ..errors import HafpipeError, InputError
-from ..eval.report import markdown_table
+from ..report import markdown_table
 from ..geometry import transfer_error
 from ..geometry.normals import (angle_between, normal_from_homography, normals_from_affines,
                        robust_mean_normal)
@@ -1009,7 +1009,7 @@ def command_line(params: dict) -> str:
 
 def machine() -> str:
     """Host, CPU model, cores and Python version, for the report."""
-    from ..eval.report import cpu_model
+    from ..report import cpu_model
 
     cpu = cpu_model()
     return (f"{platform.node() or 'unknown host'} ({cpu}, {os.cpu_count()} cores, "

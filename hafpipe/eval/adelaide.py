@@ -78,7 +78,7 @@ import numpy as np
 from ..errors import InputError
 from ..metrics import misclassification
 from ..robust.merge import merge_interleaved, mixing_index, reassign_and_refit  # noqa: F401
-from . import report
+from .. import report
 from ..cli.params import NameList
 from ..cli.eval import report_options
 

@@ -54,7 +54,7 @@ import numpy as np
 
 from ..errors import HafpipeError, InputError
 from ..metrics import mean_transfer_error
-from . import report
+from .. import report
 from ..cli.params import NameList, NumberList
 from ..cli.eval import config_option, report_options
 from .pairs import PairMatches, pair_matches

@@ -91,7 +91,7 @@ from ..errors import HafpipeError, InputError
 from ..geometry import affine_from_homography, homography_from_plane, transfer_error
 from ..metrics import rms_transfer_error
 from ..synthetic import perturb_affines
-from . import report
+from .. import report
 from ..cli.eval import config_option, report_options
 from .pairs import PairMatches, pair_matches
 

@@ -1,5 +1,6 @@
-"""Writing an evaluation's outputs: markdown, long-format CSV and JSON, atomically.
+"""Reports of evaluations and benchmarks: markdown, long-format CSV and JSON, machine info.
 
+Files are written atomically.
 Every ``hafpipe eval …`` command ends with :func:`write_report`; the small
 formatting helpers keep the tables of all evaluations alike, and
 :func:`median_times` / :func:`check_methods` are shared by their summaries
@@ -17,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..io.atomic import write_json_atomic, write_text_atomic
+from .errors import InputError
+from .io.atomic import write_json_atomic, write_text_atomic
 
 __all__ = ["write_report", "csv_text", "markdown_table", "fmt", "json_safe", "run_header",
            "median_times", "check_methods"]
