@@ -22,7 +22,8 @@ from .errors import InputError
 from .io.atomic import write_json_atomic, write_text_atomic
 
 __all__ = ["write_report", "csv_text", "markdown_table", "fmt", "json_safe", "run_header",
-           "median_times", "check_methods"]
+           "median_times", "check_methods", "cpu_model", "records_table", "key_value_table",
+           "host_summary", "load_summary", "code_state"]
 
 
 def fmt(value, digits: int = 3) -> str:
@@ -173,3 +174,72 @@ def write_report(out_dir, name: str, markdown: str, rows_for_csv, json_obj=None,
             jp.parent.mkdir(parents=True, exist_ok=True)
         paths["json"] = write_json_atomic(jp, json_safe(json_obj))
     return paths
+
+
+# -- helpers of the benchmarks (``hafpipe bench …``) ----------------------------------
+
+def records_table(rows, fmt: str = "{:.4g}") -> str:
+    """A markdown table of dicts with the same keys (columns from the first row).
+
+    Floats are formatted with ``fmt``, everything else with ``str``; no
+    rows give an empty string.
+    """
+    if not rows:
+        return ""
+    keys = list(rows[0])
+    out = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    for r in rows:
+        out.append("| " + " | ".join(fmt.format(v) if isinstance(v, float) else str(v)
+                                     for v in r.values()) + " |")
+    return "\n".join(out) + "\n"
+
+
+def key_value_table(rows, header=("quantity", "value")) -> str:
+    """A two-column markdown table of (name, value text) pairs, names padded to one width."""
+    width = max([len(header[0])] + [len(k) for k, _ in rows])
+    lines = [f"| {header[0]:<{width}} | {header[1]} |",
+             f"|{'-' * (width + 2)}|{'-' * (len(header[1]) + 2)}|"]
+    lines += [f"| {k:<{width}} | {v} |" for k, v in rows]
+    return "\n".join(lines)
+
+
+def host_summary() -> str:
+    """Host name, CPU model, cores, Python version and system, for a report."""
+    return (f"{platform.node() or 'unknown host'} ({cpu_model()}, {os.cpu_count()} cores, "
+            f"Python {platform.python_version()}, {platform.system()})")
+
+
+def load_summary() -> str:
+    """CPU model, logical CPUs, the current load average and the system, for a report."""
+    load = ""
+    if hasattr(os, "getloadavg"):
+        load = f", load average {os.getloadavg()[0]:.1f} at start"
+    return (f"{cpu_model()}, {os.cpu_count()} logical CPUs{load}; "
+            f"{platform.system()} {platform.release()}")
+
+
+def code_state(project_root) -> str:
+    """hafpipe's version and git commit, with uncommitted changes named (best effort).
+
+    Only read-only git commands are run in ``project_root`` (``rev-parse``,
+    ``diff-index``, ``ls-files``); without git, the version alone.
+    """
+    import subprocess
+
+    from . import __version__
+
+    def git(*args):
+        return subprocess.run(["git", "-C", str(project_root), *args], capture_output=True,
+                              text=True, timeout=10, check=True).stdout.strip()
+
+    try:
+        head = git("rev-parse", "--short", "HEAD")
+        changed = [f for f in git("diff-index", "--name-only", "HEAD", "--").splitlines()
+                   if f.startswith("hafpipe/")]
+        untracked = [f for f in git("ls-files", "--others", "--exclude-standard",
+                                    "hafpipe").splitlines()]
+    except (OSError, subprocess.SubprocessError):
+        return f"hafpipe {__version__}"
+    dirty = changed + untracked
+    extra = f" + uncommitted changes to {', '.join(sorted(dirty))}" if dirty else ""
+    return f"hafpipe {__version__}, git {head}{extra}"

@@ -11,6 +11,7 @@ from click.testing import CliRunner
 
 from hafpipe.bench import normals as bench
 from hafpipe.cli import cli
+from hafpipe.report import markdown_table
 
 
 def unit(v):
@@ -153,7 +154,7 @@ def test_csv_and_markdown_helpers():
     assert rows[0] == list(bench.CSV_HEADER)
     assert rows[1][-1] == "1.5" and rows[2][-1] == "" and rows[2][2] == "p; x"
     assert rows[3][-1] == ""
-    md = bench.md_table(["a", "b"], [[1, "x"]])
+    md = markdown_table(["a", "b"], [[1, "x"]])
     assert md.splitlines() == ["| a | b |", "|---|---:|", "| 1 | x |"]
     assert bench.fmt(np.nan) == "—" and bench.fmt(None) == "—" and bench.fmt(1.234, 1) == "1.2"
 

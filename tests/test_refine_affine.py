@@ -188,7 +188,7 @@ def test_input_errors(pair):
 
 
 def test_affine_speed_command_writes_tables(tmp_path):
-    from hafpipe.bench.affine_speed import affine_speed_command
+    from hafpipe.cli.bench.speed import affine_speed_command
 
     res = CliRunner().invoke(affine_speed_command,
                              ["--n", "40", "--ecc-n", "5", "--repeats", "1", "--no-graf",

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from hafpipe.bench.rhe_speed import (procedural_texture, rhe_speed, rhe_speed_command,
-                                     textured_plane_pair)
+from hafpipe.bench.rhe_speed import procedural_texture, rhe_speed, textured_plane_pair
+from hafpipe.cli.bench.speed import rhe_speed_command
 from hafpipe.errors import DegenerateConfigurationError, InputError
 from hafpipe.geometry import transfer_error
 from hafpipe.geometry.normals import angle_between

@@ -86,21 +86,16 @@ import datetime as _dt
 import io
 import logging
 import math
-import os
-import platform
-import shlex
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-import click
 import numpy as np
 
-from ..cli.params import NameList
 from ..config import load_config
 from ..errors import HafpipeError, InputError
-from ..report import markdown_table
+from ..report import code_state, load_summary, markdown_table
 from ..features import asift
 from ..features.delaunay import delaunay_affines, delaunay_triangles, mean_per_point
 from ..features.epipolar import correct_affines
@@ -110,6 +105,7 @@ from ..io import schema
 from ..io.atomic import write_text_atomic
 from ..io.images import read_image
 from ..io.matrices import read_homography
+from ..metrics import mean_transfer_error, rms_transfer_error
 from ..stages.estimate import estimate_plane
 from .affine_speed import relative_affine_error
 from .common import DATA_ROOT, PROJECT_ROOT, mean_transfer_vs_truth, timed
@@ -119,7 +115,7 @@ log = logging.getLogger(__name__)
 __all__ = [
     "DATASETS", "SOURCES", "CORRECT_PX", "TruePlane", "Pair", "PairResult",
     "relative_affine_error", "triangle_affines", "load_pairs", "cached_matches", "evaluate_pair",
-    "run_bench", "affine_command",
+    "run_bench",
 ]
 
 #: Data sets, in report order.
@@ -491,8 +487,8 @@ def _plane_error(plane: TruePlane, H: np.ndarray, x1_fit: np.ndarray) -> float:
     """The homography error of the module docstring, in pixels."""
     if plane.check is None:
         return mean_transfer_vs_truth(H, plane.H, x1_fit)
-    e = np.linalg.norm(apply_homography(H, plane.check[0]) - plane.check[1], axis=1)
-    return float(np.sqrt(np.mean(e ** 2)) if plane.check_stat == "rms" else np.mean(e))
+    error = rms_transfer_error if plane.check_stat == "rms" else mean_transfer_error
+    return error(H, *plane.check)
 
 
 def _methods(has_F: bool, sources: list[str]) -> list[tuple[str, str | None]]:
@@ -845,42 +841,6 @@ def render_csv(results: list[PairResult]) -> str:
     return buf.getvalue()
 
 
-def _machine() -> str:
-    from ..report import cpu_model
-
-    cpu = cpu_model()
-    load = ""
-    if hasattr(os, "getloadavg"):
-        load = f", load average {os.getloadavg()[0]:.1f} at start"
-    return f"{cpu}, {os.cpu_count()} logical CPUs{load}; {platform.system()} {platform.release()}"
-
-
-def _code_state() -> str:
-    """hafpipe's version and git commit, with uncommitted changes named (best effort).
-
-    Only read-only git plumbing is used (``rev-parse``, ``diff-index``).
-    """
-    import subprocess
-
-    from .. import __version__
-
-    def git(*args):
-        return subprocess.run(["git", "-C", str(PROJECT_ROOT), *args], capture_output=True,
-                              text=True, timeout=10, check=True).stdout.strip()
-
-    try:
-        head = git("rev-parse", "--short", "HEAD")
-        changed = [f for f in git("diff-index", "--name-only", "HEAD", "--").splitlines()
-                   if f.startswith("hafpipe/")]
-        untracked = [f for f in git("ls-files", "--others", "--exclude-standard",
-                                    "hafpipe").splitlines()]
-    except (OSError, subprocess.SubprocessError):
-        return f"hafpipe {__version__}"
-    dirty = changed + untracked
-    extra = f" + uncommitted changes to {', '.join(sorted(dirty))}" if dirty else ""
-    return f"hafpipe {__version__}, git {head}{extra}"
-
-
 def run_bench(datasets=DATASETS, out_dir: Path | None = Path("docs/bench"), preset=None,
               overrides=(), cache_dir: Path | None = None, data_root=None, data_samples=None,
               sparse_points=SPARSE_POINTS, sparse_draws=SPARSE_DRAWS, seed=0,
@@ -903,7 +863,7 @@ def run_bench(datasets=DATASETS, out_dir: Path | None = Path("docs/bench"), pres
     """
     t0 = time.perf_counter()
     started = _dt.datetime.now().astimezone().isoformat(timespec="seconds")
-    machine = f"{_machine()}  \nCode: {_code_state()}"
+    machine = f"{load_summary()}  \nCode: {code_state(PROJECT_ROOT)}"
     cfg = load_config(preset, list(overrides))
     notes: list[str] = []
     pairs = load_pairs(datasets, data_root, data_samples, notes)
@@ -921,58 +881,3 @@ def run_bench(datasets=DATASETS, out_dir: Path | None = Path("docs/bench"), pres
         write_text_atomic(out_dir / "affine.md", md)
         write_text_atomic(out_dir / "affine.csv", text)
     return results, md, text
-
-
-@click.command("affine")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
-              default=Path("docs/bench"), show_default=True, help="Output folder.")
-@click.option("--datasets", type=NameList(DATASETS), default=",".join(DATASETS), show_default=True,
-              help="Data sets to run (comma-separated).")
-@click.option("--config", "preset", default=None, metavar="NAME|FILE",
-              help="Preset name (configs/NAME.toml) or TOML file.")
-@click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
-              help="Override one config option (repeatable), e.g. --set match.method=sift")
-@click.option("--data", "data_root", type=click.Path(file_okay=False, path_type=Path),
-              default=None, help="Shared data folder (default ../shared/data).")
-@click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path),
-              default=Path("out/cache/bench-affine"), show_default=True,
-              help="Match cache folder.")
-@click.option("--no-cache", is_flag=True, help="Match afresh and cache nothing.")
-@click.option("--sparse", "sparse_points", type=click.IntRange(0), default=SPARSE_POINTS,
-              show_default=True, help="Points per draw of the sparse setting (0 = skip).")
-@click.option("--draws", "sparse_draws", type=click.IntRange(0), default=SPARSE_DRAWS,
-              show_default=True, help="Draws per plane of the sparse setting.")
-@click.option("--ecc-n", type=click.IntRange(0), default=ECC_TIMING_ACS, show_default=True,
-              help="ACs per pair timed with ECC (0 = skip).")
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.pass_context
-def affine_command(ctx, out_dir, datasets, preset, overrides, data_root, cache_dir, no_cache,
-                   sparse_points, sparse_draws, ecc_n, seed):
-    """Accuracy of each AC source vs the true Jacobian, and HA/HAF homographies with each.
-
-    Writes affine.md and affine.csv into --out.
-    """
-    quiet = (ctx.obj or {}).get("quiet", False)
-    say = (lambda m: None) if quiet else (lambda m: click.echo(m, err=True))
-    args = ["hafpipe", "bench", "affine", "--out", str(out_dir), "--datasets", ",".join(datasets)]
-    if preset:
-        args += ["--config", str(preset)]
-    for o in overrides:
-        args += ["--set", o]
-    if data_root is not None:
-        args += ["--data", str(data_root)]
-    if sparse_points != SPARSE_POINTS:
-        args += ["--sparse", str(sparse_points)]
-    if sparse_draws != SPARSE_DRAWS:
-        args += ["--draws", str(sparse_draws)]
-    if ecc_n != ECC_TIMING_ACS:
-        args += ["--ecc-n", str(ecc_n)]
-    if seed:
-        args += ["--seed", str(seed)]
-    try:
-        run_bench(datasets, out_dir, preset, overrides, None if no_cache else cache_dir,
-                  data_root, None, sparse_points, sparse_draws, seed, ecc_n,
-                  shlex.join(args), say)
-    except InputError as exc:
-        raise click.ClickException(str(exc)) from None
-    say(f"wrote {out_dir / 'affine.md'} and {out_dir / 'affine.csv'}")

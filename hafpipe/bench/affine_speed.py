@@ -30,7 +30,6 @@ import io
 import math
 from pathlib import Path
 
-import click
 import cv2
 import numpy as np
 
@@ -38,6 +37,7 @@ from ..features.epipolar import affine_epipolar_residual, correct_affines
 from ..features.refine_affine import RefineOptions, as_grey_float32, refine_affines
 from ..geometry import affine_from_homography, apply_homography
 from ..io.atomic import write_text_atomic
+from ..report import records_table
 from ..synthetic import project, random_plane_scene
 from .common import DATA_ROOT, best_timed, procedural_texture
 
@@ -328,18 +328,6 @@ def epipolar_gain_refined(n=1000, image_noise=0.02, radius=15.0, seed=0):
 
 # --------------------------------------------------------------------------- output
 
-def markdown_table(rows: list[dict], fmt: str = "{:.4g}") -> str:
-    """Rows of equal keys as a GitHub markdown table."""
-    if not rows:
-        return ""
-    keys = list(rows[0])
-    out = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-    for r in rows:
-        out.append("| " + " | ".join(fmt.format(v) if isinstance(v, float) else str(v)
-                                     for v in r.values()) + " |")
-    return "\n".join(out) + "\n"
-
-
 def _csv(rows: list[dict]) -> str:
     buf = io.StringIO()
     if rows:
@@ -349,40 +337,33 @@ def _csv(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
-@click.command("affine-speed")
-@click.option("--n", "n", type=click.IntRange(1), default=2000, show_default=True,
-              help="ACs of the synthetic scenario.")
-@click.option("--radius", type=click.FloatRange(2.0), default=15.0, show_default=True,
-              help="Patch half-width in image-1 pixels.")
-@click.option("--ecc-n", type=click.IntRange(1), default=200, show_default=True,
-              help="ACs refined with ECC per scenario (random subset).")
-@click.option("--repeats", type=click.IntRange(1), default=3, show_default=True,
-              help="Timing repeats (best kept).")
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--graf", "graf_dir", type=click.Path(file_okay=False, path_type=Path),
-              default=None, help="graf folder (default: ../shared/data/oxford_affine/graf).")
-@click.option("--no-graf", is_flag=True, help="Skip the graf scenarios.")
-@click.option("--planes", type=click.IntRange(1), default=20, show_default=True,
-              help="Synthetic scenes for the epipolar-correction figures.")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Write affine_speed.{csv,md} and epipolar_gain.csv here.")
-@click.pass_context
-def affine_speed_command(ctx, n, radius, ecc_n, repeats, seed, graf_dir, no_graf, planes, out):
-    """Refinement speed per AC (batched LK vs ECC) and accuracy vs the true Jacobian."""
-    quiet = (ctx.obj or {}).get("quiet", False)
-    log = (lambda m: None) if quiet else (lambda m: click.echo(m, err=True))
+def run(out_dir=None, n=2000, radius=15.0, ecc_n=200, repeats=3, seed=0, graf_dir=None,
+        planes=20, log=None) -> str:
+    """All three measurements; writes ``affine_speed.{csv,md}``, ``epipolar_gain*.csv``.
+
+    Parameters
+    ----------
+    out_dir : folder (created if missing), or None to write nothing.
+    n, radius, ecc_n, repeats, seed, graf_dir, log : see :func:`affine_speed`.
+    planes : scenes of :func:`epipolar_gain`.
+
+    Returns
+    -------
+    The markdown text (also ``affine_speed.md``).
+    """
     rows = affine_speed(n=n, radius=radius, ecc_n=ecc_n, repeats=repeats, seed=seed,
-                        graf_dir=False if no_graf else graf_dir, log=log)
+                        graf_dir=graf_dir, log=log)
     epi = epipolar_gain(planes=planes, seed=seed)
     epi_ref = epipolar_gain_refined(n=min(n, 1000), radius=radius, seed=seed)
     text = ("## AC refinement (relative error ‖A − A_true‖_F/‖A_true‖_F)\n\n"
-            + markdown_table(rows) + "\n## Epipolar correction of noisy ACs\n\n"
-            + markdown_table(epi) + "\n## Epipolar correction after refinement\n\n"
-            + markdown_table(epi_ref))
-    click.echo(text)
-    if out is not None:
+            + records_table(rows) + "\n## Epipolar correction of noisy ACs\n\n"
+            + records_table(epi) + "\n## Epipolar correction after refinement\n\n"
+            + records_table(epi_ref))
+    if out_dir is not None:
+        out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         write_text_atomic(out / "affine_speed.csv", _csv(rows))
         write_text_atomic(out / "affine_speed.md", text)
         write_text_atomic(out / "epipolar_gain.csv", _csv(epi))
         write_text_atomic(out / "epipolar_gain_refined.csv", _csv(epi_ref))
+    return text

@@ -40,20 +40,17 @@ The pipeline runs are cached as ordinary run folders under ``--work``
 from __future__ import annotations
 
 import logging
-import os
-import platform
 import shutil
 import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
-import click
 import numpy as np
 
 from ..errors import HafpipeError, InputError
-from ..report import markdown_table
-from ..geometry import transfer_error
+from ..report import host_summary, markdown_table
+from ..metrics import rms_transfer_error
 from ..geometry.normals import (angle_between, normal_from_homography, normals_from_affines,
                        robust_mean_normal)
 from .common import DATA_ROOT, PROJECT_ROOT, mean_transfer_vs_truth
@@ -303,7 +300,7 @@ def rms_transfer(H, x1, x2) -> float:
     """RMS transfer error (px) of H on measured correspondences."""
     if H is None or len(x1) == 0:
         return float("nan")
-    return float(np.sqrt(np.mean(transfer_error(np.asarray(H, float), x1, x2) ** 2)))
+    return rms_transfer_error(H, x1, x2)
 
 
 def _segment_directions(lines):
@@ -743,11 +740,6 @@ def fmt(x, digits: int = 2) -> str:
     return "—" if not np.isfinite(x) else f"{x:.{digits}f}"
 
 
-def md_table(header, rows) -> str:
-    """A markdown table: first column left-aligned, the others right."""
-    return markdown_table(header, rows)
-
-
 def _csv_value(v) -> str:
     if v is None:
         return ""
@@ -790,7 +782,7 @@ def samples_section(planes, unmatched, run_root, csv_rows) -> str:
             csv_rows += [(ds, "corner", sp.name, "found_plane", "", m.found_id),
                          (ds, "corner", sp.name, "n_points", "", m.n_points),
                          (ds, "corner", sp.name, "purity", "", m.purity)]
-    out.append(md_table(["true plane", "found plane", "points", "purity"], rows))
+    out.append(markdown_table(["true plane", "found plane", "points", "purity"], rows))
     if unmatched:
         out.append("\nOther found planes (not the match of a true plane): " + ", ".join(
             f"plane {k} ({n} points, mostly {'background' if t is None else f'true plane {t}'})"
@@ -810,7 +802,7 @@ def samples_section(planes, unmatched, run_root, csv_rows) -> str:
                                    v < TARGET_NORMAL_DEG else " ✗"))
             csv_rows.append((ds, "corner", sp.name, "normal_error_deg", spec, v))
         rows.append([label(spec)] + cells)
-    out.append(md_table(["normal from"] + names, rows))
+    out.append(markdown_table(["normal from"] + names, rows))
     out.append("\n✗ = misses the 1° target.\n")
 
     out.append("\n### Per-point normals of each AC source (°)\n\n"
@@ -832,7 +824,7 @@ def samples_section(planes, unmatched, run_root, csv_rows) -> str:
                          (ds, "corner", sp.name, "point_normals_count", src,
                           sp.points_count.get(src))]
         rows.append([src] + cells)
-    out.append(md_table(["AC source"] + [f"{n}: median / robust mean (points)" for n in names],
+    out.append(markdown_table(["AC source"] + [f"{n}: median / robust mean (points)" for n in names],
                         rows))
 
     out.append(f"\n### Transfer error against the true H (px), target RHE MIN < "
@@ -863,7 +855,7 @@ def samples_section(planes, unmatched, run_root, csv_rows) -> str:
                          (ds, "corner", sp.name, "rms_vs_matches_px", spec,
                           sp.rms_px.get(spec))]
         rows.append([label(spec)] + cells)
-    out.append(md_table(header, rows))
+    out.append(markdown_table(header, rows))
     for sp in found:
         csv_rows.append((ds, "corner", sp.name, "rms_vs_matches_px", "truth",
                          sp.rms_px.get("truth")))
@@ -878,7 +870,7 @@ def samples_section(planes, unmatched, run_root, csv_rows) -> str:
     if rhe_rows:
         out.append("\nRHE edges per plane and RHE AVG (mean over the edges of their RMS on "
                    "the plane's points, the paper's \"RHE AVG\"):\n\n")
-        out.append(md_table(["true plane", "edges", "edges with a plane", "RHE AVG RMS (px)"],
+        out.append(markdown_table(["true plane", "edges", "edges with a plane", "RHE AVG RMS (px)"],
                             rhe_rows))
     return "".join(out)
 
@@ -906,7 +898,7 @@ def house_section(runs: list, notes: list, csv_rows) -> str:
                          (ds, r.name, f"plane {k}", "n_points", "", r.sizes.get(k)),
                          (ds, r.name, f"plane {k}", "angle_to_vertical_deg", "normals.json",
                           r.to_vertical.get(k))]
-    out.append(md_table(["pair", "plane", "points", "class", "normal ∠ vertical (°)",
+    out.append(markdown_table(["pair", "plane", "points", "class", "normal ∠ vertical (°)",
                          "normal (camera 1)"], rows))
 
     sources = []
@@ -940,7 +932,7 @@ def house_section(runs: list, notes: list, csv_rows) -> str:
             return v
 
         out.append(f"\n### Angle between the {a} and {b} normals (°), truth 90°\n\n")
-        out.append(md_table(["normal from"] + names + ["mean abs(angle − 90°)"],
+        out.append(markdown_table(["normal from"] + names + ["mean abs(angle − 90°)"],
                             table(value, lambda v: abs(v - 90.0))))
     for c in ("ground", "front wall", "side wall"):
         if not any(r.plane_of(c) is not None and c in r.references for r in runs):
@@ -961,7 +953,7 @@ def house_section(runs: list, notes: list, csv_rows) -> str:
         if c == "ground":
             out.append("The \"ground\" the pipeline finds is mostly the carpet around the "
                        "base plate, which need not be exactly level with the house.\n\n")
-        out.append(md_table(["normal from"] + names + ["mean"], table(value, lambda v: v)))
+        out.append(markdown_table(["normal from"] + names + ["mean"], table(value, lambda v: v)))
     return "".join(out)
 
 
@@ -1005,15 +997,6 @@ def command_line(params: dict) -> str:
     if params.get("work") is not None:
         parts.append(f"--work {params['work']}")
     return " ".join(parts)
-
-
-def machine() -> str:
-    """Host, CPU model, cores and Python version, for the report."""
-    from ..report import cpu_model
-
-    cpu = cpu_model()
-    return (f"{platform.node() or 'unknown host'} ({cpu}, {os.cpu_count()} cores, "
-            f"Python {platform.python_version()}, {platform.system()})")
 
 
 # ---------------------------------------------------------------------------
@@ -1136,7 +1119,7 @@ def run(out_dir, preset: str | None = "default", work=None, data_root=None,
                   rhe_pairs=rhe_pairs, work=work_arg)
     head = ["# Surface normals and RHE on real pipeline runs (Barath & Hajder, 4.2)\n\n",
             f"Command: `{command_line(params)}`\n\n",
-            f"Run: {started:%Y-%m-%d %H:%M} UTC on {machine()}; "
+            f"Run: {started:%Y-%m-%d %H:%M} UTC on {host_summary()}; "
             f"{time.perf_counter() - t0:.0f} s (pipeline runs cached in `{work}`: a rerun "
             "skips their stages).\n\n",
             f"Every run: `hafpipe run … --config {preset or 'default'}` with "
@@ -1148,42 +1131,3 @@ def run(out_dir, preset: str | None = "default", work=None, data_root=None,
     md = "".join(head) + text_samples + "\n" + text_house + "\n" + text_speed
     write_text_atomic(out / "normals.csv", csv_text(csv_rows))
     return write_text_atomic(out / "normals.md", md)
-
-
-def _parse_pairs(ctx, param, value):
-    if value is None:
-        return MODEL_HOUSE_PAIRS
-    pairs = []
-    for item in value.split(","):
-        a, sep, b = item.strip().partition("-")
-        if not sep or not (a.isdigit() and b.isdigit()):
-            raise click.BadParameter(f"{item!r}: expected views like 000-001")
-        pairs.append((a, b))
-    return tuple(pairs)
-
-
-@click.command("normals")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
-              default=Path("docs/bench"), show_default=True,
-              help="Folder of normals.md and normals.csv.")
-@click.option("--config", "preset", default="default", show_default=True,
-              help="Preset (configs/NAME.toml) or TOML file of every pipeline run.")
-@click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
-              help="Extra option for every run (repeatable; reported in normals.md).")
-@click.option("--work", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Cached pipeline run folders [default: out/bench-normals].")
-@click.option("--data", "data_root", type=click.Path(file_okay=False, path_type=Path),
-              default=None, help=f"Shared data folder [default: {DEFAULT_DATA}].")
-@click.option("--pairs", callback=_parse_pairs, default=None,
-              help="Model House view pairs [default: 000-001,001-002,002-003,003-004].")
-@click.option("--rhe-pairs", type=click.IntRange(min=0), default=10, show_default=True,
-              help="Point pairs of the RHE timing (0 skips it).")
-@click.option("--force", is_flag=True, help="Redo every pipeline stage.")
-def normals_command(out_dir, preset, overrides, work, data_root, pairs, rhe_pairs, force):
-    """Surface normals and RHE measured on data_samples and the VGG Model House.
-
-    Writes normals.md (tables, command, date, machine) and normals.csv.
-    """
-    md = run(out_dir, preset=preset, work=work, data_root=data_root, pairs=pairs,
-             overrides=overrides, rhe_pairs=rhe_pairs, force=force)
-    click.echo(f"wrote {md}")

@@ -47,7 +47,7 @@ _STYLE = {
 }
 
 
-def write_synthetic_plots(summary: dict, out_dir) -> list[Path]:
+def write_synthetic_plots(summary: dict, out_dir, regimes: dict) -> list[Path]:
     """Write the PNGs of :data:`FIGURES` from a benchmark summary.
 
     Parameters
@@ -55,6 +55,8 @@ def write_synthetic_plots(summary: dict, out_dir) -> list[Path]:
     summary : dict (regime, method label, σ) → dict(mean, median, …), as made
         by :func:`hafpipe.bench.synthetic.summarize`.
     out_dir : folder to write into.
+    regimes : regime → title, in panel order
+        (:data:`hafpipe.bench.synthetic.REGIMES`); those without data are left out.
 
     Returns
     -------
@@ -66,10 +68,10 @@ def write_synthetic_plots(summary: dict, out_dir) -> list[Path]:
     import matplotlib.pyplot as plt
 
     from ..io.atomic import write_bytes_atomic
-    from .synthetic import REGIMES
 
     sigmas = sorted({k[2] for k in summary})
-    regimes = [r for r in REGIMES if any(k[0] == r for k in summary)]
+    titles = regimes
+    regimes = [r for r in titles if any(k[0] == r for k in summary)]
     written = []
     for name, (title, labels, stats) in FIGURES.items():
         fig, axes = plt.subplots(len(stats), len(regimes), figsize=(4.2 * len(regimes),
@@ -86,7 +88,7 @@ def write_synthetic_plots(summary: dict, out_dir) -> list[Path]:
                 ax.set_ylim(bottom=0)
                 ax.grid(alpha=0.3)
                 if row == 0:
-                    ax.set_title(f"{regime}: {REGIMES[regime]}", fontsize=9)
+                    ax.set_title(f"{regime}: {titles[regime]}", fontsize=9)
                 if row == len(stats) - 1:
                     ax.set_xlabel("point noise σ (px)")
                 if col == 0:

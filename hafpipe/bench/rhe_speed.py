@@ -13,11 +13,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import click
 import numpy as np
 
 from ..errors import InputError
 from ..io.atomic import write_text_atomic
+from ..report import key_value_table
 from ..geometry.normals import angle_between
 from ..synthetic import PlaneScene, random_plane_scene
 from .common import procedural_texture, timed
@@ -117,10 +117,7 @@ class RHESpeed:
             ("median normal error, fast (deg)", f"{self.fast_normal_err_deg:.3f}"),
             ("median normal error, brute (deg)", f"{self.brute_normal_err_deg:.3f}"),
         ]
-        width = max(len(r[0]) for r in rows)
-        lines = [f"| {'quantity':<{width}} | value |", f"|{'-' * (width + 2)}|-------|"]
-        lines += [f"| {k:<{width}} | {v} |" for k, v in rows]
-        return "\n".join(lines)
+        return key_value_table(rows)
 
 
 def rhe_speed(n_pairs: int = 10, patch_size: int = 61, coarse: int = 36,
@@ -212,31 +209,22 @@ def time_rhe_pairs(args, x1, x2, pairs, repeats, brute_step_deg, normal_error, *
     return speed, fast, brute
 
 
-@click.command("rhe")
-@click.option("--pairs", "n_pairs", type=click.IntRange(min=1), default=10,
-              show_default=True, help="Point pairs timed.")
-@click.option("--patch-size", type=click.IntRange(min=3), default=61, show_default=True,
-              help="Patch side in pixels.")
-@click.option("--coarse", type=click.IntRange(min=3), default=36, show_default=True,
-              help="Coarse angles of the fast search.")
-@click.option("--brute-step", "brute_step_deg", type=click.FloatRange(min=0.01, max=45),
-              default=0.25, show_default=True, help="Brute-force step, degrees.")
-@click.option("--repeats", type=click.IntRange(min=1), default=3, show_default=True,
-              help="Runs of the fast estimators (median reported).")
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--texture", type=click.Path(exists=True, dir_okay=False), default=None,
-              help="Grey image used as the plane's texture (default: procedural).")
-@click.option("--out", type=click.Path(file_okay=False), default=None,
-              help="Also write rhe_speed.md into this directory.")
-def rhe_speed_command(n_pairs, patch_size, coarse, brute_step_deg, repeats, seed, texture,
-                      out):
-    """Time batched RHE against the paper's brute-force loop (ms per point pair)."""
-    res = rhe_speed(n_pairs=n_pairs, patch_size=patch_size, coarse=coarse,
-                    brute_step_deg=brute_step_deg, seed=seed, texture=texture,
-                    repeats=repeats)
+def run(out_dir=None, **options) -> tuple[RHESpeed, str]:
+    """Run :func:`rhe_speed` and write its table to ``<out_dir>/rhe_speed.md``.
+
+    Parameters
+    ----------
+    out_dir : folder (created if missing), or None to write nothing.
+    options : keyword arguments of :func:`rhe_speed`.
+
+    Returns
+    -------
+    (RHESpeed, the markdown table).
+    """
+    res = rhe_speed(**options)
     text = res.table()
-    click.echo(text)
-    if out is not None:
-        path = Path(out)
+    if out_dir is not None:
+        path = Path(out_dir)
         path.mkdir(parents=True, exist_ok=True)
         write_text_atomic(path / "rhe_speed.md", text + "\n")
+    return res, text

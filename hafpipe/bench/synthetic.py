@@ -40,11 +40,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import click
 import numpy as np
 
-from ..cli.params import NumberList
 from ..errors import HafpipeError, InputError
+from ..report import markdown_table
 from ..solvers.problem import estimate_homography
 from ..geometry import apply_homography
 from ..synthetic import random_plane_scene
@@ -255,8 +254,7 @@ def csv_text(records) -> str:
 def markdown_text(summary, params: dict) -> str:
     """Tables per regime: median, mean, and median relative to OpenCV."""
     sigmas = sorted({k[2] for k in summary})
-    head = "| method | " + " | ".join(f"σ={s:g}" for s in sigmas) + " |\n"
-    rule = "|---|" + "---:|" * len(sigmas) + "\n"
+    header = ["method"] + [f"σ={s:g}" for s in sigmas]
     lines = [
         "# Synthetic benchmark (Barath & Hajder, section 4.1)\n\n",
         f"Command: `hafpipe bench synthetic --planes {params['planes']} "
@@ -278,18 +276,18 @@ def markdown_text(summary, params: dict) -> str:
         lines.append(f"\n## Regime {regime}: {title}\n")
         for what, fn in (("Median error (px)", lambda s: s["median"]),
                          ("Mean error (px)", lambda s: s["mean"])):
-            lines.append(f"\n{what}\n\n" + head + rule)
-            for lab in labels:
-                vals = [fn(summary[regime, lab, s]) for s in sigmas]
-                lines.append(f"| {lab} | " + " | ".join(f"{v:.3f}" for v in vals) + " |\n")
-        lines.append("\nMedian error relative to OpenCV\n\n" + head + rule)
+            rows = [[lab] + [f"{fn(summary[regime, lab, s]):.3f}" for s in sigmas]
+                    for lab in labels]
+            lines.append(f"\n{what}\n\n" + markdown_table(header, rows))
+        rows = []
         for lab in labels:
             vals = []
             for s in sigmas:
                 ref = summary[regime, "OpenCV", s]["median"]
                 v = summary[regime, lab, s]["median"]
                 vals.append("—" if s == 0 or not ref > 0 else f"{v / ref:.2f}")
-            lines.append(f"| {lab} | " + " | ".join(vals) + " |\n")
+            rows.append([lab] + vals)
+        lines.append("\nMedian error relative to OpenCV\n\n" + markdown_table(header, rows))
         failed = {lab: sum(summary[regime, lab, s]["failed"] for s in sigmas) for lab in labels}
         if any(failed.values()):
             lines.append("\nFailures (no H): " + ", ".join(
@@ -339,30 +337,5 @@ def run(out_dir, planes=100, sigmas=DEFAULT_SIGMAS, points=50, affine_noise=0.02
     if plots:
         from .plots import write_synthetic_plots
 
-        write_synthetic_plots(summary, out)
+        write_synthetic_plots(summary, out, REGIMES)
     return md
-
-
-@click.command("synthetic")
-@click.option("--planes", type=click.IntRange(min=1), default=100, show_default=True,
-              help="Planes per noise level.")
-@click.option("--sigmas", type=NumberList(lambda v: np.isfinite(v) and v >= 0,
-                                      "need one or more non-negative numbers"),
-              default=",".join(f"{s:g}" for s in DEFAULT_SIGMAS),
-              show_default=True, help="Point noise levels σ (px), comma-separated.")
-@click.option("--points", type=click.IntRange(min=K_NEIGHBOURS + 1), default=50,
-              show_default=True, help="Points per plane.")
-@click.option("--affine-noise", type=click.FloatRange(min=0), default=0.02, show_default=True,
-              help="Regime 2: affines multiplied by I + N(0, this).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of every draw.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
-              default=Path("docs/bench"), show_default=True, help="Output folder.")
-@click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
-def synthetic_command(planes, sigmas, points, affine_noise, seed, out_dir, no_plots):
-    """Accuracy on synthetic planes, as in the paper's Figs. 2–3.
-
-    Writes synthetic.csv, synthetic.md and PNG plots into --out.
-    """
-    md = run(out_dir, planes=planes, sigmas=sigmas, points=points, affine_noise=affine_noise,
-             seed=seed, plots=not no_plots)
-    click.echo(f"wrote {md}")

@@ -1,0 +1,25 @@
+"""``hafpipe bench …`` — benchmark commands.
+
+Each command lives in a module of this package, imported only when used; it
+parses its options and calls the benchmark's library function in
+:mod:`hafpipe.bench` (which never imports click).
+"""
+from __future__ import annotations
+
+import click
+
+from ..params import LazyGroup
+
+BENCHES = {
+    "synthetic": "hafpipe.cli.bench.synthetic:synthetic_command",
+    "robustness": "hafpipe.cli.bench.robustness:robustness_command",
+    "rhe": "hafpipe.cli.bench.speed:rhe_speed_command",
+    "normals": "hafpipe.cli.bench.normals:normals_command",
+    "affine-speed": "hafpipe.cli.bench.speed:affine_speed_command",
+    "affine": "hafpipe.cli.bench.affine:affine_command",
+}
+
+
+@click.group(cls=LazyGroup, lazy=BENCHES)
+def bench():
+    """Benchmarks that write CSV, markdown tables and plots."""
