@@ -340,7 +340,7 @@ def test_evaluate_exact_data_all_methods_reach_the_floor(synth, tmp_path):
 
 
 def test_rhe_edges():
-    from hafpipe.stages.estimate import rhe_edges
+    from hafpipe.methods import rhe_edges
 
     rng = np.random.default_rng(5)
     x = rng.uniform(0, 400, (300, 2))

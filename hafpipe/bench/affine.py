@@ -37,7 +37,7 @@ homography:
    from every source (so that no source gets a different point set).
    Methods: OpenCV ``RANSAC`` and ``USAC_MAGSAC``, 3PT-RANSAC (where F is
    known), and HA-RSC / HAF-RSC with each AC source
-   (:func:`hafpipe.stages.estimate.estimate_plane`, the ``estimate``
+   (:func:`hafpipe.methods.estimate_plane`, the ``estimate``
    section; ``derived=True`` for Delaunay ACs; refined ACs bring their
    refined x2, epipolar-corrected ones their corrected x1 and x2; HAF only
    where F is known). Two settings: ``all`` correct matches, and ``sparse``
@@ -105,8 +105,8 @@ from ..io import schema
 from ..io.atomic import write_text_atomic
 from ..io.images import read_image
 from ..io.matrices import read_homography
+from ..methods import estimate_plane
 from ..metrics import mean_transfer_error, rms_transfer_error
-from ..stages.estimate import estimate_plane
 from .affine_speed import relative_affine_error
 from .common import DATA_ROOT, PROJECT_ROOT, mean_transfer_vs_truth, timed
 

@@ -683,12 +683,12 @@ def rhe_speed_on_run(root, plane_id: int, reference_normal=None, n_pairs: int = 
     """
     from ..io import schema
     from ..pipeline import Workspace
-    from ..stages.estimate import _RHEContext
+    from ..stages.estimate import rhe_context
     from .rhe_speed import alpha_differences, time_rhe_pairs
 
     ws = Workspace(Path(root))
     cfg = schema.load_json(ws.root / "config.resolved.json", "hafpipe.config", 1)["config"]
-    ctx = _RHEContext(ws, cfg)
+    ctx = rhe_context(ws, cfg)
     labels = load_labels(ws)
     idx = np.nonzero(labels == plane_id)[0]
     edges = ctx.edges(idx)

@@ -144,9 +144,16 @@ affine_cmd = _stage_command(
     extra_options=(click.option("--source", "sources", multiple=True,
                                 type=click.Choice(["delaunay", "asift", "refined"]),
                                 help="AC source (repeatable); default: affine.sources."),))
-estimate_cmd = _stage_command(
-    "estimate", "H of every plane by every method: OpenCV, MAGSAC, 3PT, HA, HAF (estimates.json). "
-    "hafpipe's own RANSAC scores with MAGSAC++ (estimate.scoring = magsac | msac).")
+def _estimate_summary() -> str:
+    from ..methods import AC_SOURCES, describe
+
+    return ("H of every plane by every method of estimate.methods (estimates.json). "
+            "hafpipe's own RANSAC scores with MAGSAC++ (estimate.scoring = magsac | msac)."
+            "\n\n\b\nMethods (estimate.methods: NAME or NAME@SOURCE,\n"
+            f"SOURCE = {' | '.join(AC_SOURCES)} for the AC methods):\n" + describe())
+
+
+estimate_cmd = _stage_command("estimate", _estimate_summary())
 normals_cmd = _stage_command(
     "normals", "Plane and per-point surface normals, calibrated runs only (normals.json).")
 render_cmd = _stage_command(

@@ -309,7 +309,7 @@ def segment(x1, x2, acs: SequenceACs | None, method: str = DEFAULT_METHOD,
     Segmentation
     """
     from ..robust.sequential import segment_planes
-    from ..stages.estimate import DERIVED_AFFINE_SIGMA_SCALE
+    from ..methods import DERIVED_AFFINE_SIGMA_SCALE
 
     try:
         spec = METHODS[method]

@@ -124,7 +124,7 @@ def pair_data(pair, match_config: dict, cache_dir=None, refine: bool = True,
 # methods
 # --------------------------------------------------------------------------
 def _opencv(method, x1, x2, section, seed):
-    from ..stages.estimate import estimate_plane
+    from ..methods import estimate_plane
 
     import cv2
 
@@ -180,7 +180,7 @@ def estimate(method: str, data: PairData, section: dict, seed: int = 0, F=None) 
         The method failed (too few correspondences, no model, no refined ACs,
         no F).
     """
-    from ..stages.estimate import estimate_plane
+    from ..methods import estimate_plane
 
     section = dict(section, seed=int(seed))
     name, _, source = method.partition("@")

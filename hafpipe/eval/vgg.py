@@ -46,7 +46,7 @@ fits H by each method — OpenCV RSC (``cv2.RANSAC``), OpenCV USAC_MAGSAC,
 3PT RSC, HA RSC and HAF RSC with each AC source (``delaunay``: the paper's
 3PT-per-Delaunay-triangle affines of the fitting half, averaged per point;
 ``asift``; ``refined``), and RHE on the Delaunay edges of the fitting half
-(:func:`hafpipe.stages.estimate.rhe_edges`): AVG is the mean error over
+(:func:`hafpipe.methods.rhe_edges`): AVG is the mean error over
 edges, MIN the error of the edge whose H has the lowest RMS on all the
 plane's correspondences (the paper's choice, made without the ground truth),
 NCC that of the best photo-consistency. Error: RMS transfer error on the
@@ -57,7 +57,7 @@ k and plane, seeded) among the plane's correspondences that have every AC
 source; HA and HAF from the k ACs (each source), 3PT (k ≥ 3) and DLT (k ≥ 4)
 from the same k points, all non-robust (:func:`hafpipe.estimate_homography`,
 Delaunay affines with ``affine_sigma_scale`` =
-:data:`hafpipe.stages.estimate.DERIVED_AFFINE_SIGMA_SCALE`, 3). ``@refined``
+:data:`hafpipe.methods.DERIVED_AFFINE_SIGMA_SCALE`, 3). ``@refined``
 variants of DLT and 3PT use the refined points of the refined ACs, so that HA/HAF
 ``@refined`` can be compared on equal points. The simulated sources
 (:data:`SIMULATED`: ``sim1``, ``sim3``) give HA/HAF the ground-truth plane's
@@ -552,7 +552,7 @@ def _affines(source, corr: PairCorrespondences, idx, F, max_edge_factor):
 
 def _dense_one(spec, corr, fit, truth, plane, section, max_edge_factor):
     """RMS error (px) on the ground-truth corners of one dense method, and its inlier count."""
-    from ..stages.estimate import estimate_plane
+    from ..methods import estimate_plane
 
     name, _, source = spec.partition("@")
     x1, x2, A = corr.x1[fit], corr.x2[fit], None
@@ -568,7 +568,7 @@ def _dense_one(spec, corr, fit, truth, plane, section, max_edge_factor):
 def _rhe(specs, corr, fit, all_idx, truth, plane, grey, section):
     """RHE AVG / MIN / NCC errors on the ground-truth corners (dict spec → rms)."""
     from ..solvers.rhe import rhe_many
-    from ..stages.estimate import rhe_edges
+    from ..methods import rhe_edges
 
     x1, x2 = corr.x1[fit], corr.x2[fit]
     edges = rhe_edges(x1, np.arange(len(fit)), section["rhe_max_edges"],
@@ -588,7 +588,7 @@ def _rhe(specs, corr, fit, all_idx, truth, plane, grey, section):
 def _sparse_one(spec, x1, x2s, As, F, plane):
     """RMS error on the ground-truth corners of a non-robust fit on the points ``x1``."""
     from ..solvers.problem import estimate_homography
-    from ..stages.estimate import DERIVED_AFFINE_SIGMA_SCALE
+    from ..methods import DERIVED_AFFINE_SIGMA_SCALE
 
     name, _, source = spec.partition("@")
     x2 = x2s[source or "asift"]
