@@ -13,14 +13,14 @@ import pytest
 
 from hafpipe.errors import HafpipeError, InputError
 from hafpipe.synthetic import default_intrinsics, look_at
+from hafpipe.features.delaunay import delaunay_triangles, grid_thin
 from hafpipe.viz import (OUTLIER_RGB, PALETTE_RGB, build_scene, caption_strip,
-                         delaunay_triangles,
                          draw_legend, draw_matches, draw_normals, draw_plane_meshes,
-                         export_scene, grid_thin, label_colors_bgr, label_colors_rgb,
+                         export_scene, label_colors_bgr, label_colors_rgb,
                          normals_overlay_pair, plane_caption, plane_color_bgr,
                          plane_color_rgb, project_normal_arrows, render_scene_png,
                          side_by_side)
-from hafpipe.viz import scene3d
+from hafpipe.viz import scene_png
 from hafpipe.viz.colors import darker
 
 BG = 40  # dark background: every palette colour differs from it clearly
@@ -200,11 +200,34 @@ def test_side_by_side_vertical_offset_and_grey_input():
 def test_delaunay_drops_long_edges_and_covered_points():
     g = np.stack(np.meshgrid(np.arange(5.0), np.arange(5.0)), -1).reshape(-1, 2) * 10
     far = np.vstack([g, [[200.0, 20]]])
-    tri = delaunay_triangles(far)
+    tri = delaunay_triangles(far, drop_degenerate=True)
     assert len(tri) == 32 and tri.max() < 25           # the far point's slivers are gone
     assert len(delaunay_triangles(np.array([[0.0, 0], [1, 1], [2, 2], [3, 3]]))) == 0
     assert len(delaunay_triangles(g[:2])) == 0
     assert len(delaunay_triangles(g, exclude=[[2.0, 5.0]])) == 31   # the triangle covering it
+
+
+def test_grid_thin_keeps_the_first_or_the_central_point_per_square():
+    x = np.array([[1.0, 1], [5, 5], [9, 1], [12, 3], [15, 15]])
+    # origin at the minimum (1, 1): squares of 10 → {0, 1, 2, 3} and {4}
+    assert grid_thin(x, 10.0).tolist() == [0, 3, 4]
+    # pixel-aligned squares: [0, 10)² holds 0, 1, 2; [10, 20)×[0, 10) holds 3
+    assert grid_thin(x, 10.0, origin=(0, 0)).tolist() == [0, 3, 4]
+    assert grid_thin(x, 10.0, origin=(0, 0), pick="centre").tolist() == [1, 3, 4]
+    lab = np.array([0, 1, 0, -1, 1])                    # per plane; outliers dropped
+    assert grid_thin(x, 10.0, lab, origin=(0, 0)).tolist() == [0, 1, 4]
+    with pytest.raises(InputError):
+        grid_thin(x, 0.0)
+    with pytest.raises(InputError):
+        grid_thin(x, 1.0, pick="last")
+
+
+def test_delaunay_degenerate_rule_is_explicit():
+    sq = np.array([[0.0, 0], [10, 0], [10, 10], [0, 10], [5, 1e-9]])   # a sliver on the base
+    all_tri = delaunay_triangles(sq, 10.0)
+    kept = delaunay_triangles(sq, 10.0, drop_degenerate=True)
+    assert len(kept) == len(all_tri) - 1
+    assert len(delaunay_triangles(sq, max_edge=5.0)) == 0
 
 
 def test_draw_plane_meshes_fill_colour_and_untouched_elsewhere():
@@ -282,7 +305,7 @@ def test_draw_normals_arrow_points_the_right_way(scene):
 def test_draw_normals_thins_and_pair_layouts(corner):
     c = corner
     sel = c["labels"] >= 0
-    keep = grid_thin(c["x1"], 60.0, c["labels"])
+    keep = grid_thin(c["x1"], 60.0, c["labels"], origin=(0, 0), pick="centre")
     assert len(keep) < sel.sum() and np.all(c["labels"][keep] >= 0)
     for k in range(3):                                  # ≤ 1 arrow per cell per plane
         cells = np.floor(c["x1"][keep[c["labels"][keep] == k]] / 60.0)
@@ -440,7 +463,7 @@ def test_render_png_written_and_not_blank(corner, tmp_path):
 
 
 def test_render_without_context_is_a_clear_error(corner, tmp_path, monkeypatch):
-    monkeypatch.setattr(scene3d, "_render_context_error",
+    monkeypatch.setattr(scene_png, "_render_context_error",
                         lambda: "VTK cannot create an off-screen OpenGL context (test)")
     with pytest.raises(HafpipeError, match="off-screen OpenGL context") as exc:
         render_scene_png(_scene_inputs(corner), tmp_path / "planes.png", size=(64, 64))
@@ -456,7 +479,7 @@ def test_context_probe_catches_osmesa_fallback(tmp_path):
     if ctypes.util.find_library("OSMesa") is not None:
         pytest.skip("libOSMesa is installed here: the fallback would work")
     code = textwrap.dedent("""
-        from hafpipe.viz.scene3d import _render_context_error
+        from hafpipe.viz.scene_png import _render_context_error
         print(_render_context_error())
     """)
     env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}

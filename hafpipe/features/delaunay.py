@@ -1,4 +1,15 @@
-"""Affines derived from the point correspondences themselves.
+"""Delaunay meshes and grid thinning of matched points, and the affines derived from them.
+
+The one home of both mesh rules (the estimate and affine stages, the
+benchmarks and the pictures of :mod:`hafpipe.viz` all use them):
+
+* :func:`delaunay_triangles` — a plane's Delaunay triangles without the
+  long ones (longest edge > ``max_edge_factor`` × the median edge length),
+  optionally without degenerate ones or ones covering other points;
+* :func:`grid_thin` — at most one point per grid square (per plane), the
+  first in order or the one nearest the square's centre.
+
+Affines derived from the point correspondences themselves:
 
 * :func:`delaunay_affines` — the paper's method (section 4.2): triangulate a
   plane's points in image 1 (Delaunay), fit the 3PT homography of each
@@ -21,49 +32,168 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
 
+from ..errors import InputError
 from ..solvers.problem import rank2
 from ..geometry import Normalization, affine_from_homography, plane_compatible_basis
 from ..solvers import three_point
 
 
-def _delaunay(x: np.ndarray, max_edge_factor: float):
-    """Delaunay mesh of points (N, 2): (mesh, triangles (T, 3) int64, short (T,) bool).
+def _mesh(x, max_edge_factor=4.0, max_edge=None, measure=None, drop_degenerate=False):
+    """Delaunay mesh of points (N, 2): ``(mesh, triangles (T, 3) int64, keep (T,) bool)``.
 
-    ``short`` marks the triangles whose longest edge is at most
-    ``max_edge_factor`` × the median edge length (the others bridge gaps of
-    the plane's support). None when there is no mesh (fewer than 3 points,
-    or qhull fails: all points collinear/coincident).
+    ``keep`` is the edge rule of :func:`delaunay_triangles` (and, with
+    ``drop_degenerate``, its area rule). None when there is no mesh: fewer
+    than 3 points, or qhull fails (all points collinear or coincident).
     """
+    x = np.asarray(x, dtype=np.float64)
     if len(x) < 3:
         return None
     try:
         mesh = Delaunay(x)
-    except Exception:  # qhull: all points collinear/coincident
+    except Exception:  # qhull: all points collinear/coincident (or not finite)
         return None
     tri = mesh.simplices.astype(np.int64)
-    e = np.stack([np.linalg.norm(x[tri[:, i]] - x[tri[:, (i + 1) % 3]], axis=1)
-                  for i in range(3)], axis=1)
-    return mesh, tri, e.max(axis=1) <= max_edge_factor * np.median(e)
+    if not len(tri):
+        return None
+    m = x if measure is None else np.asarray(measure, dtype=np.float64)
+    if m.shape != x.shape:
+        raise InputError(f"measure must have shape {x.shape}, got {m.shape}")
+    a, b, c = m[tri[:, 0]], m[tri[:, 1]], m[tri[:, 2]]
+    e = np.stack([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1),
+                  np.linalg.norm(a - c, axis=1)], axis=1)
+    if max_edge is None:
+        # each interior edge is shared by two triangles; the median is robust to that
+        max_edge = max_edge_factor * float(np.median(e))
+    keep = e.max(axis=1) <= max_edge
+    if drop_degenerate:
+        area2 = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+        keep &= area2 > 1e-9 * max(max_edge, 1e-12) ** 2
+    return mesh, tri, keep
 
 
-def delaunay_triangles(x: np.ndarray, max_edge_factor: float = 4.0) -> np.ndarray:
-    """Delaunay triangles (T, 3) of points (N, 2), dropping sliver/long ones.
+def delaunay_triangles(x: np.ndarray, max_edge_factor: float = 4.0, *,
+                       max_edge: float | None = None, measure=None, exclude=None,
+                       drop_degenerate: bool = False) -> np.ndarray:
+    """Delaunay triangles of one plane's 2D points, without the long ones.
 
-    Triangles with an edge longer than ``max_edge_factor`` × the median edge
-    length (they bridge gaps of the plane's support) are removed.
+    The Delaunay triangulation covers the convex hull, so a non-convex point
+    set gets long, thin triangles across the gaps of the plane's support and
+    along its hull. A triangle is dropped when its longest edge is longer
+    than ``max_edge``, by default ``max_edge_factor`` × the median edge
+    length of the whole triangulation (the median over the 3T edges of the T
+    triangles, interior edges counted twice).
+
+    Parameters
+    ----------
+    x : (N, 2) float
+        The points.
+    max_edge_factor : float
+        Longest edge kept, as a multiple of the median edge length.
+    max_edge : float, optional
+        Absolute edge threshold (overrides ``max_edge_factor``).
+    measure : (N, 2) float, optional
+        Coordinates in which edge lengths are measured (default: ``x``), e.g.
+        triangulate a 3D plane in its own coordinates but judge edges in the
+        image, where point density does not fall off with depth.
+    exclude : (K, 2) float, optional
+        Points (e.g. of other planes) no kept triangle may contain: the
+        triangles containing one are dropped. Non-finite rows are ignored.
+    drop_degenerate : bool
+        Also drop the triangles of (near) zero area: twice the area at most
+        ``1e-9 · max_edge²``. The pictures of :mod:`hafpipe.viz` use it; the
+        affine sources and the estimate stage do not (their outputs must not
+        change), which is why it is a parameter.
+
+    Returns
+    -------
+    (T, 3) int64
+        Vertex indices into ``x``; empty (0, 3) when there are fewer than
+        three points or all are collinear or coincident.
     """
-    d = _delaunay(x, max_edge_factor)
+    d = _mesh(x, max_edge_factor, max_edge, measure, drop_degenerate)
     if d is None:
         return np.empty((0, 3), dtype=np.int64)
-    _, tri, keep = d
+    mesh, tri, keep = d
+    if exclude is not None:
+        ex = np.asarray(exclude, dtype=np.float64).reshape(-1, 2)
+        ex = ex[np.all(np.isfinite(ex), axis=1)]
+        if len(ex):
+            hit = mesh.find_simplex(ex)
+            keep[np.unique(hit[hit >= 0])] = False
     return tri[keep]
 
 
-def grid_thin(x: np.ndarray, cell: float) -> np.ndarray:
-    """Indices (sorted) of one point per ``cell``×``cell`` square (the first in order)."""
-    keys = np.floor((x - x.min(axis=0)) / max(float(cell), 1e-9)).astype(np.int64)
-    _, first = np.unique(keys[:, 0] * 1_000_003 + keys[:, 1], return_index=True)
-    return np.sort(first)
+GRID_PICKS = ("first", "centre")
+"""Which point a cell of :func:`grid_thin` keeps."""
+
+
+def grid_thin(x: np.ndarray, cell: float, labels=None, *, origin=None,
+              pick: str = "first") -> np.ndarray:
+    """Indices of a thinned subset: at most one point per ``cell``×``cell`` square.
+
+    The grid's squares are ``origin + cell·[i, i+1) × cell·[j, j+1)``.
+
+    Parameters
+    ----------
+    x : (N, 2) float
+        The points.
+    cell : float
+        Side of a square, in the units of ``x`` (> 0).
+    labels : (N,) int, optional
+        Thin each label (plane) separately, so that overlapping planes each
+        keep their points; points with a negative label (outliers) are
+        dropped. Without labels all points are one set.
+    origin : (2,) float, optional
+        Corner of the grid; default: the per-coordinate minimum of ``x``.
+        Pass ``(0, 0)`` for a grid aligned with the image's pixel origin.
+    pick : {"first", "centre"}
+        The point a square keeps: ``"first"`` — the one with the smallest
+        index (the matches are sorted best first, so the best match);
+        ``"centre"`` — the one nearest the square's centre (ties: the smaller
+        index), which spreads the kept points evenly (the arrows of
+        :func:`hafpipe.viz.draw_normals`).
+
+    Returns
+    -------
+    (M,) int64
+        Sorted indices into ``x``.
+
+    Raises
+    ------
+    InputError
+        ``cell`` is not positive, ``pick`` unknown, or shapes disagree.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 2:
+        raise InputError(f"x must have shape (N, 2), got {x.shape}")
+    if not cell > 0:
+        raise InputError(f"grid cell must be > 0, got {cell}")
+    if pick not in GRID_PICKS:
+        raise InputError(f"pick must be one of {GRID_PICKS}, got {pick!r}")
+    if labels is None:
+        lab = np.zeros(len(x), np.int64)
+    else:
+        lab = np.asarray(labels).astype(np.int64).ravel()
+        if lab.shape != (len(x),):
+            raise InputError(f"labels must have shape ({len(x)},), got {lab.shape}")
+    if len(x) == 0:
+        return np.zeros(0, np.int64)
+    o = x.min(axis=0) if origin is None else np.asarray(origin, dtype=np.float64)
+    keep = []
+    for k in np.unique(lab[lab >= 0]):
+        idx = np.flatnonzero(lab == k)
+        sq = np.floor((x[idx] - o) / cell)
+        if pick == "first":
+            _, first = np.unique(sq, axis=0, return_index=True)
+            keep.append(idx[first])
+        else:
+            dist = np.linalg.norm(x[idx] - (o + (sq + 0.5) * cell), axis=1)
+            order = np.lexsort((dist, sq[:, 1], sq[:, 0]))
+            s = sq[order]
+            first = np.ones(len(order), bool)
+            first[1:] = np.any(s[1:] != s[:-1], axis=1)
+            keep.append(idx[order[first]])
+    return np.sort(np.concatenate(keep)) if keep else np.zeros(0, np.int64)
 
 
 def _three_point_homographies(x1, x2, F, tri):
@@ -89,7 +219,7 @@ def grid_delaunay_affines(x1, x2, F, cell: float, max_edge_factor=4.0):
     """
     empty = (np.empty(0, np.int64), np.empty((0, 2, 2)), np.empty(0, np.int64))
     sub = grid_thin(x1, cell)
-    d = _delaunay(x1[sub], max_edge_factor)
+    d = _mesh(x1[sub], max_edge_factor)
     if d is None:
         return empty
     mesh, tri, usable = d
