@@ -1,0 +1,165 @@
+"""Options of ASIFT/SIFT detection and matching (:class:`MatchConfig`), validated."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Mapping
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["MatchConfig", "METHODS", "MAX_TILT", "MIN_IMAGE_SIDE"]
+
+#: Feature methods: ``asift`` (SIFT on simulated affine views) or plain ``sift``.
+METHODS = ("asift", "sift")
+
+#: Largest tilt accepted (the ASIFT paper stops at 4√2 ≈ 5.7).
+MAX_TILT = 16.0
+
+#: Smallest image side accepted, in pixels: every simulated view (compressed by
+#: up to :data:`MAX_TILT`) must keep at least one column.
+MIN_IMAGE_SIDE = 16
+
+
+@dataclass(frozen=True)
+class MatchConfig:
+    """Every option of the matching stage, with its default.
+
+    Attributes
+    ----------
+    method : ``"asift"`` or ``"sift"``.
+    max_tilt : float
+        ASIFT: largest simulated tilt. Tilts are ``tilt_step**k`` for
+        k = 0, 1, … while ≤ ``max_tilt`` (1, √2, 2, 2√2, 4 for the default).
+    tilt_step : float
+        Ratio of consecutive tilts (√2 in the ASIFT paper).
+    roll_step : float
+        Degrees; the roll step at tilt t is ``roll_step / t`` over [0°, 180°)
+        (OpenCV's ``rotateStepBase``, 72°).
+    n_features : int
+        SIFT's ``nfeatures`` — the strongest keypoints kept *per simulated
+        view* (for plain SIFT: in total); 0 keeps all.
+    contrast_threshold : float
+        SIFT's ``contrastThreshold``.
+    ratio : float
+        Lowe's ratio test: keep a match when d1 < ratio · d2.
+    ratio_neighbours : int
+        Neighbours searched per query. The second distance ``d2`` of the ratio
+        test is that of the nearest neighbour lying farther than
+        ``same_point_radius`` from the best one *in image 2*: the same point
+        found in several simulated views (or with several orientations) is not
+        a rival. When all of them are that close, ``d2`` is the last one's
+        distance (a lower bound: the test errs on the side of rejection).
+        2 gives Lowe's plain test.
+    same_point_radius : float
+        Pixels: keypoints of one image closer than this are taken for the same
+        point (ratio test above, mutual check below). The repeated detections
+        of a point across views lie within ~1–2 px of each other.
+    mutual : bool
+        Also match image 2 → image 1 and keep a match only when the best
+        match of its image-2 keypoint lies within ``same_point_radius`` of its
+        image-1 point (a spatial cross-check: the views may differ).
+    dedup_radius : float
+        Pixels. Matches repeated across simulated views — the point pairs
+        within this distance of each other in both images — are reduced to the
+        one with the best ratio.
+    flann_trees, flann_checks : int
+        FLANN randomized KD-forest size and leaves checked per query.
+    seed : int
+        Seed of the KD-forest's randomization (FLANN draws from OpenCV's RNG:
+        matching calls ``cv2.setRNGSeed(seed)``), so results are repeatable.
+    max_image_side : int
+        Downscale an image whose longer side exceeds this before detection
+        (0 = never). Points and affines are returned in the original pixels.
+    """
+
+    method: str = "asift"
+    max_tilt: float = 4.0
+    tilt_step: float = math.sqrt(2.0)
+    roll_step: float = 72.0
+    n_features: int = 0
+    contrast_threshold: float = 0.04
+    ratio: float = 0.8
+    ratio_neighbours: int = 4
+    same_point_radius: float = 4.0
+    mutual: bool = False
+    dedup_radius: float = 1.0
+    flann_trees: int = 4
+    flann_checks: int = 32
+    seed: int = 0
+    max_image_side: int = 0
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise InputError(f"match method must be one of {', '.join(METHODS)}, "
+                             f"got {self.method!r}")
+        _check_number("max_tilt", self.max_tilt, low=1.0)
+        if self.max_tilt > MAX_TILT:
+            raise InputError(f"match max_tilt must be ≤ {MAX_TILT:g}, got {self.max_tilt}")
+        _check_number("tilt_step", self.tilt_step, low=1.0, strict=True)
+        _check_number("roll_step", self.roll_step, low=0.0, strict=True)
+        _check_int("n_features", self.n_features, low=0)
+        _check_number("contrast_threshold", self.contrast_threshold, low=0.0)
+        _check_number("ratio", self.ratio, low=0.0, strict=True)
+        if self.ratio > 1.0:
+            raise InputError(f"match ratio must be in (0, 1], got {self.ratio}")
+        _check_int("ratio_neighbours", self.ratio_neighbours, low=2)
+        _check_number("same_point_radius", self.same_point_radius, low=0.0)
+        if not isinstance(self.mutual, bool):
+            raise InputError(f"match mutual must be true or false, got {self.mutual!r}")
+        _check_number("dedup_radius", self.dedup_radius, low=0.0)
+        _check_int("flann_trees", self.flann_trees, low=1)
+        _check_int("flann_checks", self.flann_checks, low=1)
+        _check_int("seed", self.seed, low=0)
+        _check_int("max_image_side", self.max_image_side, low=0)
+        if 0 < self.max_image_side < 16:
+            raise InputError(f"match max_image_side must be 0 or ≥ 16, "
+                             f"got {self.max_image_side}")
+
+    @classmethod
+    def from_dict(cls, values: Mapping | None) -> "MatchConfig":
+        """Build from a mapping of option → value; unknown keys are errors."""
+        if values is None:
+            return cls()
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise InputError(f"unknown match option(s): {', '.join(unknown)} "
+                             f"(known: {', '.join(sorted(known))})")
+        return cls(**dict(values))
+
+    @property
+    def n_tilts(self) -> int:
+        """Number of tilt levels above 1 (OpenCV's ``maxTilt``)."""
+        return _n_tilts(self.max_tilt, self.tilt_step) if self.method == "asift" else 0
+
+
+def _check_number(name, value, low=None, strict=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value):
+        raise InputError(f"match {name} must be a finite number, got {value!r}")
+    if low is not None and (value <= low if strict else value < low):
+        raise InputError(f"match {name} must be {'>' if strict else '≥'} {low}, "
+                         f"got {value}")
+
+
+def _check_int(name, value, low=None):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise InputError(f"match {name} must be an integer, got {value!r}")
+    if low is not None and value < low:
+        raise InputError(f"match {name} must be ≥ {low}, got {value}")
+
+
+def _as_config(config) -> MatchConfig:
+    if isinstance(config, MatchConfig):
+        return config
+    if config is None or isinstance(config, Mapping):
+        return MatchConfig.from_dict(config)
+    raise InputError(f"config must be a MatchConfig or a mapping, "
+                     f"got {type(config).__name__}")
+
+
+def _n_tilts(max_tilt: float, tilt_step: float) -> int:
+    # Largest k with tilt_step**k ≤ max_tilt (a little slack for rounding).
+    return int(math.floor(math.log(max_tilt) / math.log(tilt_step) + 1e-9))
