@@ -31,7 +31,7 @@ from ..types import as_points
 __all__ = [
     "Camera", "camera_from_P", "relative_pose", "fundamental_from_cameras",
     "fundamental_from_pose", "PoseEstimate", "pose_from_essential",
-    "pair_projections", "triangulate_optimal", "depths",
+    "pair_projections", "triangulate_optimal", "depths", "as_array",
 ]
 
 # Tolerances used when validating user-given matrices.
@@ -39,7 +39,28 @@ _ROTATION_TOL = 1e-6      # ‖RᵀR − I‖ and |det R − 1|
 _REPRODUCE_TOL = 1e-8     # relative Frobenius error of P after decomposition
 
 
-def _as_array(M, shape, name) -> np.ndarray:
+def as_array(M, shape, name) -> np.ndarray:
+    """A float64 array of a given shape, or an :class:`~hafpipe.errors.InputError`.
+
+    Parameters
+    ----------
+    M : array-like
+        The value (a ``(3, 1)`` column is accepted where ``(3,)`` is meant).
+    shape : tuple of int
+        The shape it must have, e.g. ``(3, 3)`` for K or R, ``(3,)`` for t.
+    name : str
+        Used in error messages.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``M`` as float64 with ``shape``, finite.
+
+    Raises
+    ------
+    InputError
+        Not numeric, wrong shape, or not finite.
+    """
     try:
         a = np.asarray(M, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -88,9 +109,9 @@ class Camera:
     t: np.ndarray
 
     def __post_init__(self):
-        K = _as_array(self.K, (3, 3), "K")
-        R = _as_array(self.R, (3, 3), "R")
-        t = _as_array(self.t, (3,), "t")
+        K = as_array(self.K, (3, 3), "K")
+        R = as_array(self.R, (3, 3), "R")
+        t = as_array(self.t, (3,), "t")
         _check_intrinsics(K)
         _check_orthogonal(R)
         for name, v in (("K", K), ("R", R), ("t", t)):
@@ -165,7 +186,7 @@ def camera_from_P(P, points=None, tol: float = _REPRODUCE_TOL) -> Camera:
     """
     import cv2
 
-    P = _as_array(P, (3, 4), "P")
+    P = as_array(P, (3, 4), "P")
     scale = np.linalg.norm(P)
     if scale == 0:
         raise InputError("P is all zeros")
@@ -202,7 +223,7 @@ def camera_from_P(P, points=None, tol: float = _REPRODUCE_TOL) -> Camera:
 
 
 def _camera(c, name) -> Camera:
-    return c if isinstance(c, Camera) else camera_from_P(_as_array(c, (3, 4), name))
+    return c if isinstance(c, Camera) else camera_from_P(as_array(c, (3, 4), name))
 
 
 def relative_pose(cam1, cam2) -> tuple[np.ndarray, np.ndarray]:
@@ -262,7 +283,7 @@ def fundamental_from_cameras(P1, P2) -> np.ndarray:
     """
     Ps = []
     for P, name in ((P1, "P1"), (P2, "P2")):
-        P = P.P if isinstance(P, Camera) else _as_array(P, (3, 4), name)
+        P = P.P if isinstance(P, Camera) else as_array(P, (3, 4), name)
         sv = np.linalg.svd(P[:, :3], compute_uv=False)
         if sv[-1] <= 1e-12 * sv[0]:
             raise InputError(f"{name}[:, :3] is singular: not a finite camera")
@@ -281,10 +302,10 @@ def fundamental_from_cameras(P1, P2) -> np.ndarray:
 
 def pair_projections(K1, K2, R, t) -> tuple[np.ndarray, np.ndarray]:
     """``P1 = K1 [I | 0]`` and ``P2 = K2 [R | t]`` of a pair in the camera-1 frame."""
-    K1 = _as_array(K1, (3, 3), "K1")
-    K2 = _as_array(K2, (3, 3), "K2")
-    R = _as_array(R, (3, 3), "R")
-    t = _as_array(t, (3,), "t")
+    K1 = as_array(K1, (3, 3), "K1")
+    K2 = as_array(K2, (3, 3), "K2")
+    R = as_array(R, (3, 3), "R")
+    t = as_array(t, (3,), "t")
     return (K1 @ np.hstack([np.eye(3), np.zeros((3, 1))]),
             K2 @ np.hstack([R, t[:, None]]))
 
@@ -411,8 +432,8 @@ def pose_from_essential(K1, K2, x1, x2, threshold: float = 1.0,
     """
     import cv2
 
-    K1 = _as_array(K1, (3, 3), "K1")
-    K2 = _as_array(K2, (3, 3), "K2")
+    K1 = as_array(K1, (3, 3), "K1")
+    K2 = as_array(K2, (3, 3), "K2")
     _check_intrinsics(K1, "K1")
     _check_intrinsics(K2, "K2")
     x1 = as_points(x1, "x1")

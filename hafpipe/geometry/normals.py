@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cameras import _as_array, depths, triangulate_optimal
+from .cameras import as_array, depths, triangulate_optimal
 from ..errors import DegenerateConfigurationError, InputError
 from ..types import as_affines, as_points
 
@@ -110,10 +110,10 @@ def normals_from_affines(K1, K2, R, t, x1, x2, A, X=None, method: str = "optimal
     """
     if method not in NORMAL_METHODS:
         raise InputError(f"unknown normal method {method!r}; choose from {NORMAL_METHODS}")
-    K1 = _as_array(K1, (3, 3), "K1")
-    K2 = _as_array(K2, (3, 3), "K2")
-    R = _as_array(R, (3, 3), "R")
-    t = _as_array(t, (3,), "t")
+    K1 = as_array(K1, (3, 3), "K1")
+    K2 = as_array(K2, (3, 3), "K2")
+    R = as_array(R, (3, 3), "R")
+    t = as_array(t, (3,), "t")
     x1 = as_points(x1, "x1")
     x2 = as_points(x2, "x2", n=len(x1))
     A = as_affines(A, len(x1))
@@ -184,11 +184,11 @@ def normal_from_homography(H, K1, K2, R, t):
         compatible with the pose (λ ≈ 0, e.g. a rank-one H), or a plane at
         infinity (``n/d ≈ 0``).
     """
-    H = _as_array(H, (3, 3), "H")
-    K1 = _as_array(K1, (3, 3), "K1")
-    K2 = _as_array(K2, (3, 3), "K2")
-    R = _as_array(R, (3, 3), "R")
-    t = _as_array(t, (3,), "t")
+    H = as_array(H, (3, 3), "H")
+    K1 = as_array(K1, (3, 3), "K1")
+    K2 = as_array(K2, (3, 3), "K2")
+    R = as_array(R, (3, 3), "R")
+    t = as_array(t, (3,), "t")
     tn = np.linalg.norm(t)
     if tn <= 1e-12:
         raise DegenerateConfigurationError("t = 0: a pure rotation does not determine the plane")
