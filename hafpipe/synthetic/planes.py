@@ -4,7 +4,8 @@ This is the generator of the paper's section 4.1, used by the solver tests
 and the synthetic benchmark: two cameras whose centres lie on a 30×30 square
 60 units from the origin, looking at the origin with a random roll, and a
 random plane through the origin. Ground truth: H, F, the affines (Jacobians
-of H) at the projected points, R, t, K, the plane.
+of H) at the projected points, R, t, K, the plane. Cameras and planes follow
+the model of :mod:`hafpipe.synthetic.model`, shared with the rendered sample.
 """
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import affine_from_homography, fundamental_from_pose, homography_from_plane
+from .model import (default_intrinsics, look_at, plane_in_camera, project, projection_matrix,
+                    two_view_pose)
 
 
 @dataclass(frozen=True)
@@ -33,28 +36,6 @@ class PlaneScene:
     x1: np.ndarray         # (N, 2) exact projections
     x2: np.ndarray
     A: np.ndarray          # (N, 2, 2) exact affines at x1
-
-
-def look_at(centre, target, roll, up=(0.0, 1.0, 0.0)):
-    """Rotation R (world → camera) of a camera at ``centre`` looking at ``target``.
-
-    Camera axes: z forward, x right, y down; ``roll`` in radians about z.
-    """
-    z = np.asarray(target, float) - np.asarray(centre, float)
-    z /= np.linalg.norm(z)
-    x = np.cross(z, up)
-    if np.linalg.norm(x) < 1e-9:
-        x = np.cross(z, (1.0, 0.0, 0.0))
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    R = np.stack([x, y, z])
-    c, s = np.cos(roll), np.sin(roll)
-    Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-    return Rz @ R
-
-
-def default_intrinsics(f=800.0, width=800, height=600):
-    return np.array([[f, 0, width / 2.0], [0, f, height / 2.0], [0, 0, 1.0]])
 
 
 def random_plane_scene(rng: np.random.Generator, n_points=50, plane_half_size=12.0,
@@ -87,31 +68,21 @@ def random_plane_scene(rng: np.random.Generator, n_points=50, plane_half_size=12
         b2 = np.cross(nw, b1)
         uv = rng.uniform(-plane_half_size, plane_half_size, (n_points, 2))
         X = uv[:, :1] * b1 + uv[:, 1:] * b2
-        P1 = K @ np.hstack([Rs[0], ts[0][:, None]])
-        P2 = K @ np.hstack([Rs[1], ts[1][:, None]])
+        P1 = projection_matrix(K, Rs[0], ts[0])
+        P2 = projection_matrix(K, Rs[1], ts[1])
         x1 = project(P1, X)
         x2 = project(P2, X)
         inside = all(np.all((x[:, 0] >= 0) & (x[:, 0] < w) & (x[:, 1] >= 0) & (x[:, 1] < h))
                      for x in (x1, x2))
         if not inside:
             continue
-        R = Rs[1] @ Rs[0].T
-        t = ts[1] - R @ ts[0]
-        n1 = Rs[0] @ nw                      # normal in camera-1 frame
-        d = float(n1 @ ts[0])                # plane nwᵀ Xw = 0 → n1ᵀ X1 = n1ᵀ t1
-        if d < 0:
-            n1, d = -n1, -d
+        R, t = two_view_pose(Rs[0], ts[0], Rs[1], ts[1])
+        n1, d = plane_in_camera(Rs[0], ts[0], nw)   # plane nwᵀ Xw = 0 → n1ᵀ X1 = n1ᵀ t1
         H = homography_from_plane(K, K, R, t, n1, d)
         return PlaneScene(K1=K, K2=K, R=R, t=t, P1=P1, P2=P2, normal=n1, d=d, H=H,
                           F=fundamental_from_pose(K, K, R, t), X=X, x1=x1, x2=x2,
                           A=affine_from_homography(H, x1))
     raise RuntimeError("could not draw a valid scene in 1000 attempts")
-
-
-def project(P, X):
-    """Project (N, 3) world points with a 3×4 matrix; returns (N, 2)."""
-    x = np.hstack([X, np.ones((len(X), 1))]) @ P.T
-    return x[:, :2] / x[:, 2:3]
 
 
 def perturb_affines(A, sigma_rel, noise):
