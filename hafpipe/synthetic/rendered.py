@@ -150,7 +150,7 @@ def scene_truth(scene: Scene, labels=None) -> dict:
     return {
         "name": scene.name,
         "description": ("Synthetic building corner: two textured vertical walls and the "
-                        "textured ground, rendered by hafpipe.render.scene."),
+                        "textured ground, rendered by hafpipe.synthetic.rendered."),
         "conventions": {
             "pixels": "pixel centres at integer coordinates, (0, 0) = centre of the "
                       "top-left pixel, x right, y down",
