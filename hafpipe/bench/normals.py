@@ -159,7 +159,7 @@ def ensure_run(image1, image2, cameras, out_dir, cfg: dict, seed_from=None,
         reused: a different match configuration recomputes them).
     force : redo every stage.
     """
-    from ..stages.run import run_pipeline
+    from ..pipeline import run_pipeline
 
     out = Path(out_dir)
     if seed_from is not None and not (out / "matches.npz").exists():

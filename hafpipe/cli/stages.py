@@ -1,7 +1,10 @@
-"""Click commands of the pipeline stages: they parse options and call ``run()``.
+"""Click commands of the pipeline stages: they parse options and call the runner.
 
-Every stage command reads and writes the run folder given by ``--out``; the
-first one, ``match``, also takes the images. ``run`` chains them all.
+One command per stage of :data:`hafpipe.pipeline.chain.STAGES` (help text
+from the list); each reads and writes the run folder given by ``--out``
+(:func:`hafpipe.pipeline.runner.run_command`). The first one, ``match``,
+also takes the images; ``run`` chains them all
+(:func:`hafpipe.pipeline.runner.run_pipeline`).
 """
 from __future__ import annotations
 
@@ -10,7 +13,7 @@ from pathlib import Path
 import click
 
 from ..config import load_config
-from ..pipeline import STAGES, Workspace
+from ..pipeline.chain import NAMES, stage
 
 IMAGE = click.Path(exists=False, dir_okay=False, path_type=Path)
 
@@ -60,27 +63,22 @@ EXAMPLES = {
 }
 
 
-def _stage_command(name: str, summary: str, extra_options=()):
-    help_text = (f"{summary}\n\nReads the earlier stages' files in the run folder DIR (--out) and "
-                 f"writes its own; skipped when up to date.\n\n\b\nExample:\n  {EXAMPLES[name]}")
+def _stage_command(name: str, summary: str | None = None, extra_options=()):
+    help_text = (f"{summary or stage(name).summary}\n\nReads the earlier stages' files in the run "
+                 f"folder DIR (--out) and writes its own; skipped when up to date.\n\n\b\nExample:\n  "
+                 f"{EXAMPLES[name]}")
 
     @click.command(name=name, help=help_text)
     @common
     @click.pass_context
     def cmd(ctx, out_dir, preset, overrides, force, **extra):
-        from ..stages.run import save_config, stage_module
-        from ..stages import summary as summary_mod
+        from ..pipeline.runner import run_command
 
         overrides = list(overrides)
         if extra.get("sources"):  # affine --source …: shorthand for affine.sources
             overrides.append("affine.sources=[" + ",".join(f'"{s}"' for s in extra["sources"]) + "]")
         cfg = load_config(preset, overrides)
-        ws = Workspace(out_dir)
-        ws.ensure()
-        save_config(ws, cfg)
-        path = stage_module(name).run(cfg, ws, overwrite=force)
-        if ws.exists("estimate") and name in ("estimate", "normals"):
-            summary_mod.write(ws, cfg)
+        path = run_command(name, cfg, out_dir, overwrite=force)
         click.echo(str(path))
     for opt in extra_options:
         cmd = opt(cmd)
@@ -98,19 +96,18 @@ def match_cmd(ctx, image1, image2, cameras, matches_file, out_dir, preset, overr
     Example:
       hafpipe match data_samples/corner_1.png data_samples/corner_2.png --out out/corner
     """
-    from ..stages import match
-    from ..stages.run import save_config
+    from ..pipeline.runner import run_command
 
     cfg = load_config(preset, list(overrides))
-    ws = Workspace(out_dir)
-    match.record_inputs(ws, image1, image2, cameras, matches_file)
-    save_config(ws, cfg)
-    click.echo(str(match.run(cfg, ws, overwrite=force, progress=_progress(ctx, "match"))))
+    inputs = dict(image1=image1, image2=image2, cameras=cameras, matches_file=matches_file)
+    click.echo(str(run_command("match", cfg, out_dir, overwrite=force,
+                               progress=_progress(ctx, "match"), inputs=inputs)))
 
 
 @click.command("run")
 @pair_inputs
-@click.option("--until", type=click.Choice(STAGES), default=None, help="Stop after this stage.")
+@click.option("--until", type=click.Choice(NAMES), default=None,
+              help="Stop after this stage (the summary is still written).")
 @common
 @click.pass_context
 def run_cmd(ctx, image1, image2, cameras, matches_file, until, out_dir, preset, overrides, force):
@@ -126,45 +123,40 @@ def run_cmd(ctx, image1, image2, cameras, matches_file, until, out_dir, preset, 
           --cameras data_samples/corner_1.P data_samples/corner_2.P --out out/corner
       hafpipe run A.png B.png --matches A_B_pts.txt --out out/ab --set segment.threshold=4
     """
-    from ..stages.run import run_pipeline
+    from ..pipeline.runner import run_pipeline
 
     cfg = load_config(preset, list(overrides))
-    stages = STAGES if until is None else STAGES[: STAGES.index(until) + 1]
     path = run_pipeline(image1, image2, out_dir, cfg, cameras=cameras, matches_file=matches_file,
-                        overwrite=force, stages=stages, progress=_progress(ctx, "run"))
+                        overwrite=force, until=until, progress=_progress(ctx, "run"))
     click.echo(str(path))
 
 
-fundamental_cmd = _stage_command(
-    "fundamental", "Fundamental matrix: exact from the cameras, else USAC_MAGSAC (fundamental.npz).")
-segment_cmd = _stage_command(
-    "segment", "Sequential-RANSAC plane segmentation with the HA 2-AC solver (planes.npz).")
+fundamental_cmd = _stage_command("fundamental")
+segment_cmd = _stage_command("segment")
 affine_cmd = _stage_command(
-    "affine", "Affine correspondences per plane: Delaunay/3PT, ASIFT, refined (affines.npz).",
-    extra_options=(click.option("--source", "sources", multiple=True,
-                                type=click.Choice(["delaunay", "asift", "refined"]),
-                                help="AC source (repeatable); default: affine.sources."),))
+    "affine", extra_options=(click.option("--source", "sources", multiple=True,
+                                          type=click.Choice(["delaunay", "asift", "refined"]),
+                                          help="AC source (repeatable); default: affine.sources."),))
+
+
 def _estimate_summary() -> str:
     from ..methods import AC_SOURCES, describe
 
-    return ("H of every plane by every method of estimate.methods (estimates.json). "
-            "hafpipe's own RANSAC scores with MAGSAC++ (estimate.scoring = magsac | msac)."
+    return (stage("estimate").summary +
             "\n\n\b\nMethods (estimate.methods: NAME or NAME@SOURCE,\n"
             f"SOURCE = {' | '.join(AC_SOURCES)} for the AC methods):\n" + describe())
 
 
 estimate_cmd = _stage_command("estimate", _estimate_summary())
-normals_cmd = _stage_command(
-    "normals", "Plane and per-point surface normals, calibrated runs only (normals.json).")
-render_cmd = _stage_command(
-    "render", "Overlay PNGs, PLY/GLB export and an off-screen 3D rendering (render/).")
+normals_cmd = _stage_command("normals")
+render_cmd = _stage_command("render")
 
 
 @click.command("summary")
 @common
 def summary_cmd(out_dir, preset, overrides, force):
     """Collect the run folder's results into DIR/summary.json."""
-    from ..stages import summary
+    from ..pipeline.runner import run_command
 
     cfg = load_config(preset, list(overrides))
-    click.echo(str(summary.write(Workspace(out_dir), cfg)))
+    click.echo(str(run_command("summary", cfg, out_dir, overwrite=force)))

@@ -23,7 +23,6 @@ for refined ACs, 1 − relative spread for Delaunay, NaN where none). Each plane
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 
 import numpy as np
 
@@ -31,71 +30,77 @@ from ..errors import InputError
 from ..features.delaunay import (delaunay_affines, delaunay_triangles, grid_delaunay_affines,
                                  mean_per_point)
 from ..io import images as img_io
-from ..io import schema
-from ..pipeline import StageTimer, Workspace, skip_or_log
+from ..io.runfiles import AffineSet
 from . import fundamental as fundamental_stage
 from . import match as match_stage
 from . import segment as segment_stage
 
 log = logging.getLogger(__name__)
-FORMAT_VERSION = 1
-KIND = "hafpipe.affines"
+#: The AC sources, in the order of their ids in ``affines.npz``.
 SOURCES = ("delaunay", "asift", "refined")
 
 
-def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
+def run(job) -> AffineSet:
+    """The ACs of every plane point from each of ``affine.sources``.
+
+    Parameters
+    ----------
+    job : hafpipe.pipeline.runner.StageJob
+        ``cfg["affine"]``; reads ``inputs.json`` (images, for refined ACs),
+        ``matches.npz``, ``fundamental.npz`` and ``planes.npz``.
+
+    Returns
+    -------
+    AffineSet
+        For ``affines.npz``.
+    """
+    cfg, ws = job.cfg, job.ws
     section = cfg["affine"]
     for s in section["sources"]:
         if s not in SOURCES:
             raise InputError(f"affine.sources: unknown source {s!r} (known: {', '.join(SOURCES)})")
-    fp = ws.fingerprint("affine", cfg, ("inputs", "match", "fundamental", "segment"),
-                        FORMAT_VERSION)
-    out = ws.path("affine")
-    if skip_or_log(ws, "affine", fp, overwrite):
-        return out
     m = match_stage.load(ws)
     f = fundamental_stage.load(ws)
     planes = segment_stage.load(ws)
-    labels = planes["labels"]
+    labels = planes.labels
     n = len(labels)
     rows = {"point": [], "A": [], "source": [], "quality": [], "x2": []}
     tri_all, tri_plane = [], []
 
     def add(point, A, source, quality, x2=None):
-        rows["x2"].append(m["x2"][point] if x2 is None else np.asarray(x2, np.float64))
+        rows["x2"].append(m.x2[point] if x2 is None else np.asarray(x2, np.float64))
         rows["point"].append(np.asarray(point, np.int64))
         rows["A"].append(np.asarray(A, np.float64).reshape(-1, 2, 2))
         rows["source"].append(np.full(len(point), SOURCES.index(source), np.int64))
         rows["quality"].append(np.asarray(quality, np.float64))
 
-    with StageTimer() as timer:
-        dl_mean = np.full((n, 2, 2), np.nan)
-        for k in range(len(planes["H"])):
-            idx = np.nonzero(labels == k)[0]
-            tri = delaunay_triangles(m["x1"][idx], section["max_edge_factor"])
-            tri_all.append(idx[tri])
-            tri_plane.append(np.full(len(tri), k, np.int64))
-            if "delaunay" in section["sources"] or "refined" in section["sources"]:
-                if section["delaunay_grid_px"] > 0:
-                    p, A, _ = grid_delaunay_affines(m["x1"][idx], m["x2"][idx], f["F"],
-                                                    section["delaunay_grid_px"],
-                                                    section["max_edge_factor"])
-                else:
-                    p, A, _ = delaunay_affines(m["x1"][idx], m["x2"][idx], f["F"], tri)
-                mean, count = mean_per_point(len(idx), p, A)
-                dl_mean[idx] = mean
-                if "delaunay" in section["sources"]:
-                    # Quality: agreement of the point's triangles (1 − relative spread).
-                    dev = np.linalg.norm(A - mean[p], axis=(1, 2)) / np.maximum(
-                        np.linalg.norm(mean[p], axis=(1, 2)), 1e-12)
-                    add(idx[p], A, "delaunay", np.clip(1.0 - dev, 0.0, 1.0))
-        on_plane = np.nonzero(labels >= 0)[0]
-        asift_ok = np.all(np.isfinite(m["A"][on_plane]), axis=(1, 2))
-        if "asift" in section["sources"]:
-            add(on_plane[asift_ok], m["A"][on_plane[asift_ok]], "asift",
-                np.full(int(asift_ok.sum()), np.nan))
-        if "refined" in section["sources"]:
-            add(*_refined(ws, m, f["F"], on_plane, dl_mean, cfg))
+    dl_mean = np.full((n, 2, 2), np.nan)
+    for k in range(len(planes)):
+        idx = np.nonzero(labels == k)[0]
+        tri = delaunay_triangles(m.x1[idx], section["max_edge_factor"])
+        tri_all.append(idx[tri])
+        tri_plane.append(np.full(len(tri), k, np.int64))
+        if "delaunay" in section["sources"] or "refined" in section["sources"]:
+            if section["delaunay_grid_px"] > 0:
+                p, A, _ = grid_delaunay_affines(m.x1[idx], m.x2[idx], f.F,
+                                                section["delaunay_grid_px"],
+                                                section["max_edge_factor"])
+            else:
+                p, A, _ = delaunay_affines(m.x1[idx], m.x2[idx], f.F, tri)
+            mean, count = mean_per_point(len(idx), p, A)
+            dl_mean[idx] = mean
+            if "delaunay" in section["sources"]:
+                # Quality: agreement of the point's triangles (1 − relative spread).
+                dev = np.linalg.norm(A - mean[p], axis=(1, 2)) / np.maximum(
+                    np.linalg.norm(mean[p], axis=(1, 2)), 1e-12)
+                add(idx[p], A, "delaunay", np.clip(1.0 - dev, 0.0, 1.0))
+    on_plane = np.nonzero(labels >= 0)[0]
+    asift_ok = np.all(np.isfinite(m.A[on_plane]), axis=(1, 2))
+    if "asift" in section["sources"]:
+        add(on_plane[asift_ok], m.A[on_plane[asift_ok]], "asift",
+            np.full(int(asift_ok.sum()), np.nan))
+    if "refined" in section["sources"]:
+        add(*_refined(ws, m, f.F, on_plane, dl_mean, cfg))
     empty = {"A": (0, 2, 2), "x2": (0, 2)}
     arrays = {k: (np.concatenate(v) if v else np.empty(empty.get(k, (0,))))
               for k, v in rows.items()}
@@ -103,10 +108,8 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
     triangle_plane = np.concatenate(tri_plane) if tri_plane else np.empty(0, np.int64)
     counts = {s: int(np.sum(arrays["source"] == i)) for i, s in enumerate(SOURCES)}
     log.info("affine: %s", ", ".join(f"{s} {c}" for s, c in counts.items() if c))
-    schema.save_npz(out, KIND, FORMAT_VERSION, fingerprint=fp, source_names=np.array(SOURCES),
-                    triangles=triangles, triangle_plane=triangle_plane,
-                    seconds=timer.seconds, **arrays)
-    return out
+    return AffineSet(triangles=triangles, triangle_plane=triangle_plane, source_names=SOURCES,
+                     **arrays)
 
 
 def _refined(ws, m, F, on_plane, dl_mean, cfg):
@@ -114,16 +117,16 @@ def _refined(ws, m, F, on_plane, dl_mean, cfg):
     from ..features.refine_affine import refine_affines
 
     inputs = match_stage.load_inputs(ws)
-    g1, _ = img_io.read_image(inputs["image1"]["path"])
-    g2, _ = img_io.read_image(inputs["image2"]["path"])
-    A0 = m["A"][on_plane].copy()
+    g1, _ = img_io.read_image(inputs.image_path(1))
+    g2, _ = img_io.read_image(inputs.image_path(2))
+    A0 = m.A[on_plane].copy()
     bad = ~np.all(np.isfinite(A0), axis=(1, 2))
     A0[bad] = dl_mean[on_plane][bad]
     ok = np.all(np.isfinite(A0), axis=(1, 2))
     idx = on_plane[ok]
     section = cfg["affine"]
-    radius = patch_radius(m["size1"][idx], section)
-    r = refine_affines(g1, g2, m["x1"][idx], m["x2"][idx], A0[ok], patch_radius=radius,
+    radius = patch_radius(m.size1[idx], section)
+    r = refine_affines(g1, g2, m.x1[idx], m.x2[idx], A0[ok], patch_radius=radius,
                        min_ncc=section["refine_min_ncc"])
     keep = np.asarray(r.accepted, bool)
     idx, A, x2, ncc = idx[keep], r.A[keep], r.x2[keep], np.asarray(r.ncc)[keep]
@@ -131,14 +134,28 @@ def _refined(ws, m, F, on_plane, dl_mean, cfg):
         # Closest ACs consistent with F at the (refined) pairs (BMVC 2016).
         from ..features.epipolar import correct_affines
 
-        A = correct_affines(F, m["x1"][idx], x2, A, points=False)[2]
+        A = correct_affines(F, m.x1[idx], x2, A, points=False)[2]
     return idx, A, "refined", ncc, x2
 
 
 def patch_radius(size1: np.ndarray, section: dict) -> np.ndarray:
-    """Refinement patch half-size per AC: ``refine_radius_scale`` × the
-    keypoint diameter, clipped to [refine_radius_min, refine_radius_max];
-    ``refine_patch_radius`` where the scale is unknown or the factor is 0."""
+    """Refinement patch half-size of each AC.
+
+    Parameters
+    ----------
+    size1 : (N,) float64
+        Keypoint diameters in image 1 (NaN or ≤ 0: unknown).
+    section : dict
+        ``[affine]``: ``refine_radius_scale``, ``refine_radius_min``,
+        ``refine_radius_max``, ``refine_patch_radius``.
+
+    Returns
+    -------
+    (N,) float64
+        ``refine_radius_scale`` × the diameter, clipped to
+        [``refine_radius_min``, ``refine_radius_max``];
+        ``refine_patch_radius`` where the diameter is unknown or the scale 0.
+    """
     r = np.full(len(size1), float(section["refine_patch_radius"]))
     k = section["refine_radius_scale"]
     known = np.isfinite(size1) & (size1 > 0)
@@ -148,16 +165,33 @@ def patch_radius(size1: np.ndarray, section: dict) -> np.ndarray:
     return r
 
 
-def load(ws: Workspace) -> dict:
-    return schema.load_npz(ws.require("affine"), KIND, FORMAT_VERSION)
+def load(ws) -> AffineSet:
+    """``affines.npz`` of the run folder ``ws``."""
+    return AffineSet.load(ws.require("affine"))
 
 
-def select(aff: dict, source: str, n: int):
+def select(aff, source: str, n: int):
     """Per-match ACs of one source.
 
-    Returns A (n, 2, 2) with NaN where the source has none, quality (n,)
-    (NaN where the source rates none: ASIFT) and x2 (n, 2) (refined points for the refined source, NaN where none).
-    Several ACs of one point (Delaunay) are averaged.
+    Parameters
+    ----------
+    aff : AffineSet
+        ``affines.npz`` (or a mapping with its fields).
+    source : str
+        One of :data:`SOURCES`.
+    n : int
+        Number of matches.
+
+    Returns
+    -------
+    A : (n, 2, 2) float64
+        NaN where the source has none; several ACs of one point (Delaunay)
+        are averaged.
+    quality : (n,) float64
+        Mean quality of the point's ACs, NaN where none is rated (ASIFT).
+    x2 : (n, 2) float64
+        The ACs' points in image 2 (refined for the refined source), NaN
+        where none.
     """
     sid = SOURCES.index(source)
     rows = aff["source"] == sid

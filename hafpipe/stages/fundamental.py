@@ -11,15 +11,13 @@ The inlier mask marks matches within ``threshold`` px (Sampson distance) of F.
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 
 import cv2
 import numpy as np
 
 from ..errors import EstimationError, InputError
 from ..geometry import fundamental_from_pose, sampson_error
-from ..io import schema
-from ..pipeline import StageTimer, Workspace, skip_or_log
+from ..io.runfiles import Fundamental
 from . import match as match_stage
 
 log = logging.getLogger(__name__)
@@ -29,19 +27,47 @@ METHODS = {"magsac": cv2.USAC_MAGSAC, "ransac8": cv2.FM_RANSAC}
 
 
 def sampson_distance(F, x1, x2):
-    """First-order geometric distance (px) of each match to F, shape (N,)."""
+    """First-order geometric (Sampson) distance of each match to F.
+
+    Parameters
+    ----------
+    F : (3, 3) array
+    x1, x2 : (N, 2) arrays
+        Pixel coordinates in image 1 and 2.
+
+    Returns
+    -------
+    (N,) float64
+        Distances in pixels.
+    """
     h1 = np.hstack([x1, np.ones((len(x1), 1))])
     h2 = np.hstack([x2, np.ones((len(x2), 1))])
     return sampson_error(F, h1, h2, absolute=True)
 
 
-def calibration(cfg: dict, inputs: dict):
-    """(K1, K2, R, t, source) from the .P files or the config, or None."""
+def calibration(cfg: dict, inputs):
+    """The run's calibration, from the ``.P`` files or the ``[cameras]`` config.
+
+    Parameters
+    ----------
+    cfg : dict
+        Resolved configuration (its ``cameras`` section).
+    inputs : RunInputs
+        ``inputs.json`` (its ``cameras``: the ``.P`` matrices).
+
+    Returns
+    -------
+    tuple or None
+        ``(K1, K2, R, t, source)`` with ``source`` ``"P"`` (from the
+        cameras), ``"config"`` (K, R, t in the config) or
+        ``"config-essential"`` (K only: R, t are None, to be found from the
+        essential matrix); None for an uncalibrated run.
+    """
     from ..geometry import cameras
 
-    if inputs.get("cameras"):
-        c1 = cameras.camera_from_P(np.array(inputs["cameras"]["P1"]))
-        c2 = cameras.camera_from_P(np.array(inputs["cameras"]["P2"]))
+    if inputs.cameras:
+        c1 = cameras.camera_from_P(np.array(inputs.cameras["P1"]))
+        c2 = cameras.camera_from_P(np.array(inputs.cameras["P2"]))
         R, t = cameras.relative_pose(c1, c2)
         return c1.K, c2.K, R, t, "P"
     cc = cfg["cameras"]
@@ -63,46 +89,68 @@ def _matrix(value, shape, name):
     return a
 
 
-def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
+def run(job) -> Fundamental:
+    """F of the run's matches, and the calibration when one is known.
+
+    Parameters
+    ----------
+    job : hafpipe.pipeline.runner.StageJob
+        ``cfg["fundamental"]``, ``cfg["cameras"]``; reads ``inputs.json`` and
+        ``matches.npz``.
+
+    Returns
+    -------
+    Fundamental
+        For ``fundamental.npz``.
+    """
     from ..geometry import cameras
 
-    section = cfg["fundamental"]
-    fp = ws.fingerprint("fundamental", cfg, ("inputs", "match"), FORMAT_VERSION,
-                        extra={"cameras": cfg["cameras"]})
-    out = ws.path("fundamental")
-    if skip_or_log(ws, "fundamental", fp, overwrite):
-        return out
-    inputs = match_stage.load_inputs(ws)
-    m = match_stage.load(ws)
-    x1, x2 = m["x1"], m["x2"]
-    with StageTimer() as timer:
-        calib = calibration(cfg, inputs)
-        if calib is not None and calib[4] == "P":
-            K1, K2, R, t, _ = calib
-            F = fundamental_from_pose(K1, K2, R, t)
-            source = "cameras"
-        else:
-            F = robust_fundamental(x1, x2, section)
-            source = section["method"]
-            if calib is not None:
-                K1, K2, R, t, how = calib
-                if R is None:
-                    pose = cameras.pose_from_essential(K1, K2, x1, x2, section["threshold"],
-                                                       section["confidence"])
-                    R, t = pose.R, pose.t
-        inliers = sampson_distance(F, x1, x2) < section["threshold"]
-    n_in = int(inliers.sum())
-    log.info("fundamental: %s, %d/%d inliers", source, n_in, len(x1))
-    arrays = dict(F=F, inliers=inliers, source=source, seconds=timer.seconds,
-                  calibrated=calib is not None)
-    if calib is not None:
-        arrays.update(K1=K1, K2=K2, R=R, t=np.asarray(t, dtype=np.float64).reshape(3))
-    schema.save_npz(out, KIND, FORMAT_VERSION, fingerprint=fp, **arrays)
-    return out
+    section = job.cfg["fundamental"]
+    inputs = match_stage.load_inputs(job.ws)
+    m = match_stage.load(job.ws)
+    x1, x2 = m.x1, m.x2
+    calib = calibration(job.cfg, inputs)
+    if calib is not None and calib[4] == "P":
+        K1, K2, R, t, _ = calib
+        F = fundamental_from_pose(K1, K2, R, t)
+        source = "cameras"
+    else:
+        F = robust_fundamental(x1, x2, section)
+        source = section["method"]
+        if calib is not None:
+            K1, K2, R, t, how = calib
+            if R is None:
+                pose = cameras.pose_from_essential(K1, K2, x1, x2, section["threshold"],
+                                                   section["confidence"])
+                R, t = pose.R, pose.t
+    inliers = sampson_distance(F, x1, x2) < section["threshold"]
+    log.info("fundamental: %s, %d/%d inliers", source, int(inliers.sum()), len(x1))
+    if calib is None:
+        return Fundamental(F=F, inliers=inliers, source=source, calibrated=False)
+    return Fundamental(F=F, inliers=inliers, source=source, calibrated=True, K1=K1, K2=K2, R=R,
+                       t=np.asarray(t, dtype=np.float64).reshape(3))
 
 
 def robust_fundamental(x1, x2, section) -> np.ndarray:
-    """F by OpenCV's robust estimators; EstimationError when it fails."""
+    """F by OpenCV's robust estimators, unit Frobenius norm.
+
+    Parameters
+    ----------
+    x1, x2 : (N, 2) float64
+        The matches.
+    section : dict
+        ``[fundamental]``: ``method`` (``magsac``/``ransac8``), ``threshold``
+        (px), ``confidence``, ``max_iterations``.
+
+    Returns
+    -------
+    (3, 3) float64
+
+    Raises
+    ------
+    EstimationError
+        Fewer than 8 matches, or no F found. InputError for an unknown method.
+    """
     if len(x1) < 8:
         raise EstimationError(f"only {len(x1)} matches: F needs at least 8")
     try:
@@ -116,5 +164,6 @@ def robust_fundamental(x1, x2, section) -> np.ndarray:
     return F / np.linalg.norm(F)
 
 
-def load(ws: Workspace) -> dict:
-    return schema.load_npz(ws.require("fundamental"), KIND, FORMAT_VERSION)
+def load(ws) -> Fundamental:
+    """``fundamental.npz`` of the run folder ``ws``."""
+    return Fundamental.load(ws.require("fundamental"))

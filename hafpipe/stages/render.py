@@ -15,74 +15,72 @@ Writes into ``DIR/render/``:
 from __future__ import annotations
 
 import logging
-import time
-from pathlib import Path
 
 import numpy as np
 
 from ..io import images as img_io
-from ..io import schema
 from ..io.atomic import write_image_atomic
-from ..pipeline import Workspace, skip_or_log
+from ..io.runfiles import RenderFiles
 from . import affine as affine_stage
 from . import fundamental as fundamental_stage
 from . import match as match_stage
 from . import segment as segment_stage
 
 log = logging.getLogger(__name__)
-FORMAT_VERSION = 1
-KIND = "hafpipe.render"
 PNG_COMPRESSION = 2  # fast: these pictures are for looking at, not for committing
 
 
-def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
+def run(job) -> RenderFiles:
+    """Write the pictures and 3D files into ``DIR/render/``.
+
+    Parameters
+    ----------
+    job : hafpipe.pipeline.runner.StageJob
+        ``cfg["render"]``; reads ``inputs.json`` (the images), the matches,
+        F (and calibration), planes, ACs (meshes) and, when present, normals.
+
+    Returns
+    -------
+    RenderFiles
+        For ``render/render.json``: the names of the files written.
+    """
     from .. import viz
 
-    section = cfg["render"]
-    upstream = ("inputs", "match", "fundamental", "segment", "affine")
-    if ws.exists("normals"):
-        upstream += ("normals",)
-    fp = ws.fingerprint("render", cfg, upstream, FORMAT_VERSION)
-    out = ws.path("render")
-    if skip_or_log(ws, "render", fp, overwrite):
-        return out
-    out.parent.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
+    ws, section = job.ws, job.cfg["render"]
+    folder = ws.path("render").parent
     inputs = match_stage.load_inputs(ws)
-    _, c1 = img_io.read_image(inputs["image1"]["path"])
-    _, c2 = img_io.read_image(inputs["image2"]["path"])
+    _, c1 = img_io.read_image(inputs.image_path(1))
+    _, c2 = img_io.read_image(inputs.image_path(2))
     m = match_stage.load(ws)
     f = fundamental_stage.load(ws)
-    labels = segment_stage.load(ws)["labels"]
+    labels = segment_stage.load(ws).labels
     aff = affine_stage.load(ws)
     files = []
 
     def save(name, image):
-        write_image_atomic(out.parent / name, image, png_compression=PNG_COMPRESSION)
+        write_image_atomic(folder / name, image, png_compression=PNG_COMPRESSION)
         files.append(name)
 
     if section["overlays"]:
-        save("matches.png", viz.draw_matches(c1, c2, m["x1"], m["x2"], labels))
-        tris = {int(k): aff["triangles"][aff["triangle_plane"] == k]
-                for k in np.unique(aff["triangle_plane"])}
-        save("planes.png", viz.draw_plane_meshes(c1, m["x1"], labels, tris))
+        save("matches.png", viz.draw_matches(c1, c2, m.x1, m.x2, labels))
+        save("planes.png", viz.draw_plane_meshes(c1, m.x1, labels, aff.plane_triangles()))
     normals = _plane_normals(ws)
-    if bool(f["calibrated"]) and normals:
+    if f.calibrated and normals:
         from ..geometry.cameras import triangulate_optimal
 
-        K1, K2, R, t = f["K1"], f["K2"], f["R"], f["t"]
+        K1, K2, R, t = f.calibration
         on = labels >= 0
         X = np.full((len(labels), 3), np.nan)
-        X[on] = triangulate_optimal(K1, K2, R, t, m["x1"][on], m["x2"][on])[0]
+        X[on] = triangulate_optimal(K1, K2, R, t, m.x1[on], m.x2[on])[0]
         good = on & np.all(np.isfinite(X), axis=1)
         if section["overlays"]:
             save("normals.png", viz.normals_overlay_pair(
-                c1, c2, m["x1"][good], m["x2"][good], normals, K1, R, t=t, X=X[good],
+                c1, c2, m.x1[good], m.x2[good], normals, K1, R, t=t, X=X[good],
                 labels=labels[good], K2=K2))
         if section["export_3d"] or section["render_3d"]:
             from . import normals as normals_stage
 
-            pn = normals_stage.load_points(ws)["normals"][good].copy()
+            pn = normals_stage.load_points(ws).normals[good].copy()
             # Points without their own AC normal show their plane's.
             for k, nk in normals.items():
                 missing = (labels[good] == k) & ~np.all(np.isfinite(pn), axis=1)
@@ -92,23 +90,19 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
                                     cameras=[(K1, np.eye(3), np.zeros(3)), (K2, R, t)])
             if section["export_3d"]:
                 for name in ("scene.ply", "scene.glb"):
-                    viz.export_scene(scene, out.parent / name)
+                    viz.export_scene(scene, folder / name)
                     files.append(name)
             if section["render_3d"]:
-                viz.render_scene_png(scene, out.parent / "scene.png",
+                viz.render_scene_png(scene, folder / "scene.png",
                                      size=tuple(section["image_size"]))
                 files.append("scene.png")
-    seconds = time.perf_counter() - t0
-    schema.save_json(out, KIND, FORMAT_VERSION, {"fingerprint": fp, "files": files,
-                                                 "seconds": seconds})
     log.info("render: %s", ", ".join(files))
-    return out
+    return RenderFiles(files=files)
 
 
-def _plane_normals(ws: Workspace) -> dict:
+def _plane_normals(ws) -> dict:
     if not ws.exists("normals"):
         return {}
     from . import normals as normals_stage
 
-    return {p["id"]: np.array(p["normal"]) for p in normals_stage.load(ws)["planes"]
-            if p.get("normal") is not None}
+    return normals_stage.load(ws).by_id()

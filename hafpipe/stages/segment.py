@@ -13,14 +13,12 @@ Planes are numbered by decreasing support.
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import EstimationError
 from ..features.delaunay import neighbour_affines
-from ..io import schema
-from ..pipeline import StageTimer, Workspace, skip_or_log
+from ..io.runfiles import Planes
 from ..robust.merge import merge_interleaved, reassign_and_refit
 from ..robust.sequential import segment_planes
 from ..solvers import SOLVERS
@@ -28,80 +26,103 @@ from . import fundamental as fundamental_stage
 from . import match as match_stage
 
 log = logging.getLogger(__name__)
-FORMAT_VERSION = 1
-KIND = "hafpipe.planes"
 
 
-def segmentation_affines(m: dict) -> np.ndarray:
-    """The ACs used for plane hypotheses: matcher frames, else local fits."""
-    A = m["A"]
+def segmentation_affines(m) -> np.ndarray:
+    """The ACs used for plane hypotheses: matcher frames, else local fits.
+
+    Parameters
+    ----------
+    m : MatchSet
+        The matches (``A`` NaN where the matcher gave no frame).
+
+    Returns
+    -------
+    (N, 2, 2) float64
+        ``m.A``, with the missing frames replaced by affine fits on each
+        point's neighbours (:func:`~hafpipe.features.delaunay.neighbour_affines`).
+    """
+    A = m.A
     missing = ~np.all(np.isfinite(A), axis=(1, 2))
     if missing.any():
         A = A.copy()
-        A[missing] = neighbour_affines(m["x1"], m["x2"])[missing]
+        A[missing] = neighbour_affines(m.x1, m.x2)[missing]
     return A
 
 
-def run(cfg: dict, ws: Workspace, overwrite: bool = False, progress=None) -> Path:
-    section = cfg["segment"]
-    fp = ws.fingerprint("segment", cfg, ("match", "fundamental"), FORMAT_VERSION)
-    out = ws.path("segment")
-    if skip_or_log(ws, "segment", fp, overwrite):
-        return out
-    m = match_stage.load(ws)
-    f = fundamental_stage.load(ws)
-    n = len(m["x1"])
-    with StageTimer() as timer:
-        candidates = np.arange(n)
-        if section["use_fundamental_inliers"]:
-            candidates = np.nonzero(f["inliers"])[0]
-        solver = SOLVERS.get(section["method"])
-        A = segmentation_affines(m) if solver is not None and solver.uses_affines else None
-        min_support = max(int(section["min_support"]),
-                          int(np.ceil(section["min_support_fraction"] * len(candidates))))
-        if len(candidates) < min_support:
-            raise EstimationError(
-                f"only {len(candidates)} matches consistent with F: fewer than the "
-                f"smallest plane ({min_support}); no plane found")
-        # Drop candidates whose AC is unusable for the chosen solver.
-        if A is not None:
-            usable = np.all(np.isfinite(A[candidates]), axis=(1, 2))
-            candidates = candidates[usable]
-        result = segment_planes(
-            m["x1"][candidates], m["x2"][candidates],
-            affines=None if A is None else A[candidates],
-            F=f["F"], method=section["method"], threshold=section["threshold"],
-            min_support=min_support, max_planes=section["max_planes"],
-            max_iterations=section["max_iterations"], confidence=section["confidence"],
-            seed=section["seed"],
-            progress=None if progress is None else
-            (lambda attempt, r, left: progress(f"plane search {attempt}: {left} matches left")))
-        Hs, lab = list(result.homographies), np.asarray(result.labels)
-        if section["merge"] and Hs:
-            # Nearest-plane reassignment (at assign_threshold) and merging of
-            # planes split in two (see hafpipe.robust.merge).
-            xc1, xc2 = m["x1"][candidates], m["x2"][candidates]
-            t_assign = section["assign_threshold"] or section["threshold"]
-            Hs, lab = reassign_and_refit(xc1, xc2, Hs, t_assign, min_support)
-            Hs, lab = merge_interleaved(xc1, xc2, Hs, lab, t_assign, min_support,
-                                        min_mixing=section["merge_min_mixing"])
-        # Renumber planes by decreasing support.
-        H_all = np.asarray(Hs, dtype=np.float64).reshape(-1, 3, 3)
-        sizes = np.bincount(lab[lab >= 0], minlength=len(H_all))
-        order = np.argsort(-sizes, kind="stable")
-        rank = np.empty_like(order)
-        rank[order] = np.arange(len(order))
-        labels = np.full(n, -1, dtype=np.int64)
-        labels[candidates] = np.where(lab >= 0, rank[np.maximum(lab, 0)], -1)
-        H = H_all[order]
+def run(job) -> Planes:
+    """Segment the matches into planes (sequential RANSAC, then merging).
+
+    Parameters
+    ----------
+    job : hafpipe.pipeline.runner.StageJob
+        ``cfg["segment"]``; reads ``matches.npz`` and ``fundamental.npz``;
+        ``job.progress`` hears of each plane search.
+
+    Returns
+    -------
+    Planes
+        For ``planes.npz``.
+
+    Raises
+    ------
+    EstimationError
+        Fewer candidates than the smallest plane, or no plane found.
+    """
+    section = job.cfg["segment"]
+    progress = job.progress
+    m = match_stage.load(job.ws)
+    f = fundamental_stage.load(job.ws)
+    n = len(m.x1)
+    candidates = np.arange(n)
+    if section["use_fundamental_inliers"]:
+        candidates = np.nonzero(f.inliers)[0]
+    solver = SOLVERS.get(section["method"])
+    A = segmentation_affines(m) if solver is not None and solver.uses_affines else None
+    min_support = max(int(section["min_support"]),
+                      int(np.ceil(section["min_support_fraction"] * len(candidates))))
+    if len(candidates) < min_support:
+        raise EstimationError(
+            f"only {len(candidates)} matches consistent with F: fewer than the "
+            f"smallest plane ({min_support}); no plane found")
+    # Drop candidates whose AC is unusable for the chosen solver.
+    if A is not None:
+        usable = np.all(np.isfinite(A[candidates]), axis=(1, 2))
+        candidates = candidates[usable]
+    result = segment_planes(
+        m.x1[candidates], m.x2[candidates],
+        affines=None if A is None else A[candidates],
+        F=f.F, method=section["method"], threshold=section["threshold"],
+        min_support=min_support, max_planes=section["max_planes"],
+        max_iterations=section["max_iterations"], confidence=section["confidence"],
+        seed=section["seed"],
+        progress=None if progress is None else
+        (lambda attempt, r, left: progress(f"plane search {attempt}: {left} matches left")))
+    Hs, lab = list(result.homographies), np.asarray(result.labels)
+    if section["merge"] and Hs:
+        # Nearest-plane reassignment (at assign_threshold) and merging of
+        # planes split in two (see hafpipe.robust.merge).
+        xc1, xc2 = m.x1[candidates], m.x2[candidates]
+        t_assign = section["assign_threshold"] or section["threshold"]
+        Hs, lab = reassign_and_refit(xc1, xc2, Hs, t_assign, min_support)
+        Hs, lab = merge_interleaved(xc1, xc2, Hs, lab, t_assign, min_support,
+                                    min_mixing=section["merge_min_mixing"])
+    # Renumber planes by decreasing support.
+    H_all = np.asarray(Hs, dtype=np.float64).reshape(-1, 3, 3)
+    sizes = np.bincount(lab[lab >= 0], minlength=len(H_all))
+    order = np.argsort(-sizes, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    labels = np.full(n, -1, dtype=np.int64)
+    labels[candidates] = np.where(lab >= 0, rank[np.maximum(lab, 0)], -1)
+    H = H_all[order]
     if len(H) == 0:
         raise EstimationError("no plane found: no hypothesis reached the minimum support "
                               f"of {min_support} matches")
     log.info("segment: %d planes, sizes %s", len(H), np.bincount(labels[labels >= 0]).tolist())
-    schema.save_npz(out, KIND, FORMAT_VERSION, fingerprint=fp, labels=labels, H=H,
-                    seconds=timer.seconds, min_support=min_support)
-    return out
+    return Planes(labels=labels, H=H, min_support=min_support)
 
 
-def load(ws: Workspace) -> dict:
-    return schema.load_npz(ws.require("segment"), KIND, FORMAT_VERSION)
+def load(ws) -> Planes:
+    """``planes.npz`` of the run folder ``ws``."""
+    return Planes.load(ws.require("segment"))

@@ -1,38 +1,47 @@
-"""``summary.json``: the inputs, every plane with its H per method, normals, timings."""
+"""Stage ``summary``: the inputs, every plane with its H per method, normals, timings.
+
+The last stage of every run, and cheap: it is rewritten each time (no
+fingerprint), so that ``wall_seconds`` describes the invocation that wrote it.
+"""
 from __future__ import annotations
 
-from pathlib import Path
-
-from ..io import schema
-from ..pipeline import Workspace
-
-FORMAT_VERSION = 1
-KIND = "hafpipe.summary"
+from ..io.runfiles import Estimates, Normals, Summary
+from . import affine, fundamental, match, segment
 
 
-def write(ws: Workspace, cfg: dict, wall: dict | None = None) -> Path:
-    from . import affine, estimate, fundamental, match, segment
-    from . import normals as normals_stage
+def run(job) -> Summary:
+    """Collect the run folder's results.
 
+    Parameters
+    ----------
+    job : hafpipe.pipeline.runner.StageJob
+        The configuration (copied into the summary), the run folder (the
+        inputs, matches, F and planes must be there; ACs, estimates and
+        normals are reported when present) and ``job.wall``, the wall times
+        of this invocation's stages.
+
+    Returns
+    -------
+    Summary
+        For ``summary.json``.
+    """
+    ws = job.ws
     inputs = match.load_inputs(ws)
     m = match.load(ws)
     f = fundamental.load(ws)
     seg = segment.load(ws)
-    est = estimate.load(ws) if ws.exists("estimate") else {"planes": []}
-    nrm = normals_stage.load(ws) if ws.exists("normals") else {"planes": []}
-    normals = {p["id"]: p for p in nrm["planes"]}
-    stage_seconds = {
-        "match": float(m["seconds"]), "fundamental": float(f["seconds"]),
-        "segment": float(seg["seconds"]),
-    }
+    est = Estimates.load(ws.require("estimate")) if ws.exists("estimate") else Estimates()
+    nrm = Normals.load(ws.require("normals")) if ws.exists("normals") else Normals()
+    normals = {p["id"]: p for p in nrm.planes}
+    stage_seconds = {"match": m.seconds, "fundamental": f.seconds, "segment": seg.seconds}
     if ws.exists("affine"):
-        stage_seconds["affine"] = float(affine.load(ws)["seconds"])
+        stage_seconds["affine"] = affine.load(ws).seconds
     if ws.exists("estimate"):
-        stage_seconds["estimate"] = float(est["seconds"])
+        stage_seconds["estimate"] = est.seconds
     if normals:
-        stage_seconds["normals"] = float(nrm["seconds"])
+        stage_seconds["normals"] = nrm.seconds
     planes = []
-    for rec in est["planes"]:
+    for rec in est.planes:
         p = {"id": rec["id"], "n_inliers": rec["n_inliers"], "inliers": rec["inliers"],
              "H": {spec: e.get("H") for spec, e in rec["methods"].items()},
              "rms_px": {spec: e.get("rms_px") for spec, e in rec["methods"].items()}}
@@ -40,19 +49,14 @@ def write(ws: Workspace, cfg: dict, wall: dict | None = None) -> Path:
             p["normal"] = normals[rec["id"]]["normal"]
             p["normal_method"] = normals[rec["id"]]["method"]
         planes.append(p)
-    data = {
-        "inputs": dict(inputs.data),
-        "n_matches": int(len(m["x1"])),
-        "match_source": str(m["source"]),
-        "fundamental": {"F": f["F"].tolist(), "source": str(f["source"]),
-                        "n_inliers": int(f["inliers"].sum())},
-        "calibrated": bool(f["calibrated"]),
-        "n_planes": len(planes),
-        "planes": planes,
-        "stage_seconds": stage_seconds,
-        "wall_seconds": wall or {},
-        "config": cfg,
-    }
-    path = ws.path("summary")
-    schema.save_json(path, KIND, FORMAT_VERSION, data)
-    return path
+    return Summary(
+        inputs=inputs.as_dict(), n_matches=len(m), match_source=m.source,
+        fundamental={"F": f.F.tolist(), "source": f.source, "n_inliers": int(f.inliers.sum())},
+        calibrated=f.calibrated, n_planes=len(planes), planes=planes,
+        stage_seconds={k: float(v) for k, v in stage_seconds.items()},
+        wall_seconds=dict(job.wall), config=job.cfg)
+
+
+def load(ws) -> Summary:
+    """``summary.json`` of the run folder ``ws``."""
+    return Summary.load(ws.require("summary"))

@@ -1,24 +1,10 @@
-"""The staged pipeline: where each stage's files live and when to redo it.
+"""The run folder: where each stage's file lives, and fingerprints.
 
-A run folder ``DIR`` holds one file (or a small set) per stage, named for how
-far the data has come::
-
-    inputs.json        what the run is about (images, cameras, matches file)
-    config.resolved.json
-    matches.npz        match         putative correspondences (+ ASIFT affines)
-    fundamental.npz    fundamental   F and its inlier mask (+ calibration)
-    planes.npz         segment       plane label of every match
-    affines.npz        affine        affine correspondences per source
-    estimates.json     estimate      H of every plane by every method
-    normals.json       normals       plane normals (calibrated runs)
-    render/            render        overlays, 3D export and rendering
-    summary.json       run           everything a user looks at first
-
-Every stage has one contract, ``run(cfg, ws, overwrite=False) -> Path``: it
-reads its inputs through :class:`Workspace`, writes its output atomically,
-and is skipped when the output's stored *fingerprint* — a hash of the
-stage's config section, the format version and the fingerprints of the
-files it read — is unchanged. Formats are in ``docs/formats.md``.
+:class:`Workspace` resolves stage names to files through the stage list
+(:mod:`hafpipe.pipeline.chain`); a stage's *fingerprint* is a hash of its
+name, format version, hafpipe version, its config section(s) and the stored
+fingerprints of the files it reads (:meth:`Workspace.fingerprint`). A stage
+whose output already stores the fingerprint it would write is up to date.
 """
 from __future__ import annotations
 
@@ -26,31 +12,16 @@ import hashlib
 import json
 import logging
 import os
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .errors import InputError
+from .. import __version__
+from ..errors import InputError
+from . import chain
 
 log = logging.getLogger(__name__)
-
-STAGES = ("match", "fundamental", "segment", "affine", "estimate", "normals", "render")
-
-#: stage → output file (relative to DIR)
-OUTPUTS = {
-    "inputs": "inputs.json",
-    "match": "matches.npz",
-    "fundamental": "fundamental.npz",
-    "segment": "planes.npz",
-    "affine": "affines.npz",
-    "estimate": "estimates.json",
-    "normals": "normals.json",
-    "render": "render/render.json",
-    "summary": "summary.json",
-}
 
 
 def stable_hash(obj) -> str:
@@ -69,7 +40,11 @@ def file_digest(path: Path) -> str:
 
 @dataclass
 class Workspace:
-    """A run folder and the paths of its stage files."""
+    """A run folder and the paths of its stage files.
+
+    Stage names (and ``"inputs"``) resolve to files through
+    :mod:`hafpipe.pipeline.chain`.
+    """
 
     root: Path
 
@@ -77,19 +52,22 @@ class Workspace:
         self.root = Path(self.root)
 
     def path(self, stage: str) -> Path:
-        return self.root / OUTPUTS[stage]
+        """The file of ``stage`` that holds its fingerprint (it may not exist)."""
+        return self.root / chain.output_file(stage)
 
     def exists(self, stage: str) -> bool:
+        """Whether ``stage``'s file is there."""
         return self.path(stage).is_file()
 
     def require(self, stage: str) -> Path:
+        """``stage``'s file; InputError naming the command to run when it is missing."""
         p = self.path(stage)
         if not p.is_file():
-            producer = "hafpipe match (or run)" if stage == "inputs" else f"hafpipe {stage}"
-            raise InputError(f"{p} is missing: run `{producer}` first")
+            raise InputError(f"{p} is missing: run `{chain.producer(stage)}` first")
         return p
 
     def ensure(self):
+        """Create the folder if needed; InputError when it cannot be written."""
         try:
             self.root.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -117,7 +95,20 @@ class Workspace:
 
     def fingerprint(self, stage: str, cfg: dict | None, upstream: tuple[str, ...],
                     format_version: int, extra: dict | None = None) -> str:
-        """Hash of what a stage's output depends on."""
+        """Hash of what a stage's output depends on.
+
+        Parameters
+        ----------
+        stage : str
+            Stage name; ``cfg[stage]`` is the config part hashed.
+        cfg : dict or None
+            Resolved configuration.
+        upstream : tuple of str
+            Stages whose stored fingerprints are hashed too.
+        format_version : int
+        extra : dict, optional
+            Further values (fundamental: the ``cameras`` section).
+        """
         parts = {
             "stage": stage,
             "format_version": format_version,
@@ -129,23 +120,16 @@ class Workspace:
         return stable_hash(parts)
 
     def up_to_date(self, stage: str, fingerprint: str) -> bool:
+        """Whether ``stage``'s file stores ``fingerprint``."""
         return self.stored_fingerprint(stage) == fingerprint
 
 
-class StageTimer:
-    """Measures a stage's wall time (seconds) for the stage file and summary."""
-
-    def __enter__(self):
-        self.t0 = time.perf_counter()
-        return self
-
-    def __exit__(self, *exc):
-        self.seconds = time.perf_counter() - self.t0
-        return False
-
-
 def skip_or_log(ws: Workspace, stage: str, fp: str, overwrite: bool) -> bool:
-    """True when the stage can be skipped (output up to date)."""
+    """True when the stage can be skipped (output up to date, and not ``overwrite``).
+
+    Logs the decision; an up-to-date output is touched, so that make (which
+    compares times) also sees it current.
+    """
     if not overwrite and ws.up_to_date(stage, fp):
         log.info("%s: up to date (%s)", stage, ws.path(stage).name)
         # Touch it, so that make (which compares times) also sees it current.

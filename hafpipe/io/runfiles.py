@@ -1,0 +1,629 @@
+"""The run folder's files as typed, validated containers.
+
+One frozen dataclass per stage file (layouts in ``docs/formats.md``):
+
+=====================  =====================  ===============================
+file                   container              written by
+=====================  =====================  ===============================
+``inputs.json``        :class:`RunInputs`     ``match`` / ``run``
+``matches.npz``        :class:`MatchSet`      ``match``
+``fundamental.npz``    :class:`Fundamental`   ``fundamental``
+``planes.npz``         :class:`Planes`        ``segment``
+``affines.npz``        :class:`AffineSet`     ``affine``
+``estimates.json``     :class:`Estimates`     ``estimate``
+``normals.json``       :class:`Normals`       ``normals``
+``point_normals.npz``  :class:`PointNormals`  ``normals``
+``render/render.json`` :class:`RenderFiles`   ``render``
+``summary.json``       :class:`Summary`       ``summary`` (last of ``run``)
+=====================  =====================  ===============================
+
+Each validates its arrays on construction (shapes, dtypes, finiteness where
+the format promises it), ``save(path)`` writes the file atomically through
+:mod:`hafpipe.io.schema` field for field as the format has always been laid
+out (same names, order and dtypes: the bytes do not change), and
+``load(path)`` reads and checks it (:class:`~hafpipe.errors.InputError` on a
+foreign, newer or malformed file). ``fingerprint`` and ``seconds`` are filled
+in by the runner (:mod:`hafpipe.pipeline.runner`) before saving.
+
+Every container also answers ``c["name"]`` (and ``c.get``, ``"name" in c``,
+``dict(c)``) with its fields, the form of the dicts the files used to be
+read into, so that callers can move to attributes one at a time.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..types import as_finite_array, as_points
+from .schema import load_json, load_npz, save_json, save_npz
+
+INPUTS_KIND = "hafpipe.inputs"
+CONFIG_KIND = "hafpipe.config"
+
+
+class FieldAccess:
+    """Read-only mapping access to a dataclass's fields (``c["x1"]`` is ``c.x1``)."""
+
+    def keys(self):
+        """Names of the fields that hold a value (not None)."""
+        return [f.name for f in dataclasses.fields(self) if getattr(self, f.name) is not None]
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in self.keys():
+            raise InputError(f"field {key!r} missing in a {type(self).__name__}")
+        return getattr(self, key)
+
+    def get(self, key: str, default: Any = None) -> Any:
+        """The field ``key``, or ``default`` when absent or None."""
+        value = getattr(self, key, None)
+        return default if value is None else value
+
+    def __contains__(self, key: object) -> bool:
+        return key in self.keys()
+
+
+def _require_fingerprint(obj, path) -> str:
+    if not isinstance(obj.fingerprint, str):
+        raise ValueError(f"cannot save {path}: the {type(obj).__name__} has no fingerprint")
+    return obj.fingerprint
+
+
+def _vector(x, name: str, n: int, dtype) -> np.ndarray:
+    a = np.asarray(x)
+    if a.shape != (n,):
+        raise InputError(f"{name} must have shape ({n},), got {a.shape}")
+    return a.astype(dtype, copy=False)
+
+
+def _array(x, name: str, shape: tuple, dtype=np.float64) -> np.ndarray:
+    """``x`` as an array of ``shape`` (None: any size) and ``dtype``; NaN allowed."""
+    try:
+        a = np.asarray(x, dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a numeric array: {exc}") from None
+    if a.ndim != len(shape) or any(d is not None and d != s for d, s in zip(shape, a.shape)):
+        raise InputError(f"{name} must have shape {shape}, got {a.shape}")
+    return a
+
+
+def _set(obj, **values):
+    for k, v in values.items():
+        object.__setattr__(obj, k, v)
+
+
+def _meta(doc) -> dict:
+    out = {"fingerprint": str(doc["fingerprint"])}
+    if "seconds" in doc:
+        out["seconds"] = float(doc["seconds"])
+    return out
+
+
+# -- inputs.json --------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RunInputs(FieldAccess):
+    """What a run is about (``inputs.json``).
+
+    Attributes
+    ----------
+    image1, image2 : dict
+        ``{path, sha256, width, height}`` of each image.
+    cameras : dict or None
+        ``{files, P1, P2}``: the ``.P`` files and their 3×4 matrices.
+    matches_file : dict or None
+        ``{path, sha256}`` of external correspondences.
+    fingerprint : str
+        Hash of the four fields above.
+    """
+
+    image1: dict
+    image2: dict
+    cameras: dict | None = None
+    matches_file: dict | None = None
+    fingerprint: str | None = None
+
+    def keys(self):
+        """The file's fields, None values included (as stored)."""
+        return ["image1", "image2", "cameras", "matches_file", "fingerprint"]
+
+    def as_dict(self) -> dict:
+        """The file's content (without ``kind``/``format_version``), in file order."""
+        return {k: getattr(self, k) for k in self.keys()}
+
+    def image_path(self, i: int) -> str:
+        """Path of image ``i`` (1 or 2)."""
+        return (self.image1 if i == 1 else self.image2)["path"]
+
+    def save(self, path) -> Path:
+        """Write ``inputs.json``."""
+        return save_json(path, INPUTS_KIND, 1, self.as_dict())
+
+    @classmethod
+    def load(cls, path) -> "RunInputs":
+        """Read ``inputs.json``."""
+        doc = load_json(path, INPUTS_KIND, 1)
+        return cls(image1=doc["image1"], image2=doc["image2"], cameras=doc.get("cameras"),
+                   matches_file=doc.get("matches_file"), fingerprint=doc.get("fingerprint"))
+
+
+# -- matches.npz --------------------------------------------------------------
+
+@dataclass(frozen=True)
+class MatchSet(FieldAccess):
+    """The putative correspondences of a run (``matches.npz``).
+
+    Attributes
+    ----------
+    x1, x2 : (N, 2) float64
+        Finite pixel coordinates in image 1 and 2.
+    A : (N, 2, 2) float64
+        The matcher's affine frame of each match, NaN where none.
+    ratio : (N,) float64
+        Lowe ratio (0 for external matches).
+    size1 : (N,) float64
+        Keypoint diameter in image 1 (px), NaN where unknown.
+    labels : (N,) int64
+        Labels of an external file, −1 where none.
+    source : str
+        ``asift``/``sift``/``file``.
+    fingerprint : str or None; seconds : float or None
+    """
+
+    KIND = "hafpipe.matches"
+    FORMAT_VERSION = 1
+
+    x1: np.ndarray
+    x2: np.ndarray
+    A: np.ndarray
+    ratio: np.ndarray
+    size1: np.ndarray
+    labels: np.ndarray
+    source: str
+    fingerprint: str | None = None
+    seconds: float | None = None
+
+    def __post_init__(self):
+        x1 = as_points(self.x1, "x1")
+        n = x1.shape[0]
+        _set(self, x1=x1, x2=as_points(self.x2, "x2", n=n),
+             A=_array(self.A, "A", (n, 2, 2)),
+             ratio=_vector(self.ratio, "ratio", n, np.float64),
+             size1=_vector(self.size1, "size1", n, np.float64),
+             labels=_vector(self.labels, "labels", n, np.int64), source=str(self.source))
+
+    def __len__(self) -> int:
+        return self.x1.shape[0]
+
+    def save(self, path) -> Path:
+        """Write ``matches.npz``."""
+        return save_npz(path, self.KIND, self.FORMAT_VERSION,
+                        fingerprint=_require_fingerprint(self, path), source=self.source,
+                        seconds=self.seconds, x1=self.x1, x2=self.x2, A=self.A,
+                        ratio=self.ratio, size1=self.size1, labels=self.labels)
+
+    @classmethod
+    def load(cls, path) -> "MatchSet":
+        """Read ``matches.npz``."""
+        d = load_npz(path, cls.KIND, cls.FORMAT_VERSION)
+        return cls(x1=d["x1"], x2=d["x2"], A=d["A"], ratio=d["ratio"], size1=d["size1"],
+                   labels=d["labels"], source=str(d["source"]), **_meta(d))
+
+
+# -- fundamental.npz ----------------------------------------------------------
+
+@dataclass(frozen=True)
+class Fundamental(FieldAccess):
+    """The epipolar geometry of a run (``fundamental.npz``).
+
+    Attributes
+    ----------
+    F : (3, 3) float64
+        Unit Frobenius norm, ``x2ᵀ F x1 = 0``.
+    inliers : (N,) bool
+        Matches within the threshold (Sampson distance).
+    source : str
+        ``cameras``, ``magsac`` or ``ransac8``.
+    calibrated : bool
+        Whether ``K1``, ``K2``, ``R``, ``t`` (X2 = R X1 + t) are known.
+    K1, K2, R : (3, 3) float64 or None; t : (3,) float64 or None
+    fingerprint : str or None; seconds : float or None
+    """
+
+    KIND = "hafpipe.fundamental"
+    FORMAT_VERSION = 1
+
+    F: np.ndarray
+    inliers: np.ndarray
+    source: str
+    calibrated: bool
+    K1: np.ndarray | None = None
+    K2: np.ndarray | None = None
+    R: np.ndarray | None = None
+    t: np.ndarray | None = None
+    fingerprint: str | None = None
+    seconds: float | None = None
+
+    def __post_init__(self):
+        inl = np.asarray(self.inliers)
+        if inl.ndim != 1 or inl.dtype != np.bool_:
+            raise InputError(f"inliers must be a 1-d bool array, got {inl.dtype} {inl.shape}")
+        calib = (self.K1, self.K2, self.R, self.t)
+        calibrated = bool(self.calibrated)
+        if calibrated and any(v is None for v in calib):
+            raise InputError("a calibrated Fundamental needs K1, K2, R and t")
+        _set(self, F=as_finite_array(self.F, "F", (3, 3)), inliers=inl, source=str(self.source),
+             calibrated=calibrated)
+        if calibrated:
+            _set(self, K1=as_finite_array(self.K1, "K1", (3, 3)),
+                 K2=as_finite_array(self.K2, "K2", (3, 3)),
+                 R=as_finite_array(self.R, "R", (3, 3)),
+                 t=as_finite_array(np.asarray(self.t, dtype=np.float64).reshape(-1), "t", (3,)))
+        else:
+            _set(self, K1=None, K2=None, R=None, t=None)
+
+    @property
+    def calibration(self):
+        """``(K1, K2, R, t)``, or None for an uncalibrated run."""
+        return (self.K1, self.K2, self.R, self.t) if self.calibrated else None
+
+    def save(self, path) -> Path:
+        """Write ``fundamental.npz``."""
+        arrays = dict(F=self.F, inliers=self.inliers, source=self.source, seconds=self.seconds,
+                      calibrated=self.calibrated)
+        if self.calibrated:
+            arrays.update(K1=self.K1, K2=self.K2, R=self.R, t=self.t)
+        return save_npz(path, self.KIND, self.FORMAT_VERSION,
+                        fingerprint=_require_fingerprint(self, path), **arrays)
+
+    @classmethod
+    def load(cls, path) -> "Fundamental":
+        """Read ``fundamental.npz``."""
+        d = load_npz(path, cls.KIND, cls.FORMAT_VERSION)
+        calibrated = bool(d["calibrated"])
+        calib = {k: d[k] for k in ("K1", "K2", "R", "t")} if calibrated else {}
+        return cls(F=d["F"], inliers=d["inliers"], source=str(d["source"]),
+                   calibrated=calibrated, **calib, **_meta(d))
+
+
+# -- planes.npz ---------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Planes(FieldAccess):
+    """The plane segmentation of a run (``planes.npz``).
+
+    Attributes
+    ----------
+    labels : (N,) int64
+        Plane of each match, 0…K−1 by decreasing support, −1 for none.
+    H : (K, 3, 3) float64
+        The segmentation homography of each plane.
+    min_support : int
+        The smallest plane size the segmentation accepted.
+    fingerprint : str or None; seconds : float or None
+    """
+
+    KIND = "hafpipe.planes"
+    FORMAT_VERSION = 1
+
+    labels: np.ndarray
+    H: np.ndarray
+    min_support: int
+    fingerprint: str | None = None
+    seconds: float | None = None
+
+    def __post_init__(self):
+        labels = np.asarray(self.labels)
+        if labels.ndim != 1:
+            raise InputError(f"labels must be 1-d, got shape {labels.shape}")
+        H = _array(self.H, "H", (None, 3, 3))
+        if labels.size and labels.max() >= len(H):
+            raise InputError(f"labels refer to plane {labels.max()} of {len(H)}")
+        _set(self, labels=labels.astype(np.int64, copy=False), H=H,
+             min_support=int(self.min_support))
+
+    def __len__(self) -> int:
+        """The number of planes."""
+        return len(self.H)
+
+    def members(self, k: int) -> np.ndarray:
+        """Indices of the matches on plane ``k``."""
+        return np.nonzero(self.labels == k)[0]
+
+    def save(self, path) -> Path:
+        """Write ``planes.npz``."""
+        return save_npz(path, self.KIND, self.FORMAT_VERSION,
+                        fingerprint=_require_fingerprint(self, path), labels=self.labels,
+                        H=self.H, seconds=self.seconds, min_support=self.min_support)
+
+    @classmethod
+    def load(cls, path) -> "Planes":
+        """Read ``planes.npz``."""
+        d = load_npz(path, cls.KIND, cls.FORMAT_VERSION)
+        return cls(labels=d["labels"], H=d["H"], min_support=int(d["min_support"]), **_meta(d))
+
+
+# -- affines.npz --------------------------------------------------------------
+
+@dataclass(frozen=True)
+class AffineSet(FieldAccess):
+    """Affine correspondences of a run, one row per AC (``affines.npz``).
+
+    Attributes
+    ----------
+    point : (M,) int64
+        The match each AC belongs to.
+    A : (M, 2, 2) float64
+        The affine (∂x2/∂x1).
+    x2 : (M, 2) float64
+        Its point in image 2 (refined for refined ACs).
+    source : (M,) int64
+        Index into ``source_names``.
+    quality : (M,) float64
+        NCC (refined), 1 − relative spread (Delaunay), NaN (ASIFT).
+    triangles : (T, 3) int64
+        Delaunay triangles of every plane (indices into the matches).
+    triangle_plane : (T,) int64
+        The plane of each triangle.
+    source_names : tuple of str
+        The AC sources, ``source`` indexes them.
+    fingerprint : str or None; seconds : float or None
+    """
+
+    KIND = "hafpipe.affines"
+    FORMAT_VERSION = 1
+
+    point: np.ndarray
+    A: np.ndarray
+    x2: np.ndarray
+    source: np.ndarray
+    quality: np.ndarray
+    triangles: np.ndarray
+    triangle_plane: np.ndarray
+    source_names: tuple = ()
+    fingerprint: str | None = None
+    seconds: float | None = None
+
+    def __post_init__(self):
+        point = np.asarray(self.point)
+        m = point.shape[0] if point.ndim == 1 else -1
+        tri = _array(self.triangles, "triangles", (None, 3), np.int64)
+        _set(self, point=_vector(point, "point", m, np.int64),
+             A=_array(self.A, "A", (m, 2, 2)), x2=_array(self.x2, "x2", (m, 2)),
+             source=_vector(self.source, "source", m, np.int64),
+             quality=_vector(self.quality, "quality", m, np.float64), triangles=tri,
+             triangle_plane=_vector(self.triangle_plane, "triangle_plane", len(tri), np.int64),
+             source_names=tuple(str(s) for s in self.source_names))
+        if m and (self.source.min() < 0 or self.source.max() >= len(self.source_names)):
+            raise InputError("source ids outside source_names")
+
+    def __len__(self) -> int:
+        return len(self.point)
+
+    def present(self) -> set[str]:
+        """The sources that have at least one AC."""
+        return {self.source_names[i] for i in np.unique(self.source)}
+
+    def plane_triangles(self) -> dict[int, np.ndarray]:
+        """Plane id → its Delaunay triangles (T_k, 3)."""
+        return {int(k): self.triangles[self.triangle_plane == k]
+                for k in np.unique(self.triangle_plane)}
+
+    def save(self, path) -> Path:
+        """Write ``affines.npz``."""
+        return save_npz(path, self.KIND, self.FORMAT_VERSION,
+                        fingerprint=_require_fingerprint(self, path),
+                        source_names=np.array(self.source_names), triangles=self.triangles,
+                        triangle_plane=self.triangle_plane, seconds=self.seconds,
+                        point=self.point, A=self.A, source=self.source, quality=self.quality,
+                        x2=self.x2)
+
+    @classmethod
+    def load(cls, path) -> "AffineSet":
+        """Read ``affines.npz``."""
+        d = load_npz(path, cls.KIND, cls.FORMAT_VERSION)
+        return cls(point=d["point"], A=d["A"], x2=d["x2"], source=d["source"],
+                   quality=d["quality"], triangles=d["triangles"],
+                   triangle_plane=d["triangle_plane"],
+                   source_names=tuple(str(s) for s in d["source_names"]), **_meta(d))
+
+
+# -- JSON stage files -----------------------------------------------------------
+
+@dataclass(frozen=True)
+class Estimates(FieldAccess):
+    """H of every plane by every method (``estimates.json``).
+
+    Attributes
+    ----------
+    planes : list of dict
+        ``{id, n_inliers, inliers, methods}``; ``methods[spec]`` holds ``H``
+        (3×3 list or None), ``n_inliers``, ``rms_px``, ``median_px``,
+        ``seconds``, ``affine_source`` and, on failure, ``error``.
+    fingerprint : str or None; seconds : float or None
+    """
+
+    KIND = "hafpipe.estimates"
+    FORMAT_VERSION = 1
+
+    planes: list = field(default_factory=list)
+    fingerprint: str | None = None
+    seconds: float | None = None
+
+    def __post_init__(self):
+        for p in self.planes:
+            if not isinstance(p, dict) or not {"id", "inliers", "methods"} <= set(p):
+                raise InputError("each estimates plane needs id, inliers and methods")
+
+    def save(self, path) -> Path:
+        """Write ``estimates.json``."""
+        return save_json(path, self.KIND, self.FORMAT_VERSION, {
+            "fingerprint": _require_fingerprint(self, path), "planes": self.planes,
+            "seconds": self.seconds})
+
+    @classmethod
+    def load(cls, path) -> "Estimates":
+        """Read ``estimates.json``."""
+        d = load_json(path, cls.KIND, cls.FORMAT_VERSION)
+        return cls(planes=list(d["planes"]), **_meta(d))
+
+
+@dataclass(frozen=True)
+class Normals(FieldAccess):
+    """Plane normals of a calibrated run (``normals.json``).
+
+    Attributes
+    ----------
+    planes : list of dict
+        ``{id, method, normal, d, affine_source, n_point_normals,
+        normal_from_points?, spread_deg?, points_vs_H_deg?}``.
+    plane_angles : list of dict
+        ``{planes: [i, j], angle_deg}``.
+    frame : str
+        Coordinates of the normals (``"camera 1"``).
+    fingerprint : str or None; seconds : float or None
+    """
+
+    KIND = "hafpipe.normals"
+    FORMAT_VERSION = 1
+
+    planes: list = field(default_factory=list)
+    plane_angles: list = field(default_factory=list)
+    frame: str = "camera 1"
+    fingerprint: str | None = None
+    seconds: float | None = None
+
+    def by_id(self) -> dict[int, np.ndarray]:
+        """Plane id → its normal (3,), for the planes that have one."""
+        return {p["id"]: np.array(p["normal"]) for p in self.planes
+                if p.get("normal") is not None}
+
+    def save(self, path) -> Path:
+        """Write ``normals.json``."""
+        return save_json(path, self.KIND, self.FORMAT_VERSION, {
+            "fingerprint": _require_fingerprint(self, path), "frame": self.frame,
+            "planes": self.planes, "plane_angles": self.plane_angles, "seconds": self.seconds})
+
+    @classmethod
+    def load(cls, path) -> "Normals":
+        """Read ``normals.json``."""
+        d = load_json(path, cls.KIND, cls.FORMAT_VERSION)
+        return cls(planes=list(d["planes"]), plane_angles=list(d["plane_angles"]),
+                   frame=d["frame"], **_meta(d))
+
+
+@dataclass(frozen=True)
+class PointNormals(FieldAccess):
+    """The normal from each match's AC (``point_normals.npz``).
+
+    Attributes
+    ----------
+    normals : (N, 3) float64
+        NaN off-plane or without an AC.
+    fingerprint : str or None
+        The normals stage's (same as ``normals.json``).
+    """
+
+    KIND = "hafpipe.point_normals"
+    FORMAT_VERSION = 1
+
+    normals: np.ndarray
+    fingerprint: str | None = None
+
+    def __post_init__(self):
+        _set(self, normals=_array(self.normals, "normals", (None, 3)))
+
+    def save(self, path) -> Path:
+        """Write ``point_normals.npz``."""
+        return save_npz(path, self.KIND, self.FORMAT_VERSION,
+                        fingerprint=_require_fingerprint(self, path), normals=self.normals)
+
+    @classmethod
+    def load(cls, path) -> "PointNormals":
+        """Read ``point_normals.npz``."""
+        d = load_npz(path, cls.KIND, cls.FORMAT_VERSION)
+        return cls(normals=d["normals"], fingerprint=str(d["fingerprint"]))
+
+
+@dataclass(frozen=True)
+class RenderFiles(FieldAccess):
+    """What the render stage wrote (``render/render.json``).
+
+    Attributes
+    ----------
+    files : list of str
+        Names of the pictures and 3D files, relative to ``render/``.
+    fingerprint : str or None; seconds : float or None
+    """
+
+    KIND = "hafpipe.render"
+    FORMAT_VERSION = 1
+
+    files: list = field(default_factory=list)
+    fingerprint: str | None = None
+    seconds: float | None = None
+
+    def save(self, path) -> Path:
+        """Write ``render/render.json``."""
+        return save_json(path, self.KIND, self.FORMAT_VERSION, {
+            "fingerprint": _require_fingerprint(self, path), "files": list(self.files),
+            "seconds": self.seconds})
+
+    @classmethod
+    def load(cls, path) -> "RenderFiles":
+        """Read ``render/render.json``."""
+        d = load_json(path, cls.KIND, cls.FORMAT_VERSION)
+        return cls(files=list(d["files"]), **_meta(d))
+
+
+@dataclass(frozen=True)
+class Summary(FieldAccess):
+    """What a user looks at first (``summary.json``); rewritten on every run.
+
+    Attributes
+    ----------
+    inputs : dict
+        ``inputs.json``'s content.
+    n_matches : int; match_source : str
+    fundamental : dict
+        ``{F, source, n_inliers}``.
+    calibrated : bool; n_planes : int
+    planes : list of dict
+        ``{id, n_inliers, inliers, H: {spec: 3×3}, rms_px: {spec: px},
+        normal?, normal_method?}``.
+    stage_seconds : dict
+        Each stage's ``seconds`` as stored in its file.
+    wall_seconds : dict
+        Wall time of each stage in the invocation that wrote the summary.
+    config : dict
+        The resolved configuration.
+    """
+
+    KIND = "hafpipe.summary"
+    FORMAT_VERSION = 1
+
+    inputs: dict
+    n_matches: int
+    match_source: str
+    fundamental: dict
+    calibrated: bool
+    n_planes: int
+    planes: list
+    stage_seconds: dict
+    wall_seconds: dict
+    config: dict
+
+    def save(self, path) -> Path:
+        """Write ``summary.json``."""
+        return save_json(path, self.KIND, self.FORMAT_VERSION,
+                         {f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
+
+    @classmethod
+    def load(cls, path) -> "Summary":
+        """Read ``summary.json``."""
+        d = load_json(path, cls.KIND, cls.FORMAT_VERSION)
+        return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls)})

@@ -1,0 +1,40 @@
+"""The staged pipeline: the stage list, the run folder and the runner.
+
+A run folder ``DIR`` holds one file (or a small set) per stage, named for how
+far the data has come::
+
+    inputs.json        what the run is about (images, cameras, matches file)
+    config.resolved.json
+    matches.npz        match         putative correspondences (+ ASIFT affines)
+    fundamental.npz    fundamental   F and its inlier mask (+ calibration)
+    planes.npz         segment       plane label of every match
+    affines.npz        affine        affine correspondences per source
+    estimates.json     estimate      H of every plane by every method
+    normals.json       normals       plane normals (calibrated runs)
+    render/            render        overlays, 3D export and rendering
+    summary.json       summary       everything a user looks at first
+
+* :mod:`~hafpipe.pipeline.chain` — :data:`STAGES`, the one list of stages
+  (name, output files, what each reads, when it applies); everything else
+  derives the order from it;
+* :mod:`~hafpipe.pipeline.workspace` — :class:`Workspace` (the folder, the
+  stage files' paths, stored and expected fingerprints);
+* :mod:`~hafpipe.pipeline.runner` — :func:`run_stage` (fingerprint, skip,
+  timing, atomic writing around a stage's ``run(job)``),
+  :func:`run_pipeline`, :func:`run_command`;
+* :mod:`~hafpipe.pipeline.makefile` — the batch makefile of a sequence.
+
+A stage is skipped when its output's stored *fingerprint* — a hash of the
+stage's config section, the format version and the fingerprints of the
+files it read — is unchanged. The stages' code is in :mod:`hafpipe.stages`,
+their files' containers in :mod:`hafpipe.io.runfiles`; formats are in
+``docs/formats.md``.
+"""
+from .chain import NAMES, STAGES, Stage, stage
+from .runner import (StageJob, fingerprint, load_config_file, record_inputs, run_command,
+                     run_pipeline, run_stage, save_config)
+from .workspace import Workspace, file_digest, skip_or_log, stable_hash
+
+__all__ = ["STAGES", "NAMES", "Stage", "stage", "StageJob", "Workspace", "fingerprint",
+           "run_stage", "run_pipeline", "run_command", "record_inputs", "save_config",
+           "load_config_file", "file_digest", "stable_hash"]

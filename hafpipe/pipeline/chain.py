@@ -1,0 +1,160 @@
+"""The one list of stages: name, code, output files, what each reads.
+
+Everything that needs the stage order derives it from :data:`STAGES`: the
+runner (:mod:`hafpipe.pipeline.runner`), the fingerprints (a stage's
+fingerprint covers those of the files it :attr:`~Stage.reads`), the paths
+of :class:`~hafpipe.pipeline.workspace.Workspace`, the stage commands and
+``--until`` of the CLI, and the batch makefile
+(:mod:`hafpipe.pipeline.makefile`).
+
+A stage's code is named by its module (``hafpipe.stages.<name>``), imported
+only when the stage runs, so this list is cheap to import (``--help``) and
+the stage modules may import the pipeline package without a cycle.
+
+Adding a stage: write ``hafpipe/stages/<name>.py`` with
+``run(job) -> container`` (see :class:`~hafpipe.pipeline.runner.StageJob`),
+a container class in :mod:`hafpipe.io.runfiles` for its file, and one
+:class:`Stage` entry here, in pipeline order.
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+#: The file every run starts from: the images, cameras and matches file of
+#: the run, written by ``hafpipe match`` / ``run`` (not a stage: it has no
+#: configuration), and the command that produces it.
+INPUTS = "inputs"
+INPUTS_FILE = "inputs.json"
+INPUTS_PRODUCER = "hafpipe match (or run)"
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One pipeline stage, as the runner sees it.
+
+    Attributes
+    ----------
+    name : str
+        Stage (and command) name; also the config section that enters its
+        fingerprint.
+    outputs : tuple of str
+        Files it writes, relative to the run folder. The first holds the
+        stored fingerprint; the others are written before it.
+    reads : tuple of str
+        Stages (or :data:`INPUTS`) whose files it reads: their stored
+        fingerprints enter this stage's fingerprint.
+    format_version : int
+        Layout version of its files (enters the fingerprint).
+    reads_if_present : tuple of str
+        Stages read only when their file exists (render: the normals).
+    only_if : str or None
+        A condition the run must meet for :func:`~hafpipe.pipeline.runner.
+        run_pipeline` to run the stage (``"calibrated"``: the normals need
+        cameras); the stage's own command runs it regardless (and fails with
+        its message).
+    config_extra : tuple of str
+        Further config sections in its fingerprint (fundamental: ``cameras``).
+    fingerprinted : bool
+        False for a stage that is cheap and always rewritten (the summary).
+    progress : bool
+        Whether its command reports progress (long stages: match, segment).
+    updates_summary : bool
+        A command running this stage alone also rewrites ``summary.json``
+        (the stages whose results the summary's plane table shows).
+    managed : bool
+        False for a stage whose ``run(cfg, ws, overwrite)`` still does its own
+        fingerprint, skip and writing (``estimate``, until it moves over).
+    summary : str
+        One line for ``--help``.
+    """
+
+    name: str
+    outputs: tuple[str, ...]
+    reads: tuple[str, ...]
+    format_version: int = 1
+    reads_if_present: tuple[str, ...] = ()
+    only_if: str | None = None
+    config_extra: tuple[str, ...] = ()
+    fingerprinted: bool = True
+    progress: bool = False
+    updates_summary: bool = False
+    managed: bool = True
+    summary: str = ""
+
+    @property
+    def output(self) -> str:
+        """The file that holds the stage's fingerprint (``outputs[0]``)."""
+        return self.outputs[0]
+
+    @property
+    def module(self):
+        """The stage's code, ``hafpipe.stages.<name>`` (imported on first use)."""
+        return importlib.import_module(f"hafpipe.stages.{self.name}")
+
+    @property
+    def command(self) -> str:
+        """The command that writes its files, as error messages name it."""
+        return f"hafpipe {self.name}"
+
+
+STAGES: tuple[Stage, ...] = (
+    Stage("match", ("matches.npz",), (INPUTS,), progress=True,
+          summary="ASIFT matching: matches.npz, each match with its local affine frame."),
+    Stage("fundamental", ("fundamental.npz",), (INPUTS, "match"), config_extra=("cameras",),
+          summary="Fundamental matrix: exact from the cameras, else USAC_MAGSAC "
+                  "(fundamental.npz)."),
+    Stage("segment", ("planes.npz",), ("match", "fundamental"), progress=True,
+          summary="Sequential-RANSAC plane segmentation with the HA 2-AC solver (planes.npz)."),
+    Stage("affine", ("affines.npz",), (INPUTS, "match", "fundamental", "segment"),
+          summary="Affine correspondences per plane: Delaunay/3PT, ASIFT, refined "
+                  "(affines.npz)."),
+    Stage("estimate", ("estimates.json",), ("match", "fundamental", "segment", "affine"),
+          updates_summary=True, managed=False,
+          summary="H of every plane by every method of estimate.methods (estimates.json). "
+                  "hafpipe's own RANSAC scores with MAGSAC++ "
+                  (estimate.scoring = magsac | msac)."),
+    Stage("normals", ("normals.json", "point_normals.npz"),
+          ("match", "fundamental", "affine", "estimate"), only_if="calibrated",
+          updates_summary=True,
+          summary="Plane and per-point surface normals, calibrated runs only (normals.json)."),
+    Stage("render", ("render/render.json",), (INPUTS, "match", "fundamental", "segment", "affine"),
+          reads_if_present=("normals",),
+          summary="Overlay PNGs, PLY/GLB export and an off-screen 3D rendering (render/)."),
+    Stage("summary", ("summary.json",), (INPUTS, "match", "fundamental", "segment"),
+          reads_if_present=("affine", "estimate", "normals"), fingerprinted=False,
+          summary="Collect the run folder's results into DIR/summary.json."),
+)
+"""Every stage, in the order they run; the summary is the last."""
+
+BY_NAME = {s.name: s for s in STAGES}
+
+#: Stage names in order, the summary excluded (``hafpipe run --until``).
+NAMES = tuple(s.name for s in STAGES if s.name != "summary")
+
+
+def stage(name: str) -> Stage:
+    """The :class:`Stage` called ``name`` (KeyError naming the known ones)."""
+    try:
+        return BY_NAME[name]
+    except KeyError:
+        raise KeyError(f"unknown stage {name!r} (known: {', '.join(BY_NAME)})") from None
+
+
+def output_file(name: str) -> str:
+    """The file (relative to the run folder) that holds ``name``'s fingerprint;
+    ``name`` is a stage or :data:`INPUTS`."""
+    return INPUTS_FILE if name == INPUTS else stage(name).output
+
+
+def producer(name: str) -> str:
+    """The command that writes ``name``'s file (for "run … first" messages)."""
+    return INPUTS_PRODUCER if name == INPUTS else stage(name).command
+
+
+def upto(last: str | None) -> tuple[Stage, ...]:
+    """The stages from the first through ``last`` (every one for None), then the summary."""
+    if last is None:
+        return STAGES
+    names = [s.name for s in STAGES]
+    return STAGES[: names.index(last) + 1] + ((BY_NAME["summary"],) if last != "summary" else ())
