@@ -28,7 +28,7 @@ def sequence(tmp_path, n=3, cameras=True):
 
 
 def test_makefile_lists_every_stage_of_every_pair(tmp_path):
-    from hafpipe.cli.batch import makefile_text
+    from hafpipe.pipeline.makefile import makefile_text
 
     text = makefile_text(sequence(tmp_path), tmp_path / "out", "hafpipe", None)
     for pair in ("000-001", "001-002"):
@@ -42,7 +42,7 @@ def test_makefile_lists_every_stage_of_every_pair(tmp_path):
 def test_preset_intrinsics_make_pairs_without_P_files_calibrated(tmp_path):
     """[cameras] K1 in the preset calibrates the run (as `hafpipe run` decides):
     the makefile must then produce normals.json too, without --cameras."""
-    from hafpipe.cli.batch import makefile_text
+    from hafpipe.pipeline.makefile import makefile_text
 
     seq = sequence(tmp_path, cameras=False)
     out = tmp_path / "out"

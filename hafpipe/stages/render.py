@@ -106,3 +106,8 @@ def _plane_normals(ws) -> dict:
     from . import normals as normals_stage
 
     return normals_stage.load(ws).by_id()
+
+
+def load(ws) -> RenderFiles:
+    """``render/render.json`` of the run folder ``ws``."""
+    return RenderFiles.load(ws.require("render"))

@@ -1,0 +1,224 @@
+"""The stage list and the runner: files, skipping, redoing, the summary as a stage.
+
+The runs use exact matches of the bundled sample (points of each true plane
+mapped by its true H), so no ASIFT matching is needed and each run takes a
+few seconds.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import re
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from hafpipe.config import load_config
+from hafpipe.geometry import apply_homography
+from hafpipe.io.runfiles import (AffineSet, Estimates, Fundamental, MatchSet, Normals, Planes,
+                                 PointNormals, RenderFiles, RunInputs, Summary)
+from hafpipe.pipeline import STAGES, Workspace, run_command, run_pipeline, run_stage, stage
+from hafpipe.pipeline.chain import INPUTS, NAMES, upto
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLES = ROOT / "data_samples"
+CONTAINERS = {"match": MatchSet, "fundamental": Fundamental, "segment": Planes,
+              "affine": AffineSet, "estimate": Estimates, "normals": Normals,
+              "render": RenderFiles, "summary": Summary}
+
+
+# -- the list ------------------------------------------------------------------
+
+def test_stage_list_is_consistent():
+    names = [s.name for s in STAGES]
+    assert names == ["match", "fundamental", "segment", "affine", "estimate", "normals",
+                     "render", "summary"]
+    assert NAMES == tuple(names[:-1])
+    outputs = [o for s in STAGES for o in s.outputs]
+    assert len(outputs) == len(set(outputs))
+    for i, s in enumerate(STAGES):
+        # A stage reads only what comes before it.
+        for r in s.reads + s.reads_if_present:
+            assert r == INPUTS or names.index(r) < i, (s.name, r)
+        mod = s.module
+        assert callable(mod.run) and callable(mod.load)
+        assert s.summary
+    assert upto("segment")[-1].name == "summary" and len(upto("segment")) == 4
+
+
+def test_every_public_function_of_a_stage_has_a_docstring():
+    import inspect
+
+    missing = []
+    for s in STAGES:
+        mod = s.module
+        for name, obj in vars(mod).items():
+            if name.startswith("_") or getattr(obj, "__module__", None) != mod.__name__:
+                continue
+            if inspect.isfunction(obj) or inspect.isclass(obj):
+                if not inspect.getdoc(obj):
+                    missing.append(f"{mod.__name__}.{name}")
+    # stages/estimate.py is documented when it moves to the runner (helper A's file).
+    pending = {"hafpipe.stages.estimate.parse_method", "hafpipe.stages.estimate.run",
+               "hafpipe.stages.estimate.load"}
+    assert sorted(set(missing) - pending) == []
+
+
+def test_every_output_is_documented_in_formats_md():
+    formats = (ROOT / "docs" / "formats.md").read_text()
+    for s in STAGES:
+        for o in s.outputs:
+            assert f"| `{o}` |" in formats, o
+
+
+def test_workspace_paths_come_from_the_list(tmp_path):
+    ws = Workspace(tmp_path)
+    assert ws.path("segment") == tmp_path / "planes.npz"
+    assert ws.path("inputs") == tmp_path / "inputs.json"
+    with pytest.raises(Exception, match="hafpipe segment"):
+        ws.require("segment")
+
+
+# -- runs ------------------------------------------------------------------------
+
+def exact_matches(path: Path, per_plane: int = 250, seed: int = 0) -> Path:
+    """x1 y1 x2 y2 rows: random pixels of each true plane and their true images."""
+    truth = json.loads((SAMPLES / "truth.json").read_text())
+    lab = cv2.imread(str(SAMPLES / "labels_1.png"), cv2.IMREAD_UNCHANGED)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for p in truth["planes"]:
+        r, c = np.nonzero(lab == p["id"])
+        pick = rng.choice(len(r), per_plane, replace=False)
+        x1 = np.stack([c[pick], r[pick]], axis=1).astype(float)
+        rows.append(np.hstack([x1, apply_homography(np.array(p["H"]), x1)]))
+    np.savetxt(path, np.vstack(rows))
+    return path
+
+
+def config(*overrides):
+    return load_config("fast", ["render.render_3d=false", "render.export_3d=false",
+                                "render.overlays=false", 'affine.sources=["delaunay", "asift"]',
+                                *overrides])
+
+
+@pytest.fixture(scope="module")
+def matches_file(tmp_path_factory):
+    return exact_matches(tmp_path_factory.mktemp("m") / "m.txt")
+
+
+def run(out, matches_file, cfg=None, **kw):
+    return run_pipeline(SAMPLES / "corner_1.png", SAMPLES / "corner_2.png", out,
+                        cfg or config(), matches_file=matches_file,
+                        cameras=(SAMPLES / "corner_1.P", SAMPLES / "corner_2.P"), **kw)
+
+
+def stage_lines(caplog, word):
+    """Stages the runner logged as ``<stage>: <word>``."""
+    pat = re.compile(rf"^(\w+): {word}")
+    return [m.group(1) for r in caplog.records if (m := pat.match(r.getMessage()))]
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory, matches_file):
+    out = tmp_path_factory.mktemp("run") / "r"
+    run(out, matches_file)
+    return out
+
+
+def test_run_writes_every_stage_file_and_summary_last(run_dir):
+    ws = Workspace(run_dir)
+    for s in STAGES:
+        for o in s.outputs:
+            assert (run_dir / o).is_file(), o
+        c = CONTAINERS[s.name].load(ws.path(s.name))
+        if s.fingerprinted:
+            assert isinstance(c.fingerprint, str) and len(c.fingerprint) == 64
+    assert PointNormals.load(run_dir / "point_normals.npz").fingerprint == \
+        Normals.load(ws.path("normals")).fingerprint
+    summary = Summary.load(ws.path("summary"))
+    assert summary.n_planes == 3 and summary.calibrated
+    assert list(summary.wall_seconds) == list(NAMES)
+    assert summary.inputs == RunInputs.load(ws.path("inputs")).as_dict()
+    # The summary was written after every stage file.
+    last = max((run_dir / o).stat().st_mtime_ns for s in STAGES[:-1] for o in s.outputs)
+    assert ws.path("summary").stat().st_mtime_ns >= last
+
+
+def test_second_run_skips_every_stage_and_force_redoes(run_dir, matches_file, tmp_path, caplog):
+    out = tmp_path / "again"
+    shutil.copytree(run_dir, out)
+    before = {p.name: p.read_bytes() for p in out.glob("*.npz")}
+    with caplog.at_level(logging.INFO, logger="hafpipe"):
+        run(out, matches_file)
+    assert stage_lines(caplog, "up to date") == list(NAMES)
+    assert stage_lines(caplog, "running") == ["summary"]
+    assert before == {p.name: p.read_bytes() for p in out.glob("*.npz")}
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="hafpipe"):
+        run(out, matches_file, overwrite=True)
+    assert stage_lines(caplog, "running") == [s.name for s in STAGES]
+    assert stage_lines(caplog, "up to date") == []
+    # Same inputs, same results (timings aside).
+    assert np.array_equal(Planes.load(out / "planes.npz").labels,
+                          Planes.load(run_dir / "planes.npz").labels)
+
+
+def test_changed_segment_option_redoes_segment_and_after_only(run_dir, matches_file, tmp_path,
+                                                              caplog):
+    out = tmp_path / "seg"
+    shutil.copytree(run_dir, out)
+    with caplog.at_level(logging.INFO, logger="hafpipe"):
+        run(out, matches_file, config("segment.threshold=2.5"))
+    assert stage_lines(caplog, "up to date") == ["match", "fundamental"]
+    assert stage_lines(caplog, "running") == ["segment", "affine", "estimate", "normals",
+                                              "render", "summary"]
+    assert Planes.load(out / "planes.npz").fingerprint != \
+        Planes.load(run_dir / "planes.npz").fingerprint
+
+
+def test_stage_command_redoes_one_stage_and_a_later_run_what_follows(run_dir, matches_file,
+                                                                     tmp_path, caplog):
+    out = tmp_path / "cmd"
+    shutil.copytree(run_dir, out)
+    cfg = config("segment.max_planes=2")
+    run_command("segment", cfg, out)
+    assert len(Planes.load(out / "planes.npz")) == 2
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="hafpipe"):
+        run(out, matches_file, cfg)
+    assert stage_lines(caplog, "up to date") == ["match", "fundamental", "segment"]
+    assert Summary.load(out / "summary.json").n_planes == 2
+
+
+def test_until_stops_early_but_writes_the_summary(matches_file, tmp_path):
+    out = tmp_path / "until"
+    path = run(out, matches_file, until="segment")
+    s = Summary.load(path)
+    assert s.planes == [] and list(s.wall_seconds) == ["match", "fundamental", "segment"]
+    assert not (out / "affines.npz").exists()
+
+
+def test_normals_only_for_calibrated_runs(matches_file, tmp_path, caplog):
+    out = tmp_path / "uncal"
+    with caplog.at_level(logging.INFO, logger="hafpipe"):
+        run_pipeline(SAMPLES / "corner_1.png", SAMPLES / "corner_2.png", out, config(),
+                     matches_file=matches_file)
+    assert not (out / "normals.json").exists()
+    assert any("normals: skipped (uncalibrated" in r.getMessage() for r in caplog.records)
+    assert not Summary.load(out / "summary.json").calibrated
+    with pytest.raises(Exception, match="calibrated cameras"):
+        run_stage("normals", config(), Workspace(out))
+
+
+def test_failing_stage_keeps_its_previous_file(run_dir, tmp_path):
+    out = tmp_path / "fail"
+    shutil.copytree(run_dir, out)
+    before = (out / "planes.npz").read_bytes()
+    with pytest.raises(Exception):
+        run_stage(stage("segment"), config("segment.method=nope"), Workspace(out),
+                  overwrite=True)
+    assert (out / "planes.npz").read_bytes() == before
