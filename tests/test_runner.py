@@ -61,10 +61,7 @@ def test_every_public_function_of_a_stage_has_a_docstring():
             if inspect.isfunction(obj) or inspect.isclass(obj):
                 if not inspect.getdoc(obj):
                     missing.append(f"{mod.__name__}.{name}")
-    # stages/estimate.py is documented when it moves to the runner (helper A's file).
-    pending = {"hafpipe.stages.estimate.parse_method", "hafpipe.stages.estimate.run",
-               "hafpipe.stages.estimate.load"}
-    assert sorted(set(missing) - pending) == []
+    assert missing == []
 
 
 def test_every_output_is_documented_in_formats_md():

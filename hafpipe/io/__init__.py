@@ -11,7 +11,11 @@
 * :mod:`~hafpipe.io.matrices` — small text matrices (homographies);
 * :mod:`~hafpipe.io.matches` — external correspondences (plain text,
   ``_pts.txt``, AdelaideRMF ``.mat``);
-* :mod:`~hafpipe.io.truth` — ground truth of synthetic scenes (``truth.json``).
+* :mod:`~hafpipe.io.truth` — ground truth of synthetic scenes (``truth.json``);
+* :mod:`~hafpipe.io.runfiles` — the run folder's stage files as typed
+  containers (:class:`MatchSet`, :class:`Fundamental`, :class:`Planes`,
+  :class:`AffineSet`, :class:`Estimates`, :class:`Normals`, …), each with
+  ``save``/``load``.
 
 Every problem a user can cause raises :class:`hafpipe.errors.InputError`
 with a one-line message naming the file (and line, for text files).
@@ -26,6 +30,8 @@ from .matches import (MATCH_FORMATS, Matches, guess_match_format, read_adelaide_
                       write_matches_txt)
 from .matrices import read_homography, read_matrix, write_matrix
 from .schema import Document, load_json, load_npz, read_json, save_json, save_npz
+from .runfiles import (AffineSet, Estimates, Fundamental, MatchSet, Normals, Planes,
+                       PointNormals, RenderFiles, RunInputs, Summary)
 from .truth import PlaneTruth, SceneTruth, load_truth, save_truth
 
 __all__ = [
@@ -39,4 +45,6 @@ __all__ = [
     "Matches", "MATCH_FORMATS", "guess_match_format", "read_matches", "read_matches_txt",
     "read_pts_txt", "read_adelaide_mat", "read_adelaide_images", "write_matches_txt",
     "SceneTruth", "PlaneTruth", "load_truth", "save_truth",
+    "RunInputs", "MatchSet", "Fundamental", "Planes", "AffineSet", "Estimates", "Normals",
+    "PointNormals", "RenderFiles", "Summary",
 ]

@@ -62,9 +62,6 @@ class Stage:
     updates_summary : bool
         A command running this stage alone also rewrites ``summary.json``
         (the stages whose results the summary's plane table shows).
-    managed : bool
-        False for a stage whose ``run(cfg, ws, overwrite)`` still does its own
-        fingerprint, skip and writing (``estimate``, until it moves over).
     summary : str
         One line for ``--help``.
     """
@@ -79,7 +76,6 @@ class Stage:
     fingerprinted: bool = True
     progress: bool = False
     updates_summary: bool = False
-    managed: bool = True
     summary: str = ""
 
     @property
@@ -110,10 +106,10 @@ STAGES: tuple[Stage, ...] = (
           summary="Affine correspondences per plane: Delaunay/3PT, ASIFT, refined "
                   "(affines.npz)."),
     Stage("estimate", ("estimates.json",), ("match", "fundamental", "segment", "affine"),
-          updates_summary=True, managed=False,
+          updates_summary=True,
           summary="H of every plane by every method of estimate.methods (estimates.json). "
                   "hafpipe's own RANSAC scores with MAGSAC++ "
-                  (estimate.scoring = magsac | msac)."),
+                  "(estimate.scoring = magsac | msac)."),
     Stage("normals", ("normals.json", "point_normals.npz"),
           ("match", "fundamental", "affine", "estimate"), only_if="calibrated",
           updates_summary=True,

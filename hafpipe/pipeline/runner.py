@@ -124,8 +124,6 @@ def run_stage(stage: Stage | str, cfg: dict, ws: Workspace, overwrite: bool = Fa
     if isinstance(stage, str):
         stage = chain.stage(stage)
     mod = stage.module
-    if not stage.managed:
-        return mod.run(cfg, ws, overwrite=overwrite)
     out = ws.path(stage.name)
     fp = None
     if stage.fingerprinted:

@@ -33,24 +33,20 @@ from __future__ import annotations
 
 import logging
 import time
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import HafpipeError, InputError
 from ..geometry import transfer_error
-from ..io import schema
+from ..io.runfiles import Estimates
 from ..methods import (Calibration, PlaneInput, RHEContext, get_method, parse_method,
                        scoring_options)
-from ..pipeline import Workspace, skip_or_log
 from . import affine as affine_stage
 from . import fundamental as fundamental_stage
 from . import match as match_stage
 from . import segment as segment_stage
 
 log = logging.getLogger(__name__)
-FORMAT_VERSION = 1
-KIND = "hafpipe.estimates"
 
 
 def parse_methods(section) -> list:
@@ -89,7 +85,7 @@ def resolve_source(aff: dict, wanted: str | None, default: str) -> str | None:
     return None
 
 
-def rhe_context(ws: Workspace, cfg: dict, f=None, m=None) -> RHEContext:
+def rhe_context(ws, cfg: dict, f=None, m=None) -> RHEContext:
     """The RHE inputs of a run folder: calibration, grey images, matches.
 
     Parameters
@@ -118,38 +114,35 @@ def rhe_context(ws: Workspace, cfg: dict, f=None, m=None) -> RHEContext:
                       m["x1"], m["x2"], cfg["estimate"])
 
 
-def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
+def run(job) -> Estimates:
     """Estimate every plane's H by every method of ``estimate.methods``.
 
     Parameters
     ----------
-    cfg : the resolved config; ws : the run folder; overwrite : redo even if
-        ``estimates.json`` is up to date.
+    job : hafpipe.pipeline.runner.StageJob
+        ``cfg["estimate"]``; reads ``matches.npz``, ``fundamental.npz``,
+        ``planes.npz`` and ``affines.npz`` (and the images, for RHE).
 
     Returns
     -------
-    The path of ``estimates.json``.
+    Estimates
+        For ``estimates.json``.
 
     Raises
     ------
     InputError
         A bad method spec or scoring option; RHE on an uncalibrated run.
     """
+    cfg, ws = job.cfg, job.ws
     section = cfg["estimate"]
     specs = parse_methods(section)
     scoring_options(section)        # validated before any work
-    fp = ws.fingerprint("estimate", cfg, ("match", "fundamental", "segment", "affine"),
-                        FORMAT_VERSION)
-    out = ws.path("estimate")
-    if skip_or_log(ws, "estimate", fp, overwrite):
-        return out
     m = match_stage.load(ws)
     f = fundamental_stage.load(ws)
-    F = f["F"]
+    F = f.F
     planes = segment_stage.load(ws)
     aff = affine_stage.load(ws)
-    n = len(m["x1"])
-    t_start = time.perf_counter()
+    n = len(m.x1)
     needs_rhe = any(spec.method.needs_calibration or spec.method.needs_images
                     for spec in specs)
     rhe_ctx = rhe_context(ws, cfg, f, m) if needs_rhe else None
@@ -199,15 +192,12 @@ def run(cfg: dict, ws: Workspace, overwrite: bool = False) -> Path:
             entry["seconds"] = time.perf_counter() - t0
             rec["methods"][text] = entry
         records.append(rec)
-    schema.save_json(out, KIND, FORMAT_VERSION, {
-        "fingerprint": fp, "planes": records,
-        "seconds": time.perf_counter() - t_start})
-    return out
+    return Estimates(planes=records)
 
 
-def load(ws: Workspace) -> dict:
+def load(ws) -> Estimates:
     """The run folder's ``estimates.json`` (checked kind and version)."""
-    return schema.load_json(ws.require("estimate"), KIND, FORMAT_VERSION)
+    return Estimates.load(ws.require("estimate"))
 
 
 def best_method(rec: dict, prefer=("haf", "ha", "3pt", "magsac", "opencv", "dlt", "rhe-min"),
