@@ -210,8 +210,8 @@ def test_options_are_validated():
 # --------------------------------------------------------------------------
 def test_adelaide_run_json(adelaide_dir, tmp_path):
     out = tmp_path / "out"
-    paths = adelaide.run(adelaide_dir, out, methods=["ha", "dlt-plain"], seeds=2,
-                         sequences=["twoplanes"])
+    paths = adelaide.run(adelaide_dir, out, methods=["ha", "dlt-plain"],
+                         config=adelaide.AdelaideConfig(seeds=2), sequences=["twoplanes"])
     assert {p.name for p in paths.values()} == {"adelaide.md", "adelaide.csv",
                                                 "adelaide.json"}
     doc = json.loads(paths["json"].read_text())
@@ -327,7 +327,8 @@ def test_homogr_run_json_and_cache(homogr_dir, tmp_path):
     out = tmp_path / "out"
     methods = ["opencv", "magsac", "dlt", "ha@asift", "ha@refined", "opencv@refined",
                "poselib"]
-    paths = homogr.run(homogr_dir, out, methods=methods, seeds=1, sweep=[3.0])
+    paths = homogr.run(homogr_dir, out, methods=methods,
+                       config=homogr.HomogrConfig(seeds=1, sweep=(3.0,)))
     doc = json.loads(paths["json"].read_text())
     run_methods = [m for m in methods if m != "poselib" or "poselib" not in doc["skipped"]]
     assert set(doc["per_pair"]) == {"tex"}
@@ -348,7 +349,7 @@ def test_homogr_run_json_and_cache(homogr_dir, tmp_path):
     assert "Lebeda" in md and "Command: `hafpipe eval homogr" in md
     assert "Threshold sensitivity" in md and "opencv@refined ‡" in md
     # Second run: matches and refined ACs from the cache.
-    doc2 = json.loads(homogr.run(homogr_dir, out, methods=["dlt", "ha@refined"], seeds=1)
+    doc2 = json.loads(homogr.run(homogr_dir, out, methods=["dlt", "ha@refined"])
                       ["json"].read_text())
     assert doc2["pairs"]["tex"]["match_seconds"] == 0.0
     assert doc2["pairs"]["tex"]["refine_seconds"] == 0.0
@@ -376,8 +377,8 @@ def test_adelaide_real_sequence(tmp_path):
     root = SHARED / "adelaidermf_h"
     if not (root / "sene").is_dir():
         pytest.skip("needs ../shared/data/adelaidermf_h")
-    paths = adelaide.run(root, tmp_path, methods=["ha", "dlt-plain"], seeds=1,
-                         sequences=["sene"])
+    paths = adelaide.run(root, tmp_path, methods=["ha", "dlt-plain"],
+                         config=adelaide.AdelaideConfig(seeds=1), sequences=["sene"])
     doc = json.loads(paths["json"].read_text())
     sene = doc["per_sequence"]["sene"]
     assert sene["n_planes_true"] == 2 and sene["n_planes_found"] == 2
@@ -391,8 +392,7 @@ def test_homogr_real_pair(tmp_path):
     root = SHARED / "homogr"
     if not (root / "adam").is_dir():
         pytest.skip("needs ../shared/data/homogr")
-    paths = homogr.run(root, tmp_path, methods=["opencv", "ha@refined"], seeds=1,
-                       pairs=["adam"])
+    paths = homogr.run(root, tmp_path, methods=["opencv", "ha@refined"], pairs=["adam"])
     doc = json.loads(paths["json"].read_text())
     assert doc["per_pair"]["adam"]["opencv"] < 3.0          # measured 0.75 px
     assert doc["per_pair"]["adam"]["ha@refined"] < 3.0      # measured 0.7 px

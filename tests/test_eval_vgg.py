@@ -19,7 +19,9 @@ import pytest
 from hafpipe.geometry.cameras import camera_from_P
 from hafpipe.datasets.vgg import read_sequence
 from hafpipe.errors import InputError
-from hafpipe.eval import report, vgg
+from hafpipe import report
+from hafpipe.datasets import vgg_truth
+from hafpipe.eval import vgg
 from hafpipe.geometry import affine_from_homography, apply_homography
 from hafpipe.synthetic.rendered import corner_scene, patch_textures, ray_cast, render_view
 
@@ -170,7 +172,7 @@ def test_fit_world_planes_recovers_planted_planes():
     pts.append(rng.uniform(-4, 4, (15, 3)))         # clutter
     lab.append(np.full(15, -1))
     X, lab = np.concatenate(pts), np.concatenate(lab)
-    planes = vgg.fit_world_planes(X, vgg.VGGOptions(plane_threshold=0.01))
+    planes = vgg_truth.fit_world_planes(X, vgg_truth.TruthOptions(plane_threshold=0.01))
     assert len(planes) == 3
     for k, p in enumerate(planes):
         assert _angle_deg(p.n, normals[k]) < 0.5
@@ -180,7 +182,7 @@ def test_fit_world_planes_recovers_planted_planes():
         assert len(found & planted) >= len(planted) - 2     # near the intersections
         assert len(found - planted) <= 3                    # clutter that happens to be close
     # Same seed, same planes.
-    again = vgg.fit_world_planes(X, vgg.VGGOptions(plane_threshold=0.01))
+    again = vgg_truth.fit_world_planes(X, vgg_truth.TruthOptions(plane_threshold=0.01))
     for a, b in zip(planes, again):
         np.testing.assert_array_equal(a.points, b.points)
 
@@ -191,8 +193,8 @@ def test_parallel_ghost_plane_is_rejected():
     uv = rng.uniform(-3, 3, (200, 2))
     big = np.column_stack([uv[:120], np.zeros(120)])
     offset = np.column_stack([uv[120:], np.full(80, 1.0)])   # parallel, 1 unit away
-    planes = vgg.fit_world_planes(np.concatenate([big, offset]),
-                                  vgg.VGGOptions(plane_threshold=0.01))
+    planes = vgg_truth.fit_world_planes(np.concatenate([big, offset]),
+                                  vgg_truth.TruthOptions(plane_threshold=0.01))
     assert len(planes) == 1 and len(planes[0].points) == 120
 
 
@@ -207,7 +209,7 @@ def test_plane_homography_matches_scene_truth(mirrored):
     for patch in scene.patches:
         n_w = M @ patch.normal
         d_w = float(n_w @ (M @ patch.origin))
-        H = vgg.plane_homography(c1, c2, n_w, d_w)
+        H = vgg_truth.plane_homography(c1, c2, n_w, d_w)
         H_true = scene.homography(patch)
         np.testing.assert_allclose(H / H[2, 2], H_true / H_true[2, 2], rtol=0, atol=1e-9)
 
@@ -215,10 +217,10 @@ def test_plane_homography_matches_scene_truth(mirrored):
 def test_pair_truth_floor_is_zero_on_exact_corners(synth):
     root, scene, cams, X, label = synth
     seq = read_sequence(root)
-    planes = vgg.fit_world_planes(seq.points3d())
+    planes = vgg_truth.fit_world_planes(seq.points3d())
     assert len(planes) == 3
     v1, v2 = seq.pairs()[0]
-    truth = vgg.pair_truth(seq, v1, v2, planes, seq.points3d(), seq.track_table())
+    truth = vgg_truth.pair_truth(seq, v1, v2, planes, seq.points3d(), seq.track_table())
     assert len(truth.planes) == 3
     for p in truth.planes:
         assert p.floor_px < 1e-6 and p.fit_floor_px < 1e-6
@@ -232,6 +234,37 @@ def test_pair_truth_floor_is_zero_on_exact_corners(synth):
     assert np.abs(alg).max() < 1e-6
 
 
+def test_read_truth_hands_out_every_pair(synth):
+    root = synth[0]
+    gt = vgg_truth.read_truth(root, pairs=1)
+    assert gt.name == "synth" and len(gt.planes) == 3 and len(gt.view_pairs) == 1
+    truths = list(gt.pairs())
+    assert [t.name for t in truths] == ["000-001"]
+    assert len(truths[0].planes) == 3 and max(p.floor_px for p in truths[0].planes) < 1e-6
+    with pytest.raises(InputError, match="not found"):
+        vgg_truth.read_truth(root / "missing")
+
+
+def test_bundled_sample_reader():
+    from hafpipe.datasets.sample import read_sample
+    from hafpipe.geometry import apply_homography
+
+    s = read_sample()
+    assert s.image1.is_file() and s.camera2.is_file() and len(s.truth.planes) == 3
+    # Points on plane k seen in image 1 are labelled k; its H maps them onto image 2.
+    h, w = s.labels(1).shape
+    grid = np.stack(np.meshgrid(np.arange(5, w, 17.0), np.arange(5, h, 13.0)), -1).reshape(-1, 2)
+    k = s.plane_of(grid)
+    assert set(np.unique(k)) <= {-1, 0, 1, 2} and (k >= 0).mean() > 0.5
+    lab2 = s.labels(2)
+    for j, p in enumerate(s.truth.planes):
+        x2 = np.rint(apply_homography(p.H, grid[k == j])).astype(int)
+        inside = np.all((x2 >= 0) & (x2 < [w, h]), axis=1)
+        # Mapped by the plane's true H, they land on the same plane in image 2
+        # (but where the other wall hides it).
+        assert np.mean(lab2[x2[inside, 1], x2[inside, 0]] == p.id) > 0.9
+
+
 def test_pair_truth_drops_badly_reprojected_corners(tmp_path):
     root = tmp_path / "noisy"
     write_sequence(root, seed=3)
@@ -243,8 +276,8 @@ def test_pair_truth_drops_badly_reprojected_corners(tmp_path):
     corners = np.loadtxt(c)
     corners[table[pid, 0]] += 25.0
     np.savetxt(c, corners)
-    planes = vgg.fit_world_planes(seq.points3d())
-    truth = vgg.pair_truth(seq, *seq.pairs()[0], planes, seq.points3d(), table)
+    planes = vgg_truth.fit_world_planes(seq.points3d())
+    truth = vgg_truth.pair_truth(seq, *seq.pairs()[0], planes, seq.points3d(), table)
     assert all(pid not in p.points for p in truth.planes)
     assert max(p.floor_px for p in truth.planes) < 1e-6
 
@@ -278,8 +311,8 @@ def _exact_correspondences(truth, rng, per_plane=80, outliers=40):
 def test_select_on_planes_is_exact(synth):
     root = synth[0]
     seq = read_sequence(root)
-    planes = vgg.fit_world_planes(seq.points3d())
-    truth = vgg.pair_truth(seq, *seq.pairs()[0], planes, seq.points3d(), seq.track_table())
+    planes = vgg_truth.fit_world_planes(seq.points3d())
+    truth = vgg_truth.pair_truth(seq, *seq.pairs()[0], planes, seq.points3d(), seq.track_table())
     x1, x2, _, lab = _exact_correspondences(truth, np.random.default_rng(4))
     sel = vgg.select_on_planes(truth, x1, x2)
     for k, idx in enumerate(sel):
@@ -299,13 +332,13 @@ def test_evaluate_exact_data_all_methods_reach_the_floor(synth, tmp_path):
     """Exact correspondences and corners: every estimate is exact; report files check out."""
     root = synth[0]
     seq = read_sequence(root)
-    planes = vgg.fit_world_planes(seq.points3d())
-    truths = {f"{a.id}-{b.id}": vgg.pair_truth(seq, a, b, planes, seq.points3d(),
+    planes = vgg_truth.fit_world_planes(seq.points3d())
+    truths = {f"{a.id}-{b.id}": vgg_truth.pair_truth(seq, a, b, planes, seq.points3d(),
                                                seq.track_table()) for a, b in seq.pairs()}
     json_path = tmp_path / "res" / "vgg.json"
-    md = vgg.run(root, tmp_path / "out", pairs=1, draws=3, seed=0,
-                 methods=["opencv", "magsac", "dlt", "3pt", "ha", "haf"], json_path=json_path,
-                 options=vgg.VGGOptions(ks=(2, 4, 10)), correspondences=_injected(truths))
+    md = vgg.run(root, tmp_path / "out", methods=["opencv", "magsac", "dlt", "3pt", "ha", "haf"],
+                 config=vgg.VGGConfig(pairs=1, draws=3, seed=0, ks=(2, 4, 10)),
+                 json_path=json_path, correspondences=_injected(truths))
     doc = json.loads(json_path.read_text())
     assert set(doc) >= {"per_plane", "relative_to_opencv", "floor_px", "sparse"}
     assert doc["floor_px"] < 1e-6
@@ -431,13 +464,14 @@ def test_model_house_first_pair(tmp_path):
         pytest.skip("needs ../shared/data/vgg/model_house")
     seq = read_sequence(HOUSE)
     X = seq.points3d()
-    planes = vgg.fit_world_planes(X)
-    truth = vgg.pair_truth(seq, *seq.pairs()[0], planes, X, seq.track_table())
+    planes = vgg_truth.fit_world_planes(X)
+    truth = vgg_truth.pair_truth(seq, *seq.pairs()[0], planes, X, seq.track_table())
     # Wall, ground, roof: mirrored cameras, sub-pixel to ~1.5 px floors.
     assert len(truth.planes) == 3
     assert all(p.consistency_px < 1e-6 and p.floor_px < 1.6 for p in truth.planes)
-    md = vgg.run(HOUSE, tmp_path, pairs=1, draws=3, methods=["opencv", "magsac", "3pt", "haf"],
-                 json_path=tmp_path / "v.json", options=vgg.VGGOptions(ks=(4, 10)))
+    md = vgg.run(HOUSE, tmp_path, methods=["opencv", "magsac", "3pt", "haf"],
+                 config=vgg.VGGConfig(pairs=1, draws=3, ks=(4, 10)),
+                 json_path=tmp_path / "v.json")
     doc = json.loads((tmp_path / "v.json").read_text())
     assert all(r["rms_px"] is not None and r["rms_px"] < 5.0 for r in doc["per_plane"])
     assert "## Sparse" in md.read_text()

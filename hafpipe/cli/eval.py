@@ -1,17 +1,14 @@
-"""``hafpipe eval …`` — evaluations on real data (each defined in its own module)."""
+"""``hafpipe eval …`` — evaluations on real data: thin click commands over
+:mod:`hafpipe.eval` (each command parses its options into the evaluation's
+config and calls its ``run``)."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import click
 
-from .params import LazyGroup
-
-EVALS = {
-    "vgg": "hafpipe.eval.vgg:vgg_command",
-    "adelaide": "hafpipe.eval.adelaide:adelaide_command",
-    "homogr": "hafpipe.eval.homogr:homogr_command",
-}
+from ..errors import InputError
+from .params import NameList, NumberList
 
 
 def report_options(json_help: str):
@@ -31,6 +28,163 @@ config_option = click.option("--config", "config", default=None,
                              help="Config preset name (configs/NAME.toml) or TOML file.")
 
 
-@click.group("eval", cls=LazyGroup, lazy=EVALS)
+def _progress(msg: str) -> None:
+    click.echo(msg, err=True)
+
+
+@click.group("eval")
 def eval_group():
     """Accuracy on real data sets with ground truth; markdown, CSV and JSON reports."""
+
+
+# --------------------------------------------------------------------------
+# vgg
+# --------------------------------------------------------------------------
+class VGGMethodList(click.ParamType):
+    """Comma-separated method families or specs of ``eval vgg``
+    (:func:`hafpipe.eval.vgg_methods.expand_methods`)."""
+
+    name = "methods"
+
+    def convert(self, value, param, ctx):
+        from ..eval.vgg_methods import expand_methods
+
+        if isinstance(value, (list, tuple)):
+            return list(value)
+        items = [v.strip() for v in str(value).split(",") if v.strip()]
+        try:
+            expand_methods(items)
+        except InputError as exc:
+            self.fail(str(exc), param, ctx)
+        return items
+
+
+def _vgg_families() -> str:
+    from ..eval.vgg_methods import FAMILIES
+
+    return ", ".join(FAMILIES)
+
+
+@eval_group.command("vgg")
+@report_options("Also write the JSON summary to this file.")
+@config_option
+@click.option("--pairs", type=click.IntRange(min=1), default=None,
+              help="Evaluate only the first N consecutive pairs.")
+@click.option("--draws", type=click.IntRange(min=1), default=20, show_default=True,
+              help="Sparse draws per k and plane.")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seed of the 50 % split, the sparse draws and the 3D plane RANSAC.")
+@click.option("--methods", type=VGGMethodList(), default=None,
+              help=f"Comma-separated families ({_vgg_families()}) or specs "
+                   "(ha@refined, haf@sim3 for simulated 3 % ACs, rhe-min, …); default all.")
+@click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=None, help="Folder of the match caches [default: OUT/cache/vgg-NAME].")
+def vgg_command(directory, out_dir, json_path, config, pairs, draws, seed, methods, cache_dir):
+    """The paper's real-data protocol (section 4.2) on a calibrated VGG sequence.
+
+    Ground-truth planes from the 3D points; dense (50 % split, RANSAC
+    methods, RHE) and sparse (k = 2…10 correspondences) protocols; writes
+    vgg.md and vgg.csv into --out.
+    """
+    from ..eval import vgg
+
+    cfg = vgg.VGGConfig(preset=config, pairs=pairs, draws=draws, seed=seed)
+    md = vgg.run(directory, out_dir, methods=methods, config=cfg, json_path=json_path,
+                 cache_dir=cache_dir)
+    click.echo(f"wrote {md}")
+
+
+# --------------------------------------------------------------------------
+# adelaide
+# --------------------------------------------------------------------------
+def _adelaide_methods() -> list[str]:
+    from ..eval.adelaide_segment import METHODS
+
+    return list(METHODS)
+
+
+def _adelaide_default(name: str):
+    from ..eval.adelaide_segment import AdelaideOptions
+
+    return getattr(AdelaideOptions, name)
+
+
+@eval_group.command("adelaide")
+@report_options("Write the JSON here [default: OUT/adelaide.json].")
+@click.option("--methods", type=NameList(_adelaide_methods()), default=None,
+              help=f"Comma-separated, the first is the reported default "
+                   f"({', '.join(_adelaide_methods())}) [default: all].")
+@click.option("--seeds", type=click.IntRange(min=1), default=5, show_default=True,
+              help="RANSAC seeds 0…N−1 per method; errors are means over them.")
+@click.option("--repeats", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Timed repetitions of each run (median time reported).")
+@click.option("--sequences", type=NameList(), default=None,
+              help="Comma-separated subset of the sequences.")
+@click.option("--find-threshold", type=click.FloatRange(min=0, min_open=True),
+              default=_adelaide_default("find_threshold"), show_default=True,
+              help="Sequential-RANSAC inlier threshold (px).")
+@click.option("--assign-threshold", type=click.FloatRange(min=0, min_open=True),
+              default=_adelaide_default("assign_threshold"), show_default=True,
+              help="Reassignment threshold (px).")
+@click.option("--min-support", type=click.IntRange(min=4),
+              default=_adelaide_default("min_support"), show_default=True,
+              help="Smallest plane (points).")
+def adelaide_command(directory, out_dir, json_path, methods, seeds, repeats, sequences,
+                     find_threshold, assign_threshold, min_support):
+    """Multi-plane segmentation of AdelaideRMF's labelled correspondences.
+
+    HA sequential RANSAC on photometrically refined ACs of the given points,
+    reassignment and merging; baselines in the same run. Writes
+    adelaide.md, adelaide.csv and adelaide.json into --out.
+    """
+    from ..eval import adelaide
+
+    options = adelaide.AdelaideOptions(find_threshold=find_threshold,
+                                       assign_threshold=assign_threshold,
+                                       min_support=min_support)
+    cfg = adelaide.AdelaideConfig(seeds=seeds, repeats=repeats, options=options)
+    paths = adelaide.run(directory, out_dir, methods, cfg, sequences, json_path,
+                         progress=_progress)
+    click.echo(f"wrote {paths['md']}")
+
+
+# --------------------------------------------------------------------------
+# homogr
+# --------------------------------------------------------------------------
+def _homogr_methods() -> list[str]:
+    from ..eval.homogr_methods import METHODS
+
+    return list(METHODS)
+
+
+@eval_group.command("homogr")
+@report_options("Write the JSON here [default: OUT/homogr.json].")
+@config_option
+@click.option("--methods", type=NameList(_homogr_methods()), default=None,
+              help=f"Comma-separated ({', '.join(_homogr_methods())}) [default: all; peers "
+                   "only where installed].")
+@click.option("--seeds", type=click.IntRange(min=1), default=3, show_default=True,
+              help="Seeds 0…N−1 per method; errors are means over them.")
+@click.option("--pairs", type=NameList(), default=None, help="Comma-separated subset of pairs.")
+@click.option("--threshold", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Inlier threshold (px) of every method [default: estimate.threshold].")
+@click.option("--sweep", type=NumberList(lambda t: t > 0, "thresholds must be positive (px)"),
+              default=None,
+              help="Comma-separated further thresholds (px) for the sensitivity table.")
+@click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=None, help="Folder of the match caches [default: OUT/cache/homogr].")
+def homogr_command(directory, out_dir, json_path, config, methods, seeds, pairs, threshold,
+                   sweep, cache_dir):
+    """Single-homography accuracy on the homogr pairs (annotated validation points).
+
+    ASIFT matches (cached), then OpenCV RANSAC / MAGSAC (and PoseLib /
+    GC-RANSAC when installed) against hafpipe's DLT and HA (ASIFT and refined
+    ACs). Writes homogr.md, homogr.csv and homogr.json into --out.
+    """
+    from ..eval import homogr
+
+    cfg = homogr.HomogrConfig(preset=config, seeds=seeds, threshold=threshold,
+                              sweep=sweep or ())
+    paths = homogr.run(directory, out_dir, methods=methods, config=cfg, pairs=pairs,
+                       json_path=json_path, cache_dir=cache_dir, progress=_progress)
+    click.echo(f"wrote {paths['md']}")

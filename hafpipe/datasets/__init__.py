@@ -1,4 +1,18 @@
-"""Readers of the public data-set layouts (directories, not single files)."""
+"""Every data set the evaluations and benchmarks use: one reader module per
+layout (directories, not single files), with its ground truth.
+
+* :mod:`~hafpipe.datasets.vgg` — Oxford VGG multi-view sequences (views, P,
+  corners, tracks, 3D points); :mod:`~hafpipe.datasets.vgg_truth` — their
+  ground-truth planes, pair homographies and corner matches;
+* :mod:`~hafpipe.datasets.homogr` — the homogr pairs and their H;
+* :mod:`~hafpipe.datasets.adelaide` — AdelaideRMF labelled matches;
+* :mod:`~hafpipe.datasets.sample` — the bundled rendered sample
+  (``data_samples/``) and its exact truth.
+
+Adding a data set is one module here: a ``find_*``/``read_*`` pair built on
+:func:`discover` and :func:`find_image`, returning the items with their
+truth. File formats are read by :mod:`hafpipe.io`.
+"""
 from __future__ import annotations
 
 from pathlib import Path

@@ -42,6 +42,7 @@ Matches and refined ACs are cached per pair in ``<out>/cache/homogr/``
 the match config), so a rerun only estimates.
 """
 from __future__ import annotations
+from __future__ import annotations
 
 import logging
 import math
@@ -49,65 +50,56 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import click
 import numpy as np
 
 from ..errors import HafpipeError, InputError
 from ..metrics import mean_transfer_error
 from .. import report
-from ..cli.params import NameList, NumberList
-from ..cli.eval import config_option, report_options
+from . import homogr_report
+from .homogr_methods import (DEFAULT_METHODS, FLAGGED, METHODS, OURS, PEERS,  # noqa: F401
+                             available_methods, estimate)
 from .pairs import PairMatches, pair_matches
 
 log = logging.getLogger(__name__)
 
-__all__ = ["METHODS", "PEERS", "OURS", "FLAGGED", "DEFAULT_METHODS", "PairData",
-           "pair_data", "estimate", "available_methods", "HomogrResult", "evaluate",
-           "json_summary", "csv_rows", "markdown", "run", "homogr_command"]
+__all__ = ["METHODS", "PEERS", "OURS", "FLAGGED", "DEFAULT_METHODS", "HomogrConfig",
+           "PairData", "pair_data", "estimate", "available_methods", "HomogrResult",
+           "evaluate", "command_line", "run"]
 
 
-PEERS = ("opencv", "magsac", "poselib", "gcransac")
-OURS = ("dlt", "dlt@refined", "ha@asift", "ha@refined")
-PEERS_REFINED = ("opencv@refined", "magsac@refined")
-FLAGGED = ("3pt", "haf@asift", "haf@refined")
-METHODS = PEERS + OURS + PEERS_REFINED + FLAGGED
-"""Every method name (``--methods`` choices)."""
+@dataclass(frozen=True)
+class HomogrConfig:
+    """Every setting of the evaluation.
 
-#: Methods run without ``--methods``: all (peers only where importable).
-DEFAULT_METHODS = METHODS
-
-#: Why the flagged methods are not comparable here.
-FLAG_NOTE = ("needs F; the homogr scenes are planar, so F is not determined by the matches "
-             "(MAGSAC F used anyway): not meaningful, excluded from the comparison")
-
-_OPTIONAL = {"poselib": "poselib", "gcransac": "pygcransac"}
-
-
-def _importable(module: str) -> bool:
-    import importlib.util
-
-    return importlib.util.find_spec(module) is not None
-
-
-def available_methods(methods=None) -> tuple[list[str], dict[str, str]]:
-    """The methods to run and the skipped ones with the reason.
-
-    ``methods`` None selects :data:`DEFAULT_METHODS`; peers whose package is
-    not importable are skipped (not an error).
+    Attributes
+    ----------
+    preset : the pipeline's config preset name or TOML path
+        (:func:`hafpipe.config.load_config`: ``[match]``, ``[estimate]``,
+        ``[fundamental]``), None for the defaults.
+    seeds : seeds 0 … seeds−1 per method; a pair's error is their mean.
+    threshold : inlier threshold (px) of every method; default the config's
+        ``estimate.threshold``. The reported errors are at this threshold.
+    sweep : further thresholds (px) at which every method is run again
+        (the threshold-sensitivity table; matching is not repeated).
     """
-    wanted = report.check_methods(methods, METHODS, DEFAULT_METHODS)
-    run, skipped = [], {}
-    for m in wanted:
-        if m in _OPTIONAL and not _importable(_OPTIONAL[m]):
-            skipped[m] = f"package {_OPTIONAL[m]} not installed"
-        else:
-            run.append(m)
-    return run, skipped
+
+    preset: str | None = None
+    seeds: int = 1
+    threshold: float | None = None
+    sweep: tuple = ()
+
+    def __post_init__(self):
+        if int(self.seeds) != self.seeds or self.seeds < 1:
+            raise InputError(f"seeds must be a positive integer, got {self.seeds}")
+        if self.threshold is not None and not (math.isfinite(self.threshold)
+                                               and self.threshold > 0):
+            raise InputError(f"threshold must be a positive number, got {self.threshold}")
+        sweep = tuple(float(t) for t in self.sweep or ())
+        if not all(math.isfinite(t) and t > 0 for t in sweep):
+            raise InputError(f"sweep thresholds must be positive numbers, got {list(sweep)}")
+        object.__setattr__(self, "sweep", sweep)
 
 
-# --------------------------------------------------------------------------
-# correspondences (cached)
-# --------------------------------------------------------------------------
 #: The correspondences of a pair (image A = 1, image B = 2).
 PairData = PairMatches
 
@@ -120,99 +112,9 @@ def pair_data(pair, match_config: dict, cache_dir=None, refine: bool = True,
                         refine=refine, progress=progress)
 
 
-# --------------------------------------------------------------------------
-# methods
-# --------------------------------------------------------------------------
-def _opencv(method, x1, x2, section, seed):
-    from ..methods import estimate_plane
-
-    import cv2
-
-    cv2.setRNGSeed(int(seed))
-    return estimate_plane(method, x1, x2, None, None, section)[0]
-
-
-def _poselib(x1, x2, section, seed):
-    import poselib
-
-    opt = {"max_reproj_error": float(section["threshold"]),
-           "max_iterations": int(section["max_iterations"]),
-           "success_prob": float(section["confidence"]), "seed": int(seed)}
-    H, _ = poselib.estimate_homography(list(x1), list(x2), opt, {})
-    return np.asarray(H, np.float64)
-
-
-def _gcransac(x1, x2, shapes, section, seed):
-    import pygcransac
-
-    (h1, w1), (h2, w2) = shapes
-    corr = np.ascontiguousarray(np.hstack([x1, x2]), np.float64)
-    # Empty probabilities: the default PROSAC sampler uses the match order
-    # (ASIFT sorts matches by their ratio, best first). No seed parameter.
-    H, _ = pygcransac.findHomography(corr, int(h1), int(w1), int(h2), int(w2), np.array([]),
-                                     threshold=float(section["threshold"]),
-                                     conf=float(section["confidence"]),
-                                     max_iters=int(section["max_iterations"]))
-    if H is None:
-        raise HafpipeError("gcransac found no homography")
-    return np.asarray(H, np.float64).reshape(3, 3)
-
-
-def estimate(method: str, data: PairData, section: dict, seed: int = 0, F=None) -> np.ndarray:
-    """One method's homography A → B (x2 ≃ H x1) from a pair's correspondences.
-
-    Parameters
-    ----------
-    method : a name of :data:`METHODS`.
-    data : :class:`PairData`.
-    section : the ``[estimate]`` config section (threshold, confidence,
-        max_iterations, refine); its ``seed`` is replaced by ``seed``.
-    seed : RNG seed of the robust estimator.
-    F : (3, 3) fundamental matrix (3pt, haf only).
-
-    Returns
-    -------
-    H : (3, 3)
-
-    Raises
-    ------
-    HafpipeError
-        The method failed (too few correspondences, no model, no refined ACs,
-        no F).
-    """
-    from ..methods import estimate_plane
-
-    section = dict(section, seed=int(seed))
-    name, _, source = method.partition("@")
-    if name == "poselib":
-        return _poselib(data.x1, data.x2, section, seed)
-    if name == "gcransac":
-        return _gcransac(data.x1, data.x2, data.shapes, section, seed)
-    if name in ("3pt", "haf") and F is None:
-        raise HafpipeError(f"{method}: no fundamental matrix")
-    x1, x2, A = data.x1, data.x2, None
-    if source == "refined":
-        ok = data.refined_ok
-        if not ok.any():
-            raise HafpipeError(f"{method}: no refined ACs")
-        x1, x2, A = data.x1[ok], data.x2_refined[ok], data.A_refined[ok]
-    elif name in ("ha", "haf"):
-        ok = np.all(np.isfinite(data.A), axis=(1, 2))
-        x1, x2, A = data.x1[ok], data.x2[ok], data.A[ok]
-    if name in ("opencv", "magsac"):
-        return _opencv(name, x1, x2, section, seed)
-    if name in ("dlt", "3pt"):
-        A = None
-    H, _ = estimate_plane(name, x1, x2, A, F, section)
-    return np.asarray(H, np.float64)
-
-
-# --------------------------------------------------------------------------
-# the evaluation
-# --------------------------------------------------------------------------
 @dataclass
 class HomogrResult:
-    """Everything measured; :func:`json_summary` and :func:`markdown` format it."""
+    """Everything measured; :mod:`hafpipe.eval.homogr_report` formats it."""
 
     command: str
     methods: list
@@ -225,24 +127,18 @@ class HomogrResult:
     seconds: dict = field(default_factory=dict)
 
 
-def evaluate(directory, config=None, methods=None, seeds: int = 1, pairs=None,
-             cache_dir=None, threshold: float | None = None, sweep=(), command: str = "",
-             progress=None, correspondences=None) -> HomogrResult:
+def evaluate(data, methods=None, config: HomogrConfig = HomogrConfig(), *, cache_dir=None,
+             command: str = "", progress=None, correspondences=None) -> HomogrResult:
     """Estimate every pair's homography by every method and score it.
 
     Parameters
     ----------
-    directory : folder in the homogr layout
-        (:func:`hafpipe.datasets.homogr.find_pairs`).
-    config : preset name or TOML path (:func:`hafpipe.config.load_config`).
+    data : folder in the homogr layout
+        (:func:`hafpipe.datasets.homogr.find_pairs`), or a list of its
+        :class:`~hafpipe.datasets.homogr.HomogrPair`.
     methods : names of :data:`METHODS` (default :data:`DEFAULT_METHODS`).
-    seeds : seeds 0 … seeds−1 per method; a pair's error is their mean.
-    pairs : optional subset of pair names.
+    config : :class:`HomogrConfig`.
     cache_dir : folder of the match caches (None: no cache).
-    threshold : inlier threshold (px) of every method; default the config's
-        ``estimate.threshold``. The reported errors are at this threshold.
-    sweep : further thresholds (px) at which every method is run again
-        (the threshold-sensitivity table; matching is not repeated).
     command : the command line for the report.
     progress : optional ``progress(message)``.
     correspondences : optional ``f(pair) -> PairData`` replacing the matcher
@@ -254,23 +150,17 @@ def evaluate(directory, config=None, methods=None, seeds: int = 1, pairs=None,
     """
     from ..config import load_config
     from ..datasets.homogr import find_pairs, read_truth
+    from ..geometry import transfer_error
 
-    if int(seeds) != seeds or seeds < 1:
-        raise InputError(f"seeds must be a positive integer, got {seeds}")
-    cfg = load_config(config)
+    cfg = load_config(config.preset)
     section = dict(cfg["estimate"])
-    if threshold is not None:
-        if not (math.isfinite(threshold) and threshold > 0):
-            raise InputError(f"threshold must be a positive number, got {threshold}")
-        section["threshold"] = float(threshold)
-    sweep = [float(t) for t in sweep or ()]
-    if not all(math.isfinite(t) and t > 0 for t in sweep):
-        raise InputError(f"sweep thresholds must be positive numbers, got {sweep}")
-    sweep = [t for t in dict.fromkeys(sweep) if t != section["threshold"]]
+    if config.threshold is not None:
+        section["threshold"] = float(config.threshold)
+    sweep = [t for t in dict.fromkeys(config.sweep) if t != section["threshold"]]
     run_methods, skipped = available_methods(methods)
-    found = find_pairs(directory, pairs)
+    found = find_pairs(data) if isinstance(data, (str, Path)) else list(data)
     result = HomogrResult(command=command, methods=run_methods, skipped=skipped,
-                          seeds=int(seeds), threshold=float(section["threshold"]),
+                          seeds=int(config.seeds), threshold=float(section["threshold"]),
                           sweep=sweep)
     need_refined = any(m.endswith("@refined") for m in run_methods)
     need_F = any(m in FLAGGED for m in run_methods)
@@ -279,39 +169,37 @@ def evaluate(directory, config=None, methods=None, seeds: int = 1, pairs=None,
     for pair in found:
         truth = read_truth(pair)
         if correspondences is not None:
-            data = correspondences(pair)
+            pd = correspondences(pair)
         else:
-            data = pair_data(pair, cfg["match"], cache_dir, refine=need_refined,
-                             progress=progress)
+            pd = pair_data(pair, cfg["match"], cache_dir, refine=need_refined,
+                           progress=progress)
         F = None
         if need_F:
             from ..stages.fundamental import robust_fundamental
 
             try:
-                F = robust_fundamental(data.x1, data.x2, cfg["fundamental"])
+                F = robust_fundamental(pd.x1, pd.x2, cfg["fundamental"])
             except HafpipeError as exc:
                 log.warning("%s: no F (%s)", pair.name, exc)
         gt_inl = None
-        if len(data):
-            from ..geometry import transfer_error
-
-            e = transfer_error(truth.H_ab, data.x1, data.x2)
+        if len(pd):
+            e = transfer_error(truth.H_ab, pd.x1, pd.x2)
             gt_inl = float(np.mean(e < section["threshold"]))
         result.pairs.append({
-            "pair": pair.name, "n_matches": len(data),
-            "n_refined": int(data.refined_ok.sum()), "n_validation": len(truth.xa),
+            "pair": pair.name, "n_matches": len(pd),
+            "n_refined": int(pd.refined_ok.sum()), "n_validation": len(truth.xa),
             "gt_inlier_ratio": gt_inl,
             "truth_error_px": mean_transfer_error(truth.H_ab, truth.xa, truth.xb),
-            "match_seconds": data.seconds.get("match", 0.0),
-            "refine_seconds": data.seconds.get("refine", 0.0)})
+            "match_seconds": pd.seconds.get("match", 0.0),
+            "refine_seconds": pd.seconds.get("refine", 0.0)})
         for thr in [result.threshold] + sweep:
             sec = dict(section, threshold=thr)
             for method in run_methods:
-                for seed in range(int(seeds)):
+                for seed in range(int(config.seeds)):
                     t0 = time.perf_counter()
                     err, reason = math.inf, ""
                     try:
-                        H = estimate(method, data, sec, seed, F)
+                        H = estimate(method, pd, sec, seed, F)
                         err = mean_transfer_error(H, truth.xa, truth.xb)
                         if not math.isfinite(err):
                             err, reason = math.inf, "validation points mapped to infinity"
@@ -325,7 +213,7 @@ def evaluate(directory, config=None, methods=None, seeds: int = 1, pairs=None,
                                         "mean_error_px": err, "seconds": dt,
                                         "failure": reason})
         if progress is not None:
-            errs = {m: _pair_error(result, pair.name, m) for m in run_methods}
+            errs = {m: homogr_report.pair_error(result, pair.name, m) for m in run_methods}
             progress(f"{pair.name}: " + ", ".join(f"{m} {report.fmt(v, 2)}"
                                                    for m, v in errs.items()))
     result.seconds = {"total": time.perf_counter() - t_all, "estimate": t_est,
@@ -334,189 +222,28 @@ def evaluate(directory, config=None, methods=None, seeds: int = 1, pairs=None,
     return result
 
 
-def _pair_error(result: HomogrResult, pair: str, method: str, threshold=None) -> float:
-    thr = result.threshold if threshold is None else threshold
-    errs = [r["mean_error_px"] for r in result.runs
-            if r["pair"] == pair and r["method"] == method and r["threshold_px"] == thr]
-    return float(np.mean(errs)) if errs else math.nan
-
-
-def _means(result: HomogrResult, threshold=None) -> tuple[dict, dict, dict]:
-    """(per_pair {pair: {method: err}}, mean over pairs, median over pairs)."""
-    names = [p["pair"] for p in result.pairs]
-    per_pair = {p: {m: _pair_error(result, p, m, threshold) for m in result.methods}
-                for p in names}
-    mean = {m: float(np.mean([per_pair[p][m] for p in names])) if names else math.nan
-            for m in result.methods}
-    median = {m: float(np.median([per_pair[p][m] for p in names])) if names else math.nan
-              for m in result.methods}
-    return per_pair, mean, median
-
-
-def _best(means: dict, group) -> str | None:
-    cands = [m for m in group if m in means and np.isfinite(means[m])]
-    return min(cands, key=lambda m: means[m]) if cands else None
-
-
-def json_summary(result: HomogrResult) -> dict:
-    """The JSON document.
-
-    Keys: ``per_pair`` (pair → method → mean_error_px, the mean over seeds;
-    null for a failure), ``mean_error_px`` (method → mean over pairs; null
-    if a pair failed), ``median_error_px``, ``peers``/``hafpipe``/
-    ``flagged`` (method names; ``flagged`` maps to the reason),
-    ``best_peer``, ``best_hafpipe``, ``skipped`` (method → reason),
-    ``pairs`` (match counts, GT inlier ratio, the truth's own error),
-    ``threshold_px``, ``sweep`` (threshold → {mean_error_px, median_error_px,
-    best_peer, best_hafpipe}, the reported threshold included), ``seeds``,
-    ``seconds``.
-    """
-    per_pair, mean, median = _means(result)
-    peers = [m for m in result.methods if m in PEERS]
-    ours = [m for m in result.methods if m in OURS]
-    sweep = {}
-    for thr in [result.threshold] + list(result.sweep):
-        _, mn, md = _means(result, thr)
-        sweep[f"{thr:g}"] = {"mean_error_px": mn, "median_error_px": md,
-                             "best_peer": _best(mn, peers), "best_hafpipe": _best(mn, ours)}
-    return {
-        "dataset": "homogr (Lebeda, Matas & Chum, BMVC 2012)",
-        "command": result.command,
-        "per_pair": per_pair,
-        "mean_error_px": mean,
-        "median_error_px": median,
-        "peers": peers,
-        "hafpipe": ours,
-        "flagged": {m: FLAG_NOTE for m in result.methods if m in FLAGGED},
-        "best_peer": _best(mean, peers),
-        "best_hafpipe": _best(mean, ours),
-        "skipped": result.skipped,
-        "pairs": {p["pair"]: {k: v for k, v in p.items() if k != "pair"} for p in result.pairs},
-        "threshold_px": result.threshold,
-        "sweep": sweep,
-        "seeds": result.seeds,
-        "seconds": result.seconds,
-        "time_per_estimate": {m: {"median_seconds": t, "ratio_to_opencv": r}
-                              for m, (t, r) in _timing(result).items()},
-    }
-
-
-def csv_rows(result: HomogrResult) -> list[dict]:
-    """One row per pair, threshold, method and seed."""
-    return [dict(r) for r in result.runs]
-
-
-def _label(m: str) -> str:
-    return f"{m} †" if m in FLAGGED else (f"{m} ‡" if m in PEERS_REFINED else m)
-
-
-def _timing(result) -> dict:
-    """method → (median seconds, median over pairs of its time / OpenCV's), at the reported threshold."""
-    runs = [r for r in result.runs if r["threshold_px"] == result.threshold]
-    if not runs or "opencv" not in result.methods:
-        return {}
-    return report.median_times(((r["method"], r["pair"], r["seconds"]) for r in runs),
-                               result.methods)
-
-
-def markdown(result: HomogrResult) -> str:
-    """The report: per-pair errors, means, medians, the comparison."""
-    f = report.fmt
-    per_pair, mean, median = _means(result)
-    lines = ["# homogr: single-homography accuracy\n", report.run_header(result.command)]
-    lines.append("Data: K. Lebeda, J. Matas, O. Chum, \"Fixing the locally optimized RANSAC\", "
-                 "BMVC 2012 (image sources in the data set's README). Matches: the pipeline's "
-                 "ASIFT with its affine frames; refined ACs by photometric refinement. Error: "
-                 "mean transfer error (px) of the estimated H (A → B) on the manually "
-                 "annotated validation points, which no method sees; mean over "
-                 f"{result.seeds} seed(s). Inlier threshold {result.threshold:g} px for every "
-                 "method.\n")
-    t = result.seconds
-    lines.append(f"Time: {t.get('total', 0):.0f} s (matching {t.get('match', 0):.0f} s, "
-                 f"refinement {t.get('refine', 0):.0f} s, estimation "
-                 f"{t.get('estimate', 0):.0f} s; cached matches cost nothing).\n")
-    lines.append("## Pairs\n")
-    lines.append(report.markdown_table(
-        ["pair", "matches", "refined ACs", "GT inlier ratio", "validation points",
-         "truth error (px)"],
-        [[p["pair"], p["n_matches"], p["n_refined"],
-          "—" if p["gt_inlier_ratio"] is None else f"{100 * p['gt_inlier_ratio']:.0f} %",
-          p["n_validation"], f"{p['truth_error_px']:.1e}"] for p in result.pairs]))
-    lines.append("\n## Mean transfer error (px) on the validation points\n")
-    rows = [[p] + [f(per_pair[p][m], 2) for m in result.methods] for p in per_pair]
-    rows.append(["**mean**"] + [f"**{f(mean[m], 2)}**" for m in result.methods])
-    rows.append(["median"] + [f(median[m], 2) for m in result.methods])
-    lines.append(report.markdown_table(["pair"] + [_label(m) for m in result.methods], rows))
-    peers = [m for m in result.methods if m in PEERS]
-    ours = [m for m in result.methods if m in OURS]
-    bp, bo = _best(mean, peers), _best(mean, ours)
-    if bp and bo:
-        worst_peer = max(mean[m] for m in peers)
-        verdict = ("at or below every peer's mean" if mean[bo] <= min(mean[m] for m in peers)
-                   else f"above the best peer ({bp}, {f(mean[bp], 2)} px)")
-        lines.append(f"\nBest hafpipe method: `{bo}` {f(mean[bo], 2)} px mean — {verdict}. "
-                     f"Best peer: `{bp}` {f(mean[bp], 2)} px; worst peer "
-                     f"{f(worst_peer, 2)} px.\n")
-    if any(m in PEERS_REFINED for m in result.methods):
-        lines.append("‡ an OpenCV peer on hafpipe's refined subset (the matches whose AC the "
-                     "refinement accepted, with the refined points): an ablation, not a peer.\n")
-    if any(m in FLAGGED for m in result.methods):
-        lines.append(f"† {FLAG_NOTE}.\n")
-    timing = _timing(result)
-    if timing:
-        lines.append("\n## Time per estimate (same run, same data)\n")
-        lines.append("Median over pairs × seeds of the wall time of one estimate, and the median "
-                     "over pairs of its ratio to OpenCV RANSAC's median on the same pair.\n")
-        lines.append(report.markdown_table(
-            ["method", "median ms", "× OpenCV RANSAC"],
-            [[_label(m), f(1e3 * timing[m][0], 2), f(timing[m][1], 2)] for m in result.methods
-             if m in timing]))
-    if result.sweep:
-        lines.append("\n## Threshold sensitivity: mean (median) over the pairs, px\n")
-        rows = []
-        for thr in sorted([result.threshold] + list(result.sweep)):
-            _, mn, md = _means(result, thr)
-            rows.append([f"{thr:g}" + (" (reported)" if thr == result.threshold else "")]
-                        + [f"{f(mn[m], 2)} ({f(md[m], 2)})" for m in result.methods]
-                        + [f"{_best(mn, ours) or '—'} / {_best(mn, peers) or '—'}"])
-        lines.append(report.markdown_table(
-            ["threshold (px)"] + [_label(m) for m in result.methods]
-            + ["best hafpipe / best peer"], rows))
-    if result.skipped:
-        lines.append("Skipped: " + "; ".join(f"`{m}` ({why})"
-                                             for m, why in result.skipped.items()) + ".\n")
-    failures = [r for r in result.runs if r["failure"]]
-    if failures:
-        lines.append("Failures (counted as an infinite error): " + "; ".join(
-            f"{r['pair']} {r['method']} seed {r['seed']}: {r['failure']}"
-            for r in failures) + ".\n")
-    lines.append("Protocol: see the docstring of `hafpipe/eval/homogr.py`.\n")
-    return "\n".join(lines)
-
-
-def command_line(directory, out_dir, config, methods, seeds, pairs, threshold,
-                 json_path, sweep=()) -> str:
+def command_line(directory, out_dir, config: HomogrConfig, methods, pairs, json_path) -> str:
     """The ``hafpipe eval homogr`` command equivalent to the parameters."""
     parts = ["hafpipe eval homogr", str(directory), "--out", str(out_dir)]
-    if config:
-        parts += ["--config", str(config)]
+    if config.preset:
+        parts += ["--config", str(config.preset)]
     if methods:
         parts += ["--methods", ",".join(methods)]
-    parts += ["--seeds", str(seeds)]
+    parts += ["--seeds", str(config.seeds)]
     if pairs:
         parts += ["--pairs", ",".join(pairs)]
-    if threshold is not None:
-        parts += ["--threshold", f"{threshold:g}"]
-    if sweep:
-        parts += ["--sweep", ",".join(f"{t:g}" for t in sweep)]
+    if config.threshold is not None:
+        parts += ["--threshold", f"{config.threshold:g}"]
+    if config.sweep:
+        parts += ["--sweep", ",".join(f"{t:g}" for t in config.sweep)]
     if json_path:
         parts += ["--json", str(json_path)]
     return " ".join(parts)
 
 
-def run(directory, out_dir="docs/results", config=None, methods=None, seeds=1, pairs=None,
-        threshold=None, json_path=None, cache_dir=None, progress=None,
-        correspondences=None, sweep=()) -> dict:
+def run(directory, out_dir="docs/results", methods=None, config: HomogrConfig = HomogrConfig(),
+        pairs=None, json_path=None, cache_dir=None, progress=None,
+        correspondences=None) -> dict:
     """Evaluate and write ``homogr.md``, ``homogr.csv`` and the JSON.
 
     Parameters
@@ -524,50 +251,21 @@ def run(directory, out_dir="docs/results", config=None, methods=None, seeds=1, p
     directory : the homogr folder.
     out_dir : output folder; the caches go to ``<out_dir>/cache/homogr``
         unless ``cache_dir`` is given.
-    config, methods, seeds, pairs, threshold, sweep, progress, correspondences :
-        see :func:`evaluate`.
+    methods, config, progress, correspondences : see :func:`evaluate`.
+    pairs : optional subset of pair names.
     json_path : where the JSON goes (default ``<out_dir>/homogr.json``).
 
     Returns
     -------
     dict of the paths written (``md``, ``csv``, ``json``).
     """
+    from ..datasets.homogr import find_pairs
+
     out = Path(out_dir)
     cache = Path(cache_dir) if cache_dir is not None else out / "cache" / "homogr"
-    cmd = command_line(directory, out_dir, config, methods, seeds, pairs, threshold, json_path,
-                       sweep)
-    result = evaluate(directory, config=config, methods=methods, seeds=seeds, pairs=pairs,
-                      cache_dir=cache, threshold=threshold, sweep=sweep, command=cmd,
-                      progress=progress, correspondences=correspondences)
-    return report.write_report(out, "homogr", markdown(result), csv_rows(result),
-                               json_summary(result), json_path)
-
-
-@click.command("homogr")
-@report_options("Write the JSON here [default: OUT/homogr.json].")
-@config_option
-@click.option("--methods", type=NameList(list(METHODS)), default=None,
-              help=f"Comma-separated ({', '.join(METHODS)}) [default: all; peers only "
-                   "where installed].")
-@click.option("--seeds", type=click.IntRange(min=1), default=3, show_default=True,
-              help="Seeds 0…N−1 per method; errors are means over them.")
-@click.option("--pairs", type=NameList(), default=None, help="Comma-separated subset of pairs.")
-@click.option("--threshold", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="Inlier threshold (px) of every method [default: estimate.threshold].")
-@click.option("--sweep", type=NumberList(lambda t: t > 0, "thresholds must be positive (px)"),
-              default=None,
-              help="Comma-separated further thresholds (px) for the sensitivity table.")
-@click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path),
-              default=None, help="Folder of the match caches [default: OUT/cache/homogr].")
-def homogr_command(directory, out_dir, json_path, config, methods, seeds, pairs, threshold,
-                   sweep, cache_dir):
-    """Single-homography accuracy on the homogr pairs (annotated validation points).
-
-    ASIFT matches (cached), then OpenCV RANSAC / MAGSAC (and PoseLib /
-    GC-RANSAC when installed) against hafpipe's DLT and HA (ASIFT and refined
-    ACs). Writes homogr.md, homogr.csv and homogr.json into --out.
-    """
-    paths = run(directory, out_dir, config=config, methods=methods, seeds=seeds, pairs=pairs,
-                threshold=threshold, json_path=json_path, cache_dir=cache_dir,
-                progress=lambda msg: click.echo(msg, err=True), sweep=sweep or ())
-    click.echo(f"wrote {paths['md']}")
+    cmd = command_line(directory, out_dir, config, methods, pairs, json_path)
+    result = evaluate(find_pairs(directory, pairs), methods, config, cache_dir=cache,
+                      command=cmd, progress=progress, correspondences=correspondences)
+    return report.write_report(out, "homogr", homogr_report.markdown(result),
+                               homogr_report.csv_rows(result),
+                               homogr_report.json_summary(result), json_path)
