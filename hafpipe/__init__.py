@@ -4,6 +4,7 @@ Public API::
 
     estimate_homography(x1, x2, affines=None, F=None, method="ha", ...)
     ransac_homography(x1, x2, affines=None, F=None, method="ha", ...)
+    hafpipe.methods: the method registry (parse_method, REGISTRY, register)
     affine_from_homography(H, x1)
 
 Conventions: x2 ≃ H x1; ``affines[i, r, c] = ∂x2_r/∂x1_c``; x2ᵀ F x1 = 0.
@@ -12,16 +13,13 @@ from .errors import DegenerateConfigurationError, EstimationError, HafpipeError,
 from .solvers.problem import estimate_homography
 from .geometry import affine_from_homography
 from .types import AffineCorrespondences
+from .robust.homography import ransac_homography
+from .robust.ransac import RansacResult
 
 __version__ = "0.1.0"
 
 __all__ = [
     "estimate_homography", "affine_from_homography", "AffineCorrespondences",
     "HafpipeError", "InputError", "DegenerateConfigurationError", "EstimationError",
+    "ransac_homography", "RansacResult",
 ]
-
-try:  # RANSAC lives in hafpipe.robust; exported here once present
-    from .robust.ransac import RansacResult, ransac_homography  # noqa: F401
-    __all__ += ["ransac_homography", "RansacResult"]
-except ImportError:  # pragma: no cover
-    pass

@@ -360,3 +360,34 @@ def test_min_iterations_floor_overrides_adaptive_stop():
     floored = ransac(est, 2.0, seed=0, min_iterations=120)
     assert quick.iterations < 120 <= floored.iterations
     assert floored.n_inliers == quick.n_inliers == 60
+
+
+def test_sample_test_is_a_property_of_the_solver():
+    """HomographyEstimator.sample_ok runs the test its solver declares: a DLT
+    with no test accepts the bow-tie sample that the "triangles" test rejects."""
+    from dataclasses import replace
+
+    from hafpipe.solvers import SOLVERS
+    from hafpipe.solvers.problem import Problem
+
+    assert {m: s.sample_test for m, s in SOLVERS.items()} == {
+        "dlt": "triangles", "3pt": None, "ha": "affine_det", "haf": "affine_det"}
+    sq = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 100.0], [0.0, 100.0]])
+    bow = sq[[0, 1, 3, 2]]
+    sample = np.arange(4)[None]
+    assert not HomographyEstimator(prepare(sq, bow, method="dlt")).sample_ok(sample)[0]
+    plain = replace(SOLVERS["dlt"], sample_test=None)
+    pb = prepare(sq, bow, method="dlt")
+    est = HomographyEstimator(Problem(plain, sq, bow, normalization=pb.norm))
+    assert est.sample_ok(sample)[0]
+
+
+def test_homography_names_still_importable_from_ransac_module():
+    import importlib
+
+    # (the package attribute hafpipe.robust.ransac is the function: import the module)
+    generic = importlib.import_module("hafpipe.robust.ransac")
+    homography = importlib.import_module("hafpipe.robust.homography")
+
+    assert generic.ransac_homography is homography.ransac_homography
+    assert generic.HomographyEstimator is homography.HomographyEstimator

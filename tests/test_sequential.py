@@ -151,18 +151,37 @@ def test_reassignment_moves_points_to_their_closest_plane():
 
 
 def test_assign_drops_weak_planes_and_reassigns():
-    from hafpipe.robust.sequential import _assign
+    from hafpipe.robust.assign import assign_nearest
     t2 = 1.0
     inf = np.inf
     r2 = np.array([[0.1, 0.1, 0.1, 0.9, 5.0, 5.0, 5.0],
                    [0.5, 5.0, 5.0, 0.2, 0.3, 5.0, 5.0],
                    [5.0, 5.0, 5.0, 5.0, 0.1, 0.5, inf]])
-    labels, keep = _assign(r2, t2, min_support=1)
+    labels, keep = assign_nearest(r2, t2, min_support=1)
     np.testing.assert_array_equal(labels, [0, 0, 0, 1, 2, 2, -1])
     # min_support 2: plane 1 keeps only one point → dropped; its point goes to plane 0
-    labels, keep = _assign(r2, t2, min_support=2)
+    labels, keep = assign_nearest(r2, t2, min_support=2)
     assert keep == [0, 2]
     np.testing.assert_array_equal(labels, [0, 0, 0, 0, 2, 2, -1])
+
+
+def test_assign_drop_rules_differ_when_a_drop_rescues_a_plane():
+    """Planes 1 and 2 get one point each (min_support 2). Dropping every weak
+    plane at once (segment_planes) loses both; dropping the weakest only
+    (merge's reassignment; a tie goes to the lowest id) hands plane 1's
+    point to plane 2, which then has enough."""
+    from hafpipe.robust.assign import assign_nearest
+    r = np.array([[0.1, 0.1, 0.1, 5.0, 5.0, 5.0],
+                  [5.0, 5.0, 5.0, 0.3, 5.0, 5.0],
+                  [5.0, 5.0, 5.0, 0.5, 0.7, 5.0]])
+    labels, keep = assign_nearest(r, 1.0, min_support=2, drop="all")
+    assert keep == [0]
+    np.testing.assert_array_equal(labels, [0, 0, 0, -1, -1, -1])
+    labels, keep = assign_nearest(r, 1.0, min_support=2, drop="weakest")
+    assert keep == [0, 2]
+    np.testing.assert_array_equal(labels, [0, 0, 0, 2, 2, -1])
+    with pytest.raises(InputError, match="drop"):
+        assign_nearest(r, 1.0, 2, drop="some")
 
 
 @pytest.mark.parametrize("kwargs, match", [

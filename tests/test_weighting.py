@@ -47,10 +47,11 @@ def test_variance_factors_are_one_at_the_true_weights(rng, method):
 def test_sigma_estimate_with_many_acs(rng, method, sigma_rel):
     s, x1, x2, A = model_noise(rng, 180, sigma_rel=sigma_rel)
     pb = prepare(x1, x2, A, s.F, method, True, 1.0, None)
-    sigma, H = pb.variance_component_sigma()
+    sigma, H, t_weight = pb.variance_component_sigma()
     # the scale of the t model (ν = 4), a little below the σ of Gaussian data
     assert 0.8 * sigma_rel < sigma < 1.0 * sigma_rel
-    assert np.median(pb.affine_t_weight) == pytest.approx(0.9, abs=0.1)
+    assert np.median(t_weight) == pytest.approx(0.9, abs=0.1)
+    assert np.all(pb.initial.t_weight == 1.0)       # the problem itself is unchanged
     assert transfer_error(pb.to_pixels(H), s.x1, s.x2).mean() < 0.3   # the fit at that σ
 
 
@@ -61,13 +62,14 @@ def test_sigma_estimate_of_a_large_set_uses_a_spread_subset(rng):
 
     s, x1, x2, A = model_noise(rng, 3 * VCE_MAX_ACS, sigma_rel=0.03)
     pb = prepare(x1, x2, A, None, "ha", True, 1.0, None)
-    sigma, H = pb.variance_component_sigma()
+    sigma, H, t_weight = pb.variance_component_sigma()
     assert H is None and 0.8 * 0.03 < sigma < 0.03
-    assert np.all(pb.affine_t_weight != 1.0)
+    assert np.all(t_weight != 1.0)
     perm = rng.permutation(len(x1))
     pp = prepare(x1[perm], x2[perm], A[perm], None, "ha", True, 1.0, None)
     assert pp.variance_component_sigma()[0] == pytest.approx(sigma, rel=1e-6)
-    assert pb.update_affine_sigma() and pb.sigma_fit is None
+    est = pb.estimate_affine_sigma()
+    assert est.estimated and est.fit is None     # (after the outlier gate: another σ)
 
 
 def test_sigma_estimate_is_not_biased_by_few_acs(rng):
@@ -88,7 +90,8 @@ def test_sigma_estimate_is_not_biased_by_few_acs(rng):
 def test_exact_data_keep_the_default_sigma(scene):
     pb = prepare(scene.x1, scene.x2, scene.A, None, "ha", True, 1.0, None)
     assert pb.variance_component_sigma() is None
-    assert not pb.update_affine_sigma()
+    est = pb.estimate_affine_sigma()
+    assert not est.estimated and est.weighting.sigma == pb.affine_sigma
 
 
 def test_estimated_sigma_is_nearly_as_good_as_the_true_one(rng):
@@ -143,13 +146,32 @@ def test_t_weights_discount_a_bad_affine_among_few(rng, monkeypatch):
             s, x1, x2, A = model_noise(r, 5, sigma_rel=0.02)
             A[0] = A[0] @ (np.eye(2) + r.normal(0, 0.3, (2, 2)))
             pb = prepare(x1, x2, A, None, "ha", True, 1.0, None)
-            H = pb.fit(refine=True)
+            H, wt = pb.fit_weighted(refine=True)
             errors.append(float(transfer_error(pb.to_pixels(H), s.x1, s.x2).mean()))
-            w_bad.append(pb.affine_t_weight[0])
-            w_good.append(np.median(pb.affine_t_weight[1:]))
+            w_bad.append(wt.t_weight[0])
+            w_good.append(np.median(wt.t_weight[1:]))
         return np.median(errors), np.median(w_bad), np.median(w_good)
 
     e_t, bad, good = run(4.0)
     e_gauss, _, _ = run(0.0)
     assert bad < 0.3 < 0.8 < good
     assert e_t < 0.9 * e_gauss
+
+
+def test_problem_is_immutable_and_sigma_is_a_value(rng):
+    """The σ estimate comes back as a value; the Problem and its arrays never change."""
+    s, x1, x2, A = model_noise(rng, 60, sigma_rel=0.03)
+    pb = prepare(x1, x2, A, None, "ha", True, 1.0, None)
+    before = pb.affine_w.copy()
+    est = pb.estimate_affine_sigma()
+    assert est.estimated and est.weighting is not pb.initial
+    assert est.weighting.sigma != pb.affine_sigma
+    np.testing.assert_array_equal(pb.affine_w, before)
+    with pytest.raises(AttributeError):
+        pb.affine_sigma_scale = 2.0
+    with pytest.raises(ValueError):
+        pb.x1[0, 0] = 1.0
+    # fits from the returned weighting use it: a solve at it differs from one at the initial
+    Hi, _ = pb.solve()
+    Hw, _ = pb.solve(weighting=est.weighting)
+    assert not np.allclose(Hi, Hw, rtol=0, atol=1e-15)

@@ -2,7 +2,7 @@
 
 ``opencv`` / ``magsac`` call ``cv2.findHomography`` (OpenCV's global RNG:
 callers that need a fixed draw call ``cv2.setRNGSeed`` first); ``dlt``,
-``3pt``, ``ha``, ``haf`` call :func:`hafpipe.robust.ransac.ransac_homography`
+``3pt``, ``ha``, ``haf`` call :func:`hafpipe.robust.homography.ransac_homography`
 with the solver of the same name and the ``[estimate]`` section's options.
 """
 from __future__ import annotations
@@ -88,7 +88,7 @@ def ransac_estimator(solver: str, uses_affines: bool, uses_fundamental: bool):
     """
 
     def estimate(inp: PlaneInput, section: Mapping) -> PlaneResult:
-        from ..robust.ransac import ransac_homography
+        from ..robust.homography import ransac_homography
 
         r = ransac_homography(inp.x1, inp.x2, affines=inp.A if uses_affines else None,
                               F=inp.F if uses_fundamental else None, method=solver,

@@ -17,6 +17,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import HafpipeError
 from ..geometry import transfer_error
+from .assign import assign_nearest
 
 log = logging.getLogger(__name__)
 
@@ -39,23 +40,6 @@ def _fit(x1, x2, H0=None):
         return H0
 
 
-def _assign(R, threshold, min_support):
-    """Labels (N,) in 0…K−1 or −1 and the kept plane ids, weakest dropped first."""
-    keep = list(range(R.shape[0]))
-    n = R.shape[1]
-    while keep:
-        sub = R[keep]
-        best = np.argmin(sub, axis=0)
-        val = sub[best, np.arange(n)]
-        labels = np.where(val < threshold, np.asarray(keep)[best], -1)
-        counts = np.bincount(labels[labels >= 0], minlength=R.shape[0])
-        weak = [k for k in keep if counts[k] < min_support]
-        if not weak:
-            return labels, keep
-        keep.remove(min(weak, key=lambda k: counts[k]))
-    return np.full(n, -1), []
-
-
 def reassign_and_refit(x1, x2, homographies, threshold, min_support, max_rounds=20):
     """Assign each point to its nearest plane, refit the planes, repeat.
 
@@ -65,7 +49,8 @@ def reassign_and_refit(x1, x2, homographies, threshold, min_support, max_rounds=
     homographies : sequence of (3, 3), x2 ≃ H x1.
     threshold : px — a point is an outlier if no plane maps it this close.
     min_support : planes with fewer points are dropped (the weakest first,
-        its points reassigned).
+        its points reassigned: :func:`~hafpipe.robust.assign.assign_nearest`
+        with ``drop="weakest"``).
     max_rounds : cap on the rounds.
 
     Returns
@@ -76,7 +61,8 @@ def reassign_and_refit(x1, x2, homographies, threshold, min_support, max_rounds=
     Hs = [np.asarray(H, np.float64) for H in homographies]
     labels = np.full(len(x1), -1)
     for _ in range(max_rounds):
-        new, keep = _assign(_residuals(Hs, x1, x2), threshold, min_support)
+        new, keep = assign_nearest(_residuals(Hs, x1, x2), threshold, min_support,
+                                   drop="weakest")
         remap = np.full(len(Hs) + 1, -1)
         remap[keep] = np.arange(len(keep))
         new = remap[new]                       # −1 stays −1 (last entry)

@@ -1,13 +1,14 @@
 """Sequential RANSAC: several planes from one set of correspondences.
 
 A loop around :func:`hafpipe.robust.ransac.ransac` with the same
-:class:`~hafpipe.robust.ransac.HomographyEstimator` restricted to the
+:class:`~hafpipe.robust.homography.HomographyEstimator` restricted to the
 correspondences not yet explained (Vincent & Laganière 2001; the paper's
 section 4.2 finds its planes this way): find the dominant plane, remove its
 inliers, repeat. The greedy order lets an early plane take points that fit a
 later one better, so at the end every correspondence is reassigned to the
 plane with the smallest transfer error below the threshold, planes that fall
-below ``min_support`` are dropped (and their points reassigned), planes whose
+below ``min_support`` are dropped (and their points reassigned;
+:func:`hafpipe.robust.assign.assign_nearest`, all weak planes at once), planes whose
 point set changed are refitted on it, and assignment and refit alternate
 until the labels are stable (at most a few rounds).
 """
@@ -20,7 +21,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..solvers.problem import prepare
-from .ransac import HomographyEstimator, RansacResult, _check_parameters, ransac
+from .assign import assign_nearest
+from .homography import HomographyEstimator
+from .ransac import RansacResult, check_parameters, ransac
 
 __all__ = ["Plane", "SegmentationResult", "segment_planes"]
 
@@ -88,6 +91,7 @@ def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
                    min_support=20, max_planes=8, seed=0, *, confidence=0.999,
                    max_iterations=10000, refine=True, point_sigma=None, affine_sigma=None,
                    affine_weights=None, affine_sigma_scale=1.0, max_failures=2,
+                   scoring: str = "msac", max_threshold: float | None = None,
                    progress: ProgressCallback | None = None) -> SegmentationResult:
     """Multi-plane segmentation by sequential RANSAC.
 
@@ -103,10 +107,15 @@ def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
     max_planes : stop after this many planes.
     seed : the RANSAC runs use independent streams spawned from it.
     confidence, max_iterations, refine, point_sigma, affine_sigma,
-    affine_weights, affine_sigma_scale : as in :func:`~hafpipe.robust.ransac.ransac_homography`
-        (``point_sigma`` defaults to ``threshold / 2``).
+    affine_weights, affine_sigma_scale : as in
+        :func:`~hafpipe.robust.homography.ransac_homography` (``point_sigma``
+        defaults to ``threshold / 2``).
     max_failures : stop after this many consecutive RANSAC runs without a
         plane of ``min_support``.
+    scoring : "msac" (default here, unlike ``ransac_homography``'s
+        "magsac": the segmentation stage and the AdelaideRMF figures use
+        MSAC) or "magsac"; see :func:`~hafpipe.robust.ransac.ransac`.
+    max_threshold : "magsac" only, as in :func:`~hafpipe.robust.ransac.ransac`.
     progress : optional ``progress(attempt, result, n_remaining)`` called
         after each RANSAC run (``result`` masks refer to the remaining
         correspondences of that run).
@@ -121,14 +130,15 @@ def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
     fewer than ``min_support`` correspondences left; ``max_failures``
     consecutive failures. Normalization and weights are computed once from
     all correspondences; the automatic affine-σ estimate of one plane's
-    final fit carries over to the next runs' local optimisation.
+    final fit (the estimator's ``weighting``) is handed to the next runs'
+    local optimisation and to the final refits.
 
     Raises
     ------
     InputError
         Bad inputs or parameters (see ``ransac_homography``).
     """
-    _check_parameters(threshold, confidence, max_iterations)
+    check_parameters(threshold, confidence, max_iterations)
     for name, v in (("min_support", min_support), ("max_planes", max_planes),
                     ("max_failures", max_failures)):
         if int(v) != v or v < 1:
@@ -146,6 +156,7 @@ def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
     found = []       # (normalized H, global inlier indices, support, iterations)
     remaining = np.arange(n)
     failures = attempts = 0
+    weighting = problem.initial      # handed from run to run (see Notes)
     while True:
         if len(found) >= max_planes:
             stop = f"max_planes ({max_planes}) reached"
@@ -156,9 +167,10 @@ def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
         if failures >= max_failures:
             stop = f"{failures} consecutive RANSAC runs found no plane"
             break
-        est = HomographyEstimator(problem, active=remaining, lm=refine)
+        est = HomographyEstimator(problem, active=remaining, lm=refine, weighting=weighting)
         res = ransac(est, threshold, confidence, max_iterations, next(streams),
-                     min_support=min_support)
+                     min_support=min_support, scoring=scoring, max_threshold=max_threshold)
+        weighting = est.weighting
         attempts += 1
         if progress is not None:
             progress(attempts, res, int(remaining.size))
@@ -172,7 +184,7 @@ def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
     labels = np.full(n, -1)
     planes = []
     if found:
-        est_all = HomographyEstimator(problem, lm=refine)
+        est_all = HomographyEstimator(problem, lm=refine, weighting=weighting)
         models = np.array([f[0] for f in found])
         sets = [np.sort(f[1]) for f in found]
         labels, keep = _reassign(est_all, models, sets, t2, min_support, max_rounds=5)
@@ -188,7 +200,8 @@ def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
 
 
 def _reassign(est, models, sets, t2, min_support, max_rounds):
-    """Alternate assignment (:func:`_assign`) and refits until labels are stable.
+    """Alternate assignment (:func:`~hafpipe.robust.assign.assign_nearest`,
+    ``drop="all"``) and refits until labels are stable.
 
     ``models`` (K, 3, 3) normalized, updated in place; ``sets`` the point
     sets the models were last fitted to. A plane whose set changed is
@@ -199,7 +212,7 @@ def _reassign(est, models, sets, t2, min_support, max_rounds):
     for _ in range(max_rounds):
         r2 = est.residuals(models)
         r2 = np.where(np.isfinite(r2), r2, np.inf)
-        new_labels, keep = _assign(r2, t2, min_support)
+        new_labels, keep = assign_nearest(r2, t2, min_support, drop="all")
         if labels is not None and np.array_equal(new_labels, labels):
             break
         labels = new_labels
@@ -217,25 +230,3 @@ def _reassign(est, models, sets, t2, min_support, max_rounds):
             break
     return labels, keep
 
-
-def _assign(r2, t2, min_support):
-    """Labels from the squared residuals (K, N) of K planes.
-
-    Each point goes to the plane with the smallest residual if it is below
-    ``t2``; planes with fewer than ``min_support`` points are dropped, and
-    the assignment is repeated until every kept plane has enough support.
-    Returns (labels (N,) with original plane ids or -1, kept plane ids).
-    """
-    keep = list(range(r2.shape[0]))
-    while True:
-        sub = r2[keep]
-        best = np.argmin(sub, axis=0)
-        val = sub[best, np.arange(sub.shape[1])]
-        labels = np.where(val < t2, np.asarray(keep)[best], -1)
-        counts = np.bincount(labels[labels >= 0], minlength=r2.shape[0])
-        weak = [k for k in keep if counts[k] < min_support]
-        if not weak:
-            return labels, keep
-        keep = [k for k in keep if k not in weak]
-        if not keep:
-            return np.full(r2.shape[1], -1), keep

@@ -17,11 +17,28 @@ from .refine import lm_refine, refine_homography
 from .three_point import three_point
 
 
+#: Cheap tests a robust estimator can run on a minimal sample before solving
+#: it (:attr:`Solver.sample_test`; implemented by
+#: :meth:`hafpipe.robust.homography.HomographyEstimator.sample_ok`):
+#: ``"affine_det"`` — the ACs of a sample have one sign of det A (a plane
+#: seen from the front of both cameras; samples of ≥ 2 ACs);
+#: ``"triangles"`` — every triangle of a 4-point sample changes orientation
+#: alike between the images (Marquez-Neila et al. 2013, as in OpenCV).
+SAMPLE_TESTS = ("affine_det", "triangles")
+
+
 @dataclass(frozen=True)
 class Solver:
     """A homography solver and what it needs.
 
-    ``solve(x1, x2, A, basis, point_weight, affine_weight) -> (H, ok)``.
+    Attributes
+    ----------
+    name : key in :data:`SOLVERS`.
+    sample_size : minimal number of correspondences.
+    uses_affines, uses_fundamental : what ``solve`` reads besides the points.
+    solve : ``solve(x1, x2, A, basis, point_weight, affine_weight) -> (H, ok)``.
+    summary : one line.
+    sample_test : one of :data:`SAMPLE_TESTS` or None (no test).
     """
 
     name: str
@@ -30,21 +47,24 @@ class Solver:
     uses_fundamental: bool
     solve: Callable
     summary: str
+    sample_test: str | None = None
 
 
 SOLVERS: dict[str, Solver] = {
     "dlt": Solver("dlt", 4, False, False,
                   lambda x1, x2, A, basis, pw, aw: dlt(x1, x2, pw),
-                  "normalized DLT from ≥4 points"),
+                  "normalized DLT from ≥4 points", sample_test="triangles"),
     "3pt": Solver("3pt", 3, False, True,
                   lambda x1, x2, A, basis, pw, aw: three_point(x1, x2, basis, pw),
                   "homography from ≥3 points and F (eq. 4 in DLT)"),
     "ha": Solver("ha", 2, True, False,
                  lambda x1, x2, A, basis, pw, aw: ha(x1, x2, A, pw, aw),
-                 "homography from ≥2 affine correspondences (eqs. 5–7)"),
+                 "homography from ≥2 affine correspondences (eqs. 5–7)",
+                 sample_test="affine_det"),
     "haf": Solver("haf", 1, True, True,
                   lambda x1, x2, A, basis, pw, aw: haf(x1, x2, A, basis, pw, aw),
-                  "homography from ≥1 affine correspondence and F (eq. 8)"),
+                  "homography from ≥1 affine correspondence and F (eq. 8)",
+                  sample_test="affine_det"),
 }
 
-__all__ = ["SOLVERS", "Solver", "dlt", "ha", "haf", "three_point", "refine_homography", "lm_refine"]
+__all__ = ["SOLVERS", "SAMPLE_TESTS", "Solver", "dlt", "ha", "haf", "three_point", "refine_homography", "lm_refine"]

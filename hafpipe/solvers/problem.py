@@ -39,6 +39,11 @@ from ..geometry import (Normalization, affine_from_homography, normalize_homogra
                        plane_compatible_basis)
 from . import SOLVERS, Solver, refine_homography
 from ..types import as_affines, as_matrix3, as_points
+from .weighting import AffineWeighting, SigmaEstimate, VarianceComponents
+
+__all__ = ["Problem", "prepare", "estimate_homography", "get_solver", "rank2",
+           "AffineWeighting", "SigmaEstimate", "VarianceComponents", "DEFAULT_AFFINE_SIGMA",
+           "VCE_MAX_ACS", "AFFINE_T_DOF"]
 
 #: relative affine noise assumed when it cannot be estimated from the data
 DEFAULT_AFFINE_SIGMA = 0.05
@@ -85,7 +90,13 @@ def rank2(F: np.ndarray) -> np.ndarray:
 
 
 class Problem:
-    """A correspondence set prepared for one solver.
+    """A correspondence set prepared for one solver; immutable.
+
+    Everything that changes while a set is being fitted — σ_rel, the
+    affine outlier gate, the t weights — is an :class:`AffineWeighting`
+    value passed to and returned by the methods (``weighting=None``: the
+    problem's :attr:`initial` weighting); nothing here is modified after
+    construction.
 
     Parameters
     ----------
@@ -105,146 +116,189 @@ class Problem:
     def __init__(self, solver, x1, x2, A=None, F=None, normalization=None,
                  point_sigma=1.0, affine_sigma=None, affine_weights=None,
                  affine_sigma_scale=1.0):
-        self.solver = solver
-        self.n = x1.shape[0]
-        self.norm = normalization or Normalization.identity()
-        self.x1 = self.norm.points1(x1)
-        self.x2 = self.norm.points2(x2)
-        self.A = None
-        self.affine_scale = None   # ‖A_i‖_F / 2, the scale of an entry's noise
+        put = super().__setattr__
+        put("solver", solver)
+        put("n", x1.shape[0])
+        put("norm", normalization or Normalization.identity())
+        put("x1", _frozen(self.norm.points1(x1)))
+        put("x2", _frozen(self.norm.points2(x2)))
+        put("A", None)
+        put("affine_scale", None)   # ‖A_i‖_F / 2, the scale of an entry's noise
         if solver.uses_affines:
-            self.A = self.norm.affines(A)
-            self.affine_scale = np.linalg.norm(self.A, axis=(1, 2)) / 2.0
-        self.basis = None
+            put("A", _frozen(self.norm.affines(A)))
+            put("affine_scale", _frozen(np.linalg.norm(self.A, axis=(1, 2)) / 2.0))
+        put("basis", None)
         if solver.uses_fundamental:
-            self.basis = plane_compatible_basis(rank2(self.norm.fundamental(F)))
-        self.point_sigma = float(point_sigma)
-        self.point_w = np.full(self.n, 1.0 / (self.point_sigma * self.norm.k2))
-        self.affine_weights = affine_weights
-        self.affine_sigma_auto = affine_sigma is None
-        # 0 for ACs whose affine contradicts the points (their point rows stay).
-        self.affine_gate = np.ones(self.n)
-        # per-AC weights of the affine rows from the heavy-tailed error model
-        # (see variance_component_sigma); 1 until estimated
-        self.affine_t_weight = np.ones(self.n)
-        self.sigma_fit = None   # see update_affine_sigma
-        self.affine_sigma_scale = float(affine_sigma_scale)
-        self.set_affine_sigma(DEFAULT_AFFINE_SIGMA if affine_sigma is None else affine_sigma)
+            put("basis", plane_compatible_basis(rank2(self.norm.fundamental(F))))
+        put("point_sigma", float(point_sigma))
+        put("point_w", _frozen(np.full(self.n, 1.0 / (self.point_sigma * self.norm.k2))))
+        put("affine_weights", None if affine_weights is None else _frozen(affine_weights))
+        put("affine_sigma_auto", affine_sigma is None)
+        put("affine_sigma_scale", float(affine_sigma_scale))
+        put("initial", self.weighting(
+            DEFAULT_AFFINE_SIGMA if affine_sigma is None else affine_sigma,
+            np.ones(self.n), np.ones(self.n)))
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"Problem is immutable (cannot set {name!r})")
 
     # -- weights ---------------------------------------------------------
-    def set_affine_sigma(self, sigma_rel: float):
-        """Set σ_rel and recompute the affine row weights (normalized units)."""
-        self.affine_sigma = float(sigma_rel)
+    def weighting(self, sigma_rel: float, gate=None, t_weight=None) -> AffineWeighting:
+        """The :class:`AffineWeighting` of σ_rel, a gate and t weights (N,)
+        (None: those of :attr:`initial`)."""
+        gate = self.initial.gate if gate is None else gate
+        t_weight = self.initial.t_weight if t_weight is None else t_weight
+        sigma = float(sigma_rel)
         if self.A is None:
-            self.affine_w = None
-            return
-        w = 1.0 / (self.affine_sigma * np.maximum(self.affine_scale, 1e-12))
+            return AffineWeighting(sigma, gate, t_weight, None)
+        w = 1.0 / (sigma * np.maximum(self.affine_scale, 1e-12))
         if self.affine_weights is not None:
             w = w * self.affine_weights
-        self.affine_w = w * self.affine_gate * np.sqrt(self.affine_t_weight)
+        return AffineWeighting(sigma, gate, t_weight, w * gate * np.sqrt(t_weight))
+
+    @property
+    def affine_sigma(self) -> float:
+        """σ_rel of the :attr:`initial` weighting."""
+        return self.initial.sigma
+
+    @property
+    def affine_w(self):
+        """Affine row weights (N,) of the :attr:`initial` weighting, or None."""
+        return self.initial.row_w
 
     # -- solving ---------------------------------------------------------
-    def take(self, idx=None, scale=None):
+    def take(self, idx=None, scale=None, weighting: AffineWeighting | None = None):
         """(x1, x2, A, point_w, affine_w) of a subset; ``scale`` (len(idx),)
-        optionally multiplies both row weights of each correspondence."""
+        optionally multiplies both row weights of each correspondence;
+        ``weighting`` gives the affine row weights (default :attr:`initial`)."""
+        aw_all = (weighting or self.initial).row_w
         if idx is None:
-            out = (self.x1, self.x2, self.A, self.point_w, self.affine_w)
+            out = (self.x1, self.x2, self.A, self.point_w, aw_all)
         else:
             out = (self.x1[idx], self.x2[idx], None if self.A is None else self.A[idx],
-                   self.point_w[idx], None if self.affine_w is None else self.affine_w[idx])
+                   self.point_w[idx], None if aw_all is None else aw_all[idx])
         if scale is None:
             return out
         x1, x2, A, pw, aw = out
         return x1, x2, A, pw * scale, None if aw is None else aw * scale
 
-    def solve(self, idx=None, scale=None):
+    def solve(self, idx=None, scale=None, weighting: AffineWeighting | None = None):
         """Linear solve on a subset (k,) or a batch of subsets (B, k).
 
         ``scale`` (k,), optional, multiplies the row weights of the subset's
-        correspondences (a weighted fit of one subset). Returns H in
-        normalized coordinates (..., 3, 3) and ok (...,).
+        correspondences (a weighted fit of one subset); ``weighting`` as in
+        :meth:`take`. Returns H in normalized coordinates (..., 3, 3) and
+        ok (...,).
         """
-        x1, x2, A, pw, aw = self.take(idx, scale)
+        x1, x2, A, pw, aw = self.take(idx, scale, weighting)
         return self.solver.solve(x1, x2, A, self.basis, pw, aw)
 
-    def fit(self, idx=None, refine=True):
-        """Linear solve, optional σ estimation, optional LM; normalized H or None."""
-        H, ok = self.solve(idx)
+    def fit(self, idx=None, refine=True, weighting: AffineWeighting | None = None):
+        """Linear solve, the automatic σ estimate, optional LM; normalized H or None.
+
+        :meth:`fit_weighted` without the weighting it ends with.
+        """
+        return self.fit_weighted(idx, refine, weighting)[0]
+
+    def fit_weighted(self, idx=None, refine=True, weighting: AffineWeighting | None = None):
+        """Linear solve, the automatic σ estimate, optional LM.
+
+        Parameters
+        ----------
+        idx : indices of the set to fit (None: all).
+        refine : end with :func:`hafpipe.solvers.refine.refine_homography`.
+        weighting : the starting weighting (default :attr:`initial`).
+
+        Returns
+        -------
+        (H, weighting) — the normalized H (None when the linear solve fails)
+        and the weighting of the fit (:meth:`estimate_affine_sigma`'s).
+        """
+        wt = weighting or self.initial
+        H, ok = self.solve(idx, weighting=wt)
         if not ok:
-            return None
-        if self.update_affine_sigma(idx):
-            H2, ok2 = self.solve(idx)
+            return None, wt
+        est = self.estimate_affine_sigma(idx, weighting=wt)
+        wt = est.weighting            # the outlier gate applies even without a σ
+        if est.estimated:
+            H2, ok2 = self.solve(idx, weighting=wt)
             if ok2:
                 H = H2
         if refine:
-            x1, x2, A, pw, aw = self.take(idx)
+            x1, x2, A, pw, aw = self.take(idx, weighting=wt)
             H = refine_homography(H, x1, x2, A, self.basis, pw, aw)
-        return H
+        return H, wt
 
-    def update_affine_sigma(self, idx=None, scale=None, start=None) -> bool:
+    def estimate_affine_sigma(self, idx=None, scale=None, start=None,
+                              weighting: AffineWeighting | None = None) -> SigmaEstimate:
         """The automatic σ step of :meth:`fit`: re-estimate σ_rel on ``idx``.
 
-        Does nothing (returns False) unless ``affine_sigma`` was None and
-        the solver uses affines. Otherwise switches off the affine rows that
-        contradict a points-only fit (when there are enough points for one),
-        sets the weights from :meth:`variance_component_sigma` (times
-        ``affine_sigma_scale``) and returns True, or returns False when there
-        is too little redundancy (or no noise) to tell. ``scale``
-        (len(idx),), optional: per-correspondence row-weight factors (the
-        square roots of IRLS weights), used by the fits of both steps;
-        ``start``: a normalized H to start the fits from.
+        Nothing to do (``estimated`` False, ``weighting`` unchanged) unless
+        ``affine_sigma`` was None and the solver uses affines. Otherwise
+        switches off the affine rows that contradict a points-only fit (when
+        there are enough points for one), then estimates σ_rel and the t
+        weights by :meth:`variance_component_sigma` (σ times
+        ``affine_sigma_scale``); ``estimated`` is False when there is too
+        little redundancy (or no noise) to tell.
 
-        After True, :attr:`sigma_fit` is the LM fit of ``idx`` at the new
-        weights when ``affine_sigma_scale`` is 1 and the estimate used all of
-        ``idx`` (its own last fit, so callers need not refit), else None.
+        Parameters
+        ----------
+        idx : the set (None: all).
+        scale : (len(idx),), optional per-correspondence row-weight factors
+            (the square roots of IRLS weights), used by the fits of both steps.
+        start : a normalized H to start the fits from.
+        weighting : the weighting to start from (default :attr:`initial`).
+
+        Returns
+        -------
+        SigmaEstimate
         """
-        self.sigma_fit = None
+        wt = weighting or self.initial
         if not (self.affine_sigma_auto and self.A is not None):
-            return False
+            return SigmaEstimate(wt, False)
         ref = self.reference_fit(idx, scale)
         if ref is not None:
-            self.gate_affine_outliers(ref, idx)
-            self.set_affine_sigma(self.affine_sigma)   # the gate into the weights
-        est = self.variance_component_sigma(idx, scale, start)
+            wt = self.weighting(wt.sigma, self.gate_affine_outliers(ref, idx, wt.gate),
+                                wt.t_weight)
+        est = self.variance_component_sigma(idx, scale, start, weighting=wt)
         if est is None:
-            return False
-        s, H = est
-        self.set_affine_sigma(s * self.affine_sigma_scale)
-        if self.affine_sigma_scale == 1.0:
-            self.sigma_fit = H          # None when a subset was used
-        return True
+            return SigmaEstimate(wt, False)
+        wt = self.weighting(est.sigma * self.affine_sigma_scale, wt.gate, est.t_weight)
+        return SigmaEstimate(wt, True, est.H if self.affine_sigma_scale == 1.0 else None)
 
     def variance_component_sigma(self, idx=None, scale=None, start=None,
-                                 iterations: int = 5):
+                                 iterations: int = 5,
+                                 weighting: AffineWeighting | None = None):
         """σ_rel by iterated variance-component estimation on the joint fit.
 
-        Starting from the current σ_rel (before ``affine_sigma_scale``), fit
-        H by LM with the current weights, compute the variance factors of the
+        Starting from the σ_rel of ``weighting`` (default :attr:`initial`),
+        fit H by LM with its weights, compute the variance factors of the
         point and affine terms (:func:`hafpipe.solvers.refine.variance_factors`)
         and rescale σ_rel by √(f_affine / f_point); ``iterations`` times (a
         fixed count, so that the result is a function of the data and not of
         where a stopping test happens to fall; after the first few steps it
         changes by well under 1 %). Affine errors have heavy tails (a
         refinement pulled by an occlusion or a plane edge is off by far more
-        than the median), so each AC's affine error is modelled as multivariate t with
-        :data:`AFFINE_T_DOF` degrees of freedom, i.e. a Gaussian of its own
-        scale: every iteration also updates the AC's weight to the EM value
-        ``ω_i = (ν + 4) / (ν + r_i²)`` (r_i² its affine residual in units of
-        σ_a,i; Lange, Little & Taylor 1989), and σ_rel is the scale of that
-        model. The ω are kept in :attr:`affine_t_weight` and enter the
-        affine row weights. ``scale``, ``start`` as in
-        :meth:`update_affine_sigma`.
+        than the median), so each AC's affine error is modelled as
+        multivariate t with :data:`AFFINE_T_DOF` degrees of freedom, i.e. a
+        Gaussian of its own scale: every iteration also updates the AC's
+        weight to the EM value ``ω_i = (ν + 4) / (ν + r_i²)`` (r_i² its
+        affine residual in units of σ_a,i; Lange, Little & Taylor 1989), and
+        σ_rel is the scale of that model. ``scale``, ``start`` as in
+        :meth:`estimate_affine_sigma`.
 
         Returns
         -------
-        (σ_rel, H) — H the LM fit at the σ_rel and weights of the last step
-        (the returned σ_rel is that step's update), None when the estimate
-        used a subset (more than :data:`VCE_MAX_ACS` ACs; the t weights are
-        then those of all of them at the subset's fit) — or None when a group
-        has no redundancy, the data are noise-free, or no fit exists.
+        VarianceComponents ``(sigma, H, t_weight)`` — σ_rel of the last step;
+        H the LM fit at that σ_rel and weights, None when the estimate used a
+        subset (more than :data:`VCE_MAX_ACS` ACs; the t weights are then
+        those of all of them at the subset's fit); ``t_weight`` (N,) the t
+        weights with those of ``idx`` updated — or None when a group has no
+        redundancy, the data are noise-free, or no fit exists.
         """
         from .refine import lm_refine
 
+        wt = weighting or self.initial
         idx = np.arange(self.n) if idx is None else np.asarray(idx)
         if self.A is None or len(idx) == 0:
             return None
@@ -252,13 +306,14 @@ class Problem:
         sub = _spread_subset(self.x1[idx], VCE_MAX_ACS)
         complete = sub.size == idx.size
         isub = idx[sub]
-        x1, x2, A, pw, aw = self.take(isub, None if scale is None else np.asarray(scale)[sub])
+        x1, x2, A, pw, aw = self.take(isub, None if scale is None else np.asarray(scale)[sub],
+                                      wt)
         # affine row weights for σ_rel = 1, without the t weights (re-estimated here)
-        unit = aw * self.affine_sigma / np.sqrt(self.affine_t_weight[isub])
+        unit = aw * wt.sigma / np.sqrt(wt.t_weight[isub])
         if not np.any(unit > 0):
             return None
         omega = np.ones(len(isub))
-        sigma = self.affine_sigma
+        sigma = wt.sigma
         if start is None:
             start, ok = self.solver.solve(x1, x2, A, self.basis, pw, unit / sigma)
             if not ok:
@@ -278,10 +333,11 @@ class Problem:
             if t_model:
                 omega = _t_weights(self._affine_residuals2(H, isub) / aff_scale2)
             sigma = float(np.clip(sigma * np.sqrt(fa / fp), lo, hi))
-        self.affine_t_weight[idx] = (
+        t_weight = np.array(wt.t_weight, dtype=np.float64)
+        t_weight[idx] = (
             1.0 if not t_model else
             omega if complete else _t_weights(self._affine_residuals2(H, idx) / aff_scale2))
-        return sigma, (H if complete else None)
+        return VarianceComponents(sigma, H if complete else None, t_weight)
 
     def _affine_residuals2(self, Hn, idx):
         """Squared relative affine residuals Σ_rc ((A(H) − A)_rc / (‖A‖_F/2))², (len(idx),)."""
@@ -289,8 +345,8 @@ class Problem:
             self.affine_scale[idx][:, None, None])
         return np.sum(ra ** 2, axis=(1, 2))
 
-    def gate_affine_outliers(self, Hn, idx=None):
-        """Switch off the affine rows of ACs inconsistent with ``Hn``.
+    def gate_affine_outliers(self, Hn, idx=None, gate=None) -> np.ndarray:
+        """The affine outlier gate (N,) after judging ``idx`` against ``Hn``.
 
         A RANSAC inlier is judged by its point only; its affine can still be
         grossly wrong (a photometric refinement stuck on repeated texture, an
@@ -298,13 +354,18 @@ class Problem:
         a least-squares fit is not robust to them: the affine rows of ACs
         whose relative residual against the points-only fit ``Hn`` exceeds
         the 99 % quantile of χ²(4) at the robust (median) σ of all of them get
-        weight 0; their point rows stay.
+        weight 0; their point rows stay. ``gate``: the gate to start from
+        (default that of :attr:`initial`), returned unchanged outside ``idx``
+        (and entirely when the residuals have no spread).
         """
+        gate = self.initial.gate if gate is None else gate
         idx = np.arange(self.n) if idx is None else np.asarray(idx)
         r2 = self._affine_residuals2(Hn, idx)
         s2 = np.median(r2) / _CHI2_4_MEDIAN
         if s2 > 0:
-            self.affine_gate[idx] = (r2 <= _CHI2_4_Q99 * s2).astype(np.float64)
+            gate = np.array(gate, dtype=np.float64)
+            gate[idx] = (r2 <= _CHI2_4_Q99 * s2).astype(np.float64)
+        return gate
 
     def reference_fit(self, idx=None, scale=None):
         """A fit from the points alone (DLT, or 3PT with F), or None.
@@ -327,6 +388,14 @@ class Problem:
     def to_pixels(self, Hn):
         """Denormalize (..., 3, 3) and scale to H[2, 2] = 1."""
         return normalize_homography(self.norm.denormalize_homography(Hn))
+
+
+def _frozen(a):
+    """A read-only float64 copy-free view of ``a``."""
+    a = np.asarray(a, dtype=np.float64)
+    a = a.view()
+    a.setflags(write=False)
+    return a
 
 
 def prepare(x1, x2, affines=None, F=None, method="ha", normalize=True,
