@@ -734,3 +734,74 @@ class TestTruth:
         p.write_text('{"kind": "hafpipe.scene_truth", "format_version": 1, "K1": [Infinity]}')
         with pytest.raises(InputError, match="Infinity is not valid JSON"):
             load_truth(p)
+
+
+# -- the run folder's stage files (io.runfiles, io.results) ---------------------
+
+def _match_set(n=5, seed=0):
+    from hafpipe.io.runfiles import MatchSet
+
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, 2, 2))
+    A[0] = np.nan  # a match without a frame
+    return MatchSet(x1=rng.uniform(0, 100, (n, 2)), x2=rng.uniform(0, 100, (n, 2)), A=A,
+                    ratio=rng.uniform(0, 1, n), size1=np.full(n, np.nan),
+                    labels=np.full(n, -1), source="asift", fingerprint="f" * 64, seconds=1.5)
+
+
+def test_match_set_round_trip_is_byte_stable(tmp_path):
+    from hafpipe.io.runfiles import MatchSet
+
+    m = _match_set()
+    p1, p2 = m.save(tmp_path / "a.npz"), tmp_path / "b.npz"
+    back = MatchSet.load(p1)
+    assert back.source == "asift" and back.fingerprint == "f" * 64 and back.seconds == 1.5
+    assert np.array_equal(back.A, m.A, equal_nan=True) and back.labels.dtype == np.int64
+    back.save(p2)
+    assert p1.read_bytes() == p2.read_bytes()
+    # The file keeps the layout docs/formats.md gives (names and order).
+    with np.load(p1) as z:
+        assert z.files == ["kind", "format_version", "fingerprint", "source", "seconds", "x1",
+                           "x2", "A", "ratio", "size1", "labels"]
+
+
+def test_stage_file_containers_validate_and_read_like_the_old_dicts(tmp_path):
+    from hafpipe.io.runfiles import Fundamental, Planes
+
+    m = _match_set()
+    assert m["x1"] is m.x1 and "A" in m and set(dict(m)) >= {"x1", "x2", "A", "labels"}
+    with pytest.raises(InputError, match="x2"):
+        type(m)(x1=m.x1, x2=m.x2[:3], A=m.A, ratio=m.ratio, size1=m.size1, labels=m.labels,
+                source="asift")
+    with pytest.raises(InputError, match="refer to plane"):
+        Planes(labels=np.array([0, 1, 2]), H=np.stack([np.eye(3)] * 2), min_support=1)
+    with pytest.raises(InputError, match="needs K1"):
+        Fundamental(F=np.eye(3), inliers=np.ones(3, bool), source="magsac", calibrated=True)
+    f = Fundamental(F=np.eye(3), inliers=np.ones(3, bool), source="magsac", calibrated=False,
+                    fingerprint="0" * 64, seconds=0.1)
+    assert f.calibration is None and "K1" not in f
+    back = Fundamental.load(f.save(tmp_path / "f.npz"))
+    assert not back.calibrated and back.K1 is None and back.inliers.dtype == bool
+    with pytest.raises(InputError, match="expected 'hafpipe.planes'"):
+        Planes.load(tmp_path / "f.npz")
+    with pytest.raises(ValueError, match="no fingerprint"):
+        Planes(labels=np.array([0]), H=np.eye(3)[None], min_support=1).save(tmp_path / "p.npz")
+
+
+def test_json_result_files_round_trip(tmp_path):
+    from hafpipe.io.results import Estimates, Normals, RenderFiles
+
+    est = Estimates(planes=[{"id": 0, "n_inliers": 2, "inliers": [0, 1],
+                             "methods": {"ha": {"H": np.eye(3).tolist()}}}],
+                    fingerprint="e" * 64, seconds=2.0)
+    p = est.save(tmp_path / "estimates.json")
+    assert list(json.loads(p.read_text())) == ["kind", "format_version", "fingerprint",
+                                               "planes", "seconds"]
+    assert Estimates.load(p) == est
+    with pytest.raises(InputError, match="id, inliers and methods"):
+        Estimates(planes=[{"id": 0}])
+    n = Normals(planes=[{"id": 0, "normal": [0.0, 0.0, 1.0]}, {"id": 1, "normal": None}],
+                fingerprint="n" * 64, seconds=0.5)
+    assert list(Normals.load(n.save(tmp_path / "normals.json")).by_id()) == [0]
+    r = RenderFiles(files=["a.png"], fingerprint="r" * 64, seconds=0.1)
+    assert RenderFiles.load(r.save(tmp_path / "render.json")).files == ["a.png"]

@@ -18,8 +18,8 @@ import pytest
 
 from hafpipe.config import load_config
 from hafpipe.geometry import apply_homography
-from hafpipe.io.runfiles import (AffineSet, Estimates, Fundamental, MatchSet, Normals, Planes,
-                                 PointNormals, RenderFiles, RunInputs, Summary)
+from hafpipe.io.results import Estimates, Normals, PointNormals, RenderFiles, Summary
+from hafpipe.io.runfiles import AffineSet, Fundamental, MatchSet, Planes, RunInputs
 from hafpipe.pipeline import STAGES, Workspace, run_command, run_pipeline, run_stage, stage
 from hafpipe.pipeline.chain import INPUTS, NAMES, upto
 
@@ -69,6 +69,17 @@ def test_every_output_is_documented_in_formats_md():
     for s in STAGES:
         for o in s.outputs:
             assert f"| `{o}` |" in formats, o
+
+
+def test_every_stage_has_a_command_with_its_summary():
+    from click.testing import CliRunner
+
+    from hafpipe.cli.app import cli
+
+    for s in STAGES:
+        r = CliRunner().invoke(cli, [s.name, "--help"])
+        assert r.exit_code == 0, r.output
+        assert " ".join(s.summary.split()[:4]) in " ".join(r.output.split()), s.name
 
 
 def test_workspace_paths_come_from_the_list(tmp_path):

@@ -12,19 +12,14 @@ import sys
 import click
 
 from ..errors import HafpipeError
+from ..pipeline.chain import STAGES
 from .params import LazyGroup
 
-# name -> "module:attribute" of a click command (or group)
+# name -> "module:attribute" of a click command (or group); one command per
+# stage of the stage list (hafpipe.pipeline.chain, cheap to import).
 COMMANDS = {
-    "match": "hafpipe.cli.stages:match_cmd",
-    "fundamental": "hafpipe.cli.stages:fundamental_cmd",
-    "segment": "hafpipe.cli.stages:segment_cmd",
-    "affine": "hafpipe.cli.stages:affine_cmd",
-    "estimate": "hafpipe.cli.stages:estimate_cmd",
-    "normals": "hafpipe.cli.stages:normals_cmd",
-    "render": "hafpipe.cli.stages:render_cmd",
+    **{s.name: f"hafpipe.cli.stages:{s.name}_cmd" for s in STAGES},
     "run": "hafpipe.cli.stages:run_cmd",
-    "summary": "hafpipe.cli.stages:summary_cmd",
     "batch-makefile": "hafpipe.cli.batch:batch_makefile_cmd",
     "bench": "hafpipe.cli.bench:bench",
     "eval": "hafpipe.cli.eval:eval_group",

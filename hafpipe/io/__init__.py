@@ -30,8 +30,8 @@ from .matches import (MATCH_FORMATS, Matches, guess_match_format, read_adelaide_
                       write_matches_txt)
 from .matrices import read_homography, read_matrix, write_matrix
 from .schema import Document, load_json, load_npz, read_json, save_json, save_npz
-from .runfiles import (AffineSet, Estimates, Fundamental, MatchSet, Normals, Planes,
-                       PointNormals, RenderFiles, RunInputs, Summary)
+from .results import Estimates, Normals, PointNormals, RenderFiles, Summary
+from .runfiles import AffineSet, Fundamental, MatchSet, Planes, RunInputs
 from .truth import PlaneTruth, SceneTruth, load_truth, save_truth
 
 __all__ = [

@@ -38,7 +38,7 @@ import numpy as np
 
 from ..errors import HafpipeError, InputError
 from ..geometry import transfer_error
-from ..io.runfiles import Estimates
+from ..io.results import Estimates
 from ..methods import (Calibration, PlaneInput, RHEContext, get_method, parse_method,
                        scoring_options)
 from . import affine as affine_stage

@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import HafpipeError, InputError
 from ..geometry.normals import (angle_between, normal_from_homography, normals_from_affines,
                                 robust_mean_normal)
-from ..io.runfiles import Estimates, Normals, PointNormals
+from ..io.results import Estimates, Normals, PointNormals
 from . import affine as affine_stage
 from . import estimate as estimate_stage
 from . import fundamental as fundamental_stage

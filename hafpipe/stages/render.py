@@ -20,7 +20,7 @@ import numpy as np
 
 from ..io import images as img_io
 from ..io.atomic import write_image_atomic
-from ..io.runfiles import RenderFiles
+from ..io.results import RenderFiles
 from . import affine as affine_stage
 from . import fundamental as fundamental_stage
 from . import match as match_stage

@@ -5,7 +5,7 @@ fingerprint), so that ``wall_seconds`` describes the invocation that wrote it.
 """
 from __future__ import annotations
 
-from ..io.runfiles import Estimates, Normals, Summary
+from ..io.results import Estimates, Normals, Summary
 from . import affine, fundamental, match, segment
 
 
