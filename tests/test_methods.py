@@ -207,3 +207,20 @@ def test_toy_method_through_the_estimate_stage(toy, tmp_path):
     r = CliRunner().invoke(cli, ["estimate", "--out", str(out), "--set",
                                  'estimate.methods=["nope"]'])
     assert r.exit_code != 0
+
+
+def test_stage_config_is_checked_against_the_registry(toy):
+    from hafpipe.stages.estimate import best_method, parse_methods
+
+    specs = parse_methods({"methods": ["opencv", "ha@refined", "toy-dlt"]})
+    assert [str(s) for s in specs] == ["opencv", "ha@refined", "toy-dlt"]
+    with pytest.raises(InputError, match="estimate.methods.*'nope'.*known: opencv"):
+        parse_methods({"methods": ["opencv", "nope"]})
+    with pytest.raises(InputError, match="estimate.methods.*not accepted"):
+        parse_methods({"methods": ["dlt@refined"]})
+    rec = {"methods": {"opencv": {"H": [[1]]},
+                       "ha@delaunay": {"H": [[1]], "affine_source": "delaunay"},
+                       "ha@refined": {"H": [[1]], "affine_source": "refined"},
+                       "haf": {"H": None}, "toy-dlt": {"H": [[1]]}}}
+    assert best_method(rec) == "ha@refined"
+    assert best_method(rec, prefer=("toy-dlt",)) == "toy-dlt"

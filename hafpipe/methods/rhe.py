@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import HafpipeError, InputError
 from ..geometry import normalize_homography, transfer_error
+from ..metrics import rms_transfer_error
 from .registry import Calibration, PlaneInput, PlaneResult
 
 
@@ -132,7 +133,7 @@ def rhe_candidates(inp: PlaneInput, section: Mapping) -> RHECandidates:
         raise HafpipeError(f"RHE: none of the {len(e)} edges gave a plane")
     sx1 = inp.x1 if inp.select_x1 is None else inp.select_x1
     sx2 = inp.x2 if inp.select_x2 is None else inp.select_x2
-    rms = np.array([np.sqrt(np.mean(transfer_error(r.H, sx1, sx2) ** 2)) for r in ok])
+    rms = np.array([rms_transfer_error(r.H, sx1, sx2) for r in ok])
     cands = RHECandidates(ok, rms, len(e))
     inp.shared["rhe"] = cands
     return cands

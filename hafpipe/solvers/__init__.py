@@ -67,4 +67,5 @@ SOLVERS: dict[str, Solver] = {
                   sample_test="affine_det"),
 }
 
-__all__ = ["SOLVERS", "SAMPLE_TESTS", "Solver", "dlt", "ha", "haf", "three_point", "refine_homography", "lm_refine"]
+__all__ = ["SOLVERS", "SAMPLE_TESTS", "Solver", "dlt", "ha", "haf", "three_point",
+           "refine_homography", "lm_refine"]
