@@ -10,6 +10,7 @@ import json
 import logging
 import re
 import shutil
+import sys
 from pathlib import Path
 
 import cv2
@@ -22,6 +23,9 @@ from hafpipe.io.results import Estimates, Normals, PointNormals, RenderFiles, Su
 from hafpipe.io.runfiles import AffineSet, Fundamental, MatchSet, Planes, RunInputs
 from hafpipe.pipeline import STAGES, Workspace, run_command, run_pipeline, run_stage, stage
 from hafpipe.pipeline.chain import INPUTS, NAMES, upto
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import compare_runs  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLES = ROOT / "data_samples"
@@ -170,9 +174,8 @@ def test_second_run_skips_every_stage_and_force_redoes(run_dir, matches_file, tm
         run(out, matches_file, overwrite=True)
     assert stage_lines(caplog, "running") == [s.name for s in STAGES]
     assert stage_lines(caplog, "up to date") == []
-    # Same inputs, same results (timings aside).
-    assert np.array_equal(Planes.load(out / "planes.npz").labels,
-                          Planes.load(run_dir / "planes.npz").labels)
+    # Same inputs, same files (timings aside).
+    assert compare_runs.cmp(run_dir, out, quiet=True) == []
 
 
 def test_changed_segment_option_redoes_segment_and_after_only(run_dir, matches_file, tmp_path,

@@ -13,7 +13,9 @@ from pathlib import Path
 import click
 
 from ..config import load_config
-from ..pipeline.chain import NAMES, stage
+from ..pipeline.chain import NAMES, STAGES, stage
+
+STAGE_NAMES = [s.name for s in STAGES]
 
 IMAGE = click.Path(exists=False, dir_okay=False, path_type=Path)
 
@@ -104,25 +106,28 @@ def match_cmd(ctx, image1, image2, cameras, matches_file, out_dir, preset, overr
                                progress=_progress(ctx, "match"), inputs=inputs)))
 
 
-@click.command("run")
+RUN_HELP = f"""All stages: {' → '.join(STAGE_NAMES)}.
+
+Stages whose outputs are up to date with their inputs and config are
+skipped (--force redoes them); the normals only for calibrated runs.
+Results: DIR/summary.json, pictures in DIR/render/.
+
+\b
+Examples:
+  hafpipe run data_samples/corner_1.png data_samples/corner_2.png \\
+      --cameras data_samples/corner_1.P data_samples/corner_2.P --out out/corner
+  hafpipe run A.png B.png --matches A_B_pts.txt --out out/ab --set segment.threshold=4
+"""
+
+
+@click.command("run", help=RUN_HELP)
 @pair_inputs
 @click.option("--until", type=click.Choice(NAMES), default=None,
               help="Stop after this stage (the summary is still written).")
 @common
 @click.pass_context
 def run_cmd(ctx, image1, image2, cameras, matches_file, until, out_dir, preset, overrides, force):
-    """All stages: match → fundamental → segment → affine → estimate → normals → render.
-
-    Stages whose outputs are up to date with their inputs and config are
-    skipped (--force redoes them). Results: DIR/summary.json, pictures in
-    DIR/render/.
-
-    \b
-    Examples:
-      hafpipe run data_samples/corner_1.png data_samples/corner_2.png \\
-          --cameras data_samples/corner_1.P data_samples/corner_2.P --out out/corner
-      hafpipe run A.png B.png --matches A_B_pts.txt --out out/ab --set segment.threshold=4
-    """
+    # Help: RUN_HELP (the stage order comes from the stage list).
     from ..pipeline.runner import run_pipeline
 
     cfg = load_config(preset, list(overrides))
