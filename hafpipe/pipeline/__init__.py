@@ -31,10 +31,10 @@ their files' containers in :mod:`hafpipe.io.runfiles`; formats are in
 ``docs/formats.md``.
 """
 from .chain import NAMES, STAGES, Stage, stage
-from .runner import (StageJob, fingerprint, load_config_file, record_inputs, run_command,
-                     run_pipeline, run_stage, save_config)
+from .runner import (StageJob, fingerprint, record_inputs, run_command, run_pipeline,
+                     run_stage, save_config)
 from .workspace import Workspace, file_digest, stable_hash
 
 __all__ = ["STAGES", "NAMES", "Stage", "stage", "StageJob", "Workspace", "fingerprint",
            "run_stage", "run_pipeline", "run_command", "record_inputs", "save_config",
-           "load_config_file", "file_digest", "stable_hash"]
+           "file_digest", "stable_hash"]

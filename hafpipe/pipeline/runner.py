@@ -61,10 +61,6 @@ class StageJob:
     progress: Progress | None = None
     wall: Mapping[str, float] = field(default_factory=dict)
 
-    def section(self, name: str) -> dict:
-        """The config section ``name``."""
-        return self.cfg[name]
-
 
 def _calibrated(ws: Workspace) -> bool:
     return Fundamental.load(ws.require("fundamental")).calibrated
@@ -293,10 +289,5 @@ def save_config(ws: Workspace, cfg: dict) -> Path:
     return schema.save_json(ws.root / "config.resolved.json", CONFIG_KIND, 1, {"config": cfg})
 
 
-def load_config_file(ws: Workspace) -> dict:
-    """The configuration a run folder was last run with (``config.resolved.json``)."""
-    return schema.load_json(ws.root / "config.resolved.json", CONFIG_KIND, 1)["config"]
-
-
 __all__ = ["StageJob", "CONDITIONS", "fingerprint", "run_stage", "run_pipeline", "run_command",
-           "record_inputs", "save_config", "load_config_file"]
+           "record_inputs", "save_config"]
