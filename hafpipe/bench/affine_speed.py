@@ -33,6 +33,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..datasets import oxford
 from ..features.epipolar import affine_epipolar_residual, correct_affines
 from ..features.refine_affine import RefineOptions, as_grey_float32, refine_affines
 from ..geometry import affine_from_homography, apply_homography
@@ -128,15 +129,19 @@ def default_graf_dir() -> Path:
 
 
 def load_graf(folder) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """graf img1, img2 (grey float32) and H1to2p (x2 ≃ H x1), or None if absent."""
+    """graf img1, img2 (grey float32) and H1to2p (x2 ≃ H x1), or None if absent.
+
+    The pair comes from :func:`hafpipe.datasets.oxford.find_pairs`.
+    """
     folder = Path(folder)
-    paths = [folder / "img1.ppm", folder / "img2.ppm", folder / "H1to2p"]
-    if not all(p.is_file() for p in paths):
+    pairs = oxford.find_pairs(folder, (2,)) if folder.is_dir() else []
+    if not pairs:
         return None
-    im1, im2 = (cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in paths[:2])
+    im1, im2 = (cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in (pairs[0].image1,
+                                                                    pairs[0].image2))
     if im1 is None or im2 is None:
         return None
-    return as_grey_float32(im1), as_grey_float32(im2), np.loadtxt(paths[2])
+    return as_grey_float32(im1), as_grey_float32(im2), pairs[0].H
 
 
 # --------------------------------------------------------------------------- measurement
