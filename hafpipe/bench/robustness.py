@@ -18,6 +18,9 @@ scoring) with the HA, HAF, 3PT and DLT minimal solvers (3PT and HAF get the
 true F), HA with MSAC scoring (the ablation of the loss), and OpenCV's
 ``findHomography`` with ``RANSAC`` and ``USAC_MAGSAC``; all with the same
 threshold (``--threshold``, px), confidence 0.999 and ``--max-iterations``.
+Every row is an entry of the method registry (:data:`ROWS`,
+:mod:`hafpipe.methods`) run through its ``estimate()``; ``--methods`` picks
+rows or adds any registered method under its own name.
 
 A run FAILS when it returns no H or when the mean transfer error of its H on
 the true inliers' noise-free points exceeds ``--fail-px`` (default 5 px).
@@ -51,7 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import EstimationError, InputError
+from ..errors import HafpipeError, InputError
 from ..report import markdown_table
 from ..geometry import affine_from_homography, transfer_error
 from ..synthetic import project, random_plane_scene
@@ -59,12 +62,13 @@ from ..synthetic import project, random_plane_scene
 log = logging.getLogger(__name__)
 
 DEFAULT_RATIOS = (0.5, 0.7, 0.8, 0.9)
-#: name → (solver, scoring) of hafpipe's rows
-OURS = {"HA-RSC": ("ha", "magsac"), "HA-RSC (MSAC)": ("ha", "msac"),
+#: Row label → (registry method, scoring of hafpipe's RANSAC) of the tables, in order.
+ROWS = {"HA-RSC": ("ha", "magsac"), "HA-RSC (MSAC)": ("ha", "msac"),
         "HAF-RSC": ("haf", "magsac"), "3PT-RSC": ("3pt", "magsac"),
-        "DLT-RSC": ("dlt", "magsac")}
-OPENCV = ("cv2 RANSAC", "cv2 MAGSAC")
-METHODS = tuple(OURS) + OPENCV
+        "DLT-RSC": ("dlt", "magsac"), "cv2 RANSAC": ("opencv", "magsac"),
+        "cv2 MAGSAC": ("magsac", "magsac")}
+#: The default rows.
+METHODS = tuple(ROWS)
 CSV_HEADER = "outlier_ratio,seed,method,found,error_px,failed,iterations,n_inliers,ms\n"
 
 
@@ -132,31 +136,57 @@ def cv2_implied_iterations(n_inliers: int, n: int, confidence: float, max_iters:
     return max_iters if denom >= 0 or -num >= max_iters * (-denom) else round(num / denom)
 
 
+def method_rows(names=None) -> dict:
+    """Row label → (registry method, scoring) of the benchmark's methods.
+
+    ``names``: labels of :data:`ROWS` or registered method names (a method
+    of :mod:`hafpipe.methods` that is no row runs under its own name, with
+    MAGSAC++ scoring where it uses hafpipe's RANSAC); None: :data:`METHODS`.
+
+    Raises
+    ------
+    InputError
+        A name that is neither a row nor a registered method.
+    """
+    from ..methods import parse_method
+
+    out = {}
+    for name in (METHODS if names is None else names):
+        out[name] = ROWS[name] if name in ROWS else (parse_method(name).name, "magsac")
+    return out
+
+
 def run_method(name: str, trial: Trial, threshold: float, max_iterations: int,
-               confidence: float, seed: int):
-    """One estimate: (H or None, iterations or None, n_inliers, wall seconds, CPU seconds)."""
-    import cv2
+               confidence: float, seed: int, rows=None):
+    """One estimate: (H or None, iterations or None, n_inliers, wall seconds, CPU seconds).
 
-    from ..robust.ransac import ransac_homography
+    ``name`` is a row of ``rows`` (default :func:`method_rows`); the method
+    runs through the registry (:meth:`hafpipe.methods.Method.run`) with the
+    threshold, confidence, iteration cap and seed given, the row's scoring,
+    LM refinement and normalization on (hafpipe's defaults). Iterations:
+    hafpipe's RANSAC reports them (on failure: the cap); for ``opencv`` the
+    count implied by OpenCV's stopping rule
+    (:func:`cv2_implied_iterations`); None otherwise.
+    """
+    from ..methods import PlaneInput, get_method
 
+    method_name, scoring = (rows or method_rows([name]))[name]
+    method = get_method(method_name)
+    section = {"threshold": threshold, "confidence": confidence,
+               "max_iterations": max_iterations, "seed": seed, "refine": True,
+               "normalize": True, "scoring": scoring, "magsac_cutoff": 5.0}
+    inp = PlaneInput(trial.x1, trial.x2, trial.A if method.needs_acs else None,
+                     trial.F if method.needs_F else None)
     w0, c0 = time.perf_counter(), time.process_time()
-    if name in OURS:
-        try:
-            method, scoring = OURS[name]
-            r = ransac_homography(trial.x1, trial.x2, trial.A, trial.F, method,
-                                  threshold=threshold, confidence=confidence,
-                                  max_iterations=max_iterations, seed=seed, scoring=scoring)
-            H, its, nin = r.H, r.iterations, r.n_inliers
-        except EstimationError:
-            H, its, nin = None, max_iterations, 0
-    else:
-        flag = cv2.RANSAC if name == "cv2 RANSAC" else cv2.USAC_MAGSAC
-        H, mask = cv2.findHomography(trial.x1, trial.x2, flag, threshold,
-                                     maxIters=max_iterations, confidence=confidence)
-        nin = 0 if mask is None else int(mask.sum())
-        its = None
-        if name == "cv2 RANSAC" and H is not None:
+    try:
+        r = method.run(inp, section)
+        H, nin = r.H, int(np.count_nonzero(r.inliers))
+        its = getattr(r.details, "iterations", None)
+        if method.name == "opencv":
             its = cv2_implied_iterations(nin, len(trial.x1), confidence, max_iterations)
+    except HafpipeError:
+        H, nin = None, 0
+        its = max_iterations if method.solver is not None and method.robust else None
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     if H is not None and not np.all(np.isfinite(H)):
         H = None
@@ -193,15 +223,19 @@ def limit_blas_threads(n: int) -> list[str]:
 
 def run_benchmark(seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
                   affine_noise=0.02, threshold=3.0, max_iterations=1000,
-                  confidence=0.999, fail_px=5.0, progress=None):
-    """All (ratio, seed, method) runs; a list of dict records."""
+                  confidence=0.999, fail_px=5.0, progress=None, methods=None):
+    """All (ratio, seed, method) runs; a list of dict records.
+
+    ``methods``: see :func:`method_rows` (default :data:`METHODS`).
+    """
+    rows = method_rows(methods)
     records = []
     for ratio in ratios:
         for seed in range(seeds):
             trial = make_trial(seed, ratio, points, sigma, affine_noise)
-            for name in METHODS:
+            for name in rows:
                 H, its, nin, wall, _ = run_method(name, trial, threshold, max_iterations,
-                                                  confidence, seed)
+                                                  confidence, seed, rows)
                 err = math.inf if H is None else float(
                     transfer_error(H, trial.clean1, trial.clean2).mean())
                 records.append(dict(ratio=ratio, seed=seed, method=name, found=H is not None,
@@ -233,9 +267,14 @@ def speed_table(trials=30, points=1000, sigma=1.0, affine_noise=0.02, threshold=
     return med, ratio_w, ratio_c
 
 
+def method_order(records) -> list[str]:
+    """The methods of ``records`` in their first-seen order."""
+    return list(dict.fromkeys(r["method"] for r in records))
+
+
 def _summary(records, ratios):
     out = {}
-    for name in METHODS:
+    for name in method_order(records):
         for ratio in ratios:
             rs = [r for r in records if r["method"] == name and r["ratio"] == ratio]
             its = [r["iterations"] for r in rs if r["iterations"] is not None]
@@ -259,10 +298,12 @@ def csv_text(records) -> str:
 
 
 def markdown_text(summary, ratios, params) -> str:
+    """robustness.md without the speed section: failure, iteration, error and time tables."""
+    names = list(dict.fromkeys(name for name, _ in summary))
     header = ["method"] + [f"{100 * q:g} %" for q in ratios]
 
     def table(title, key, fmt):
-        rows = [[name] + [fmt(summary[name, q][key], name) for q in ratios] for name in METHODS]
+        rows = [[name] + [fmt(summary[name, q][key], name) for q in ratios] for name in names]
         return f"\n### {title}\n\n" + markdown_table(header, rows)
 
     def its(v, name):
@@ -308,8 +349,13 @@ def speed_markdown(med, ratio_w, ratio_c, params) -> str:
 
 def run(out_dir, seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
         affine_noise=0.02, threshold=3.0, max_iterations=1000, confidence=0.999,
-        fail_px=5.0, speed_trials=30, blas_threads=1) -> Path:
-    """Run the benchmark, write robustness.csv, robustness.md, speed.md; return the .md path."""
+        fail_px=5.0, speed_trials=30, blas_threads=1, methods=None) -> Path:
+    """Run the benchmark, write robustness.csv, robustness.md, speed.md; return the .md path.
+
+    ``methods``: rows of the tables (see :func:`method_rows`; default
+    :data:`METHODS`); the speed table always times HA-RSC, cv2 RANSAC and
+    cv2 MAGSAC.
+    """
     import cv2
 
     from ..io.atomic import write_text_atomic
@@ -327,9 +373,11 @@ def run(out_dir, seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
         blas = (f"{blas_threads} thread(s) set for {', '.join(libs)}" if libs
                 else "thread count not settable (no OpenBLAS found)")
     t0 = time.perf_counter()
+    rows = method_rows(methods)             # unknown names fail before any work
     records = run_benchmark(seeds, ratios, points, sigma, affine_noise, threshold,
                             max_iterations, confidence, fail_px,
-                            progress=lambda q: log.info("outlier ratio %g done", q))
+                            progress=lambda q: log.info("outlier ratio %g done", q),
+                            methods=list(rows))
     seconds = time.perf_counter() - t0
     params = dict(seeds=seeds, points=points, sigma=sigma, affine_noise=affine_noise,
                   threshold=threshold, max_iterations=max_iterations, confidence=confidence,

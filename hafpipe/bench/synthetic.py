@@ -20,7 +20,8 @@ coordinates of both images, 100 planes per σ. Three regimes of affine input:
    HA/HAF "derived" are told so (``affine_sigma_scale`` = √(k+1), which
    inflates the estimated affine σ by the number of fits each point enters).
 
-Methods (:data:`METHODS`): OpenCV ``findHomography(x1, x2, 0)`` (all points,
+Methods (:data:`METHODS`, one-shot fits of :mod:`hafpipe.methods` entries): OpenCV
+``findHomography(x1, x2, 0)`` (all points,
 DLT + its LM), Norm DLT, Norm 3PT, and HA, HAF in their LIN / Norm / LM forms
 (automatic affine weighting), and HA "unweighted" (Norm, LM) with the fixed
 :data:`UNWEIGHTED_AFFINE_SIGMA` to show what the automatic weighting does
@@ -44,7 +45,6 @@ import numpy as np
 
 from ..errors import HafpipeError, InputError
 from ..report import markdown_table
-from ..solvers.problem import estimate_homography
 from ..geometry import apply_homography
 from ..synthetic import random_plane_scene
 
@@ -78,14 +78,18 @@ CSV_HEADER = "regime,sigma,plane,method,error_px\n"
 
 
 @dataclass(frozen=True)
-class MethodSpec:
-    """One estimator of the benchmark.
+class SyntheticMethod:
+    """One estimator of the benchmark: a registry method's one-shot fit.
 
-    ``method`` is a key of :data:`hafpipe.solvers.SOLVERS`, or None for
-    OpenCV's ``findHomography``; ``regimes`` the regimes it is run in.
+    ``method`` is a name of :mod:`hafpipe.methods` (its
+    :meth:`~hafpipe.methods.Method.fit`: hafpipe's solver on all points, or
+    OpenCV's ``findHomography(x1, x2, 0)`` for ``opencv``); ``normalize``,
+    ``refine``, ``affine_sigma`` its options (point σ 1 px);
+    ``affine_sigma_scale`` ≠ 1 marks the affines as derived from the points
+    (σ inflated by it); ``regimes`` the regimes it is run in.
     """
 
-    method: str | None
+    method: str
     normalize: bool = True
     refine: bool = False
     affine_sigma: float | None = None
@@ -94,45 +98,38 @@ class MethodSpec:
 
     def estimate(self, x1, x2, A, F) -> np.ndarray | None:
         """H (3, 3) from (N, 2) points, (N, 2, 2) affines and F, or None."""
-        if self.method is None:
-            return _opencv(x1, x2)
+        from ..methods import PlaneInput, get_method
+
+        inp = PlaneInput(x1, x2, A, F, derived=self.affine_sigma_scale != 1.0,
+                         sigma_scale=self.affine_sigma_scale)
         try:
-            return estimate_homography(
-                x1, x2, A, F, method=self.method, normalize=self.normalize,
-                refine=self.refine, point_sigma=1.0, affine_sigma=self.affine_sigma,
-                affine_sigma_scale=self.affine_sigma_scale)
+            return get_method(self.method).fit(
+                inp, normalize=self.normalize, refine=self.refine, point_sigma=1.0,
+                affine_sigma=self.affine_sigma)
         except HafpipeError as exc:  # degenerate draw: recorded as a failure
             log.debug("%s failed: %s", self, exc)
             return None
 
 
 #: Label → estimator; the order is the order of the tables and legends.
-METHODS: dict[str, MethodSpec] = {
-    "OpenCV": MethodSpec(None),
-    "Norm DLT": MethodSpec("dlt"),
-    "Norm 3PT": MethodSpec("3pt"),
-    "LIN HA": MethodSpec("ha", normalize=False),
-    "Norm HA": MethodSpec("ha"),
-    "LM HA": MethodSpec("ha", refine=True),
-    "Norm HA unweighted": MethodSpec("ha", affine_sigma=UNWEIGHTED_AFFINE_SIGMA),
-    "LM HA unweighted": MethodSpec("ha", refine=True, affine_sigma=UNWEIGHTED_AFFINE_SIGMA),
-    "LIN HAF": MethodSpec("haf", normalize=False),
-    "Norm HAF": MethodSpec("haf"),
-    "LM HAF": MethodSpec("haf", refine=True),
+METHODS: dict[str, SyntheticMethod] = {
+    "OpenCV": SyntheticMethod("opencv"),
+    "Norm DLT": SyntheticMethod("dlt"),
+    "Norm 3PT": SyntheticMethod("3pt"),
+    "LIN HA": SyntheticMethod("ha", normalize=False),
+    "Norm HA": SyntheticMethod("ha"),
+    "LM HA": SyntheticMethod("ha", refine=True),
+    "Norm HA unweighted": SyntheticMethod("ha", affine_sigma=UNWEIGHTED_AFFINE_SIGMA),
+    "LM HA unweighted": SyntheticMethod("ha", refine=True, affine_sigma=UNWEIGHTED_AFFINE_SIGMA),
+    "LIN HAF": SyntheticMethod("haf", normalize=False),
+    "Norm HAF": SyntheticMethod("haf"),
+    "LM HAF": SyntheticMethod("haf", refine=True),
     # Regime 3 told that its affines are derived from the points (σ × √(k+1)).
-    "LM HA derived": MethodSpec("ha", refine=True, regimes=(3,),
-                                affine_sigma_scale=DERIVED_SIGMA_SCALE),
-    "LM HAF derived": MethodSpec("haf", refine=True, regimes=(3,),
-                                 affine_sigma_scale=DERIVED_SIGMA_SCALE),
+    "LM HA derived": SyntheticMethod("ha", refine=True, regimes=(3,),
+                                     affine_sigma_scale=DERIVED_SIGMA_SCALE),
+    "LM HAF derived": SyntheticMethod("haf", refine=True, regimes=(3,),
+                                      affine_sigma_scale=DERIVED_SIGMA_SCALE),
 }
-
-
-def _opencv(x1, x2):
-    import cv2
-
-    H, _ = cv2.findHomography(np.ascontiguousarray(x1, np.float64),
-                              np.ascontiguousarray(x2, np.float64), 0)
-    return None if H is None or not np.all(np.isfinite(H)) else H
 
 
 # -- data ------------------------------------------------------------------------

@@ -5,8 +5,9 @@ from pathlib import Path
 
 import click
 
-from ...bench.robustness import run
-from ..params import NumberList
+from ...bench.robustness import METHODS, method_rows, run
+from ...errors import InputError
+from ..params import NameList, NumberList
 
 
 @click.command("robustness")
@@ -32,16 +33,26 @@ from ..params import NumberList
               show_default=True, help="Failure: mean error on the true points above this (px).")
 @click.option("--speed-trials", type=click.IntRange(min=1), default=30, show_default=True,
               help="Data sets of the speed table.")
+@click.option("--methods", type=NameList(), default=None,
+              help="Rows, comma-separated: labels of the default table "
+                   f"({', '.join(METHODS)}) or registered method names "
+                   "(hafpipe estimate --help) [default: the table].")
 @click.option("--blas-threads", type=click.IntRange(min=0), default=1, show_default=True,
               help="OpenBLAS threads during the benchmark (0: leave as is).")
 def robustness_command(out_dir, seeds, max_iterations, ratios, points, sigma, affine_noise,
-                       threshold, fail_px, speed_trials, blas_threads):
+                       threshold, fail_px, speed_trials, methods, blas_threads):
     """Failure rate and iterations vs outlier ratio; speed vs OpenCV.
 
     Writes robustness.csv, robustness.md and speed.md into --out.
     """
+    if methods is not None:
+        try:
+            method_rows(methods)
+        except InputError as exc:
+            raise click.BadParameter(str(exc), param_hint="--methods") from None
     md = run(out_dir, seeds=seeds, ratios=ratios, points=points, sigma=sigma,
              affine_noise=affine_noise, threshold=threshold, max_iterations=max_iterations,
-             fail_px=fail_px, speed_trials=speed_trials, blas_threads=blas_threads)
+             fail_px=fail_px, speed_trials=speed_trials, blas_threads=blas_threads,
+             methods=methods)
     click.echo(Path(md).read_text(encoding="utf-8"))
     click.echo(f"wrote {md}")
