@@ -100,6 +100,7 @@ class Pair:
 
     @property
     def label(self) -> str:
+        """``<dataset>/<name>``."""
         return f"{self.dataset}/{self.name}"
 
 

@@ -56,6 +56,7 @@ def summary_accuracy(accuracy: list[dict]) -> list[dict]:
 def render_markdown(results: list[PairResult], command: str, notes: list[str],
                     started: str, seconds: float, machine: str,
                     sparse_points: int = SPARSE_POINTS) -> str:
+    """``affine.md``: the three parts (AC accuracy, homographies, refinement speed)."""
     acc = [r for res in results for r in res.accuracy]
     hom = [r for res in results for r in res.homography]
     spd = [res.speed for res in results]

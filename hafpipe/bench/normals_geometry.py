@@ -28,6 +28,7 @@ CLASS_TOL_DEG = 25.0
 # ---------------------------------------------------------------------------
 
 def deg(rad) -> float:
+    """Radians to degrees, as a float."""
     return float(np.degrees(rad))
 
 

@@ -25,6 +25,7 @@ CSV_HEADER = ("dataset", "run", "plane", "quantity", "method", "value")
 # ---------------------------------------------------------------------------
 
 def fmt(x, digits: int = 2) -> str:
+    """A table cell: ``digits`` decimals; "—" for None, NaN and inf; non-numbers as text."""
     if x is None:
         return "—"
     try:
@@ -43,6 +44,7 @@ def _csv_value(v) -> str:
 
 
 def csv_text(rows) -> str:
+    """``normals.csv`` from (dataset, run, plane, quantity, method, value) rows."""
     out = [",".join(CSV_HEADER)]
     for r in rows:
         out.append(",".join(_csv_value(c).replace(",", ";") for c in r))
@@ -60,6 +62,7 @@ def _ordered_methods(dicts) -> list:
 
 
 def samples_section(planes, unmatched, run_root, csv_rows) -> str:
+    """Section 1 of ``normals.md`` (data_samples); appends its CSV rows to ``csv_rows``."""
     ds = "data_samples"
     out = ["## 1. data_samples: the rendered building corner (exact truth)\n\n",
            f"Run folder: `{run_root}`. Found planes are matched to the true planes by "
@@ -170,6 +173,7 @@ def samples_section(planes, unmatched, run_root, csv_rows) -> str:
 
 
 def house_section(runs: list, notes: list, csv_rows) -> str:
+    """Section 2 of ``normals.md`` (Model House); appends its CSV rows to ``csv_rows``."""
     ds = "model_house"
     out = ["## 2. VGG Model House (Werner & Zisserman, ECCV 2002)\n\n"]
     out += [n + "\n\n" for n in notes]
@@ -252,6 +256,7 @@ def house_section(runs: list, notes: list, csv_rows) -> str:
 
 
 def speed_section(speed, where: str, n_edges: int, worst: dict, csv_rows) -> str:
+    """Section 3 of ``normals.md`` (RHE timing); appends its CSV rows to ``csv_rows``."""
     paper_ms = PAPER_RHE_SECONDS * 1e3
     out = ["## 3. RHE time per point pair (real image patches)\n\n",
            f"{where}: {speed.n_pairs} of its {n_edges} RHE edges (the estimate stage's "
@@ -279,6 +284,7 @@ def speed_section(speed, where: str, n_edges: int, worst: dict, csv_rows) -> str
 
 
 def command_line(params: dict) -> str:
+    """The ``hafpipe bench normals`` command line of ``params`` (defaults left out)."""
     parts = ["hafpipe bench normals", f"--out {params['out']}"]
     if params.get("preset"):
         parts.append(f"--config {params['preset']}")

@@ -458,6 +458,7 @@ def rhe_speed_on_run(root, plane_id: int, reference_normal=None, n_pairs: int = 
 
 
 def load_labels(ws) -> np.ndarray:
+    """The plane label of every match of a run (segment stage), −1 for none."""
     from ..stages import segment
 
     return segment.load(ws)["labels"]

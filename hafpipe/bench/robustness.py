@@ -221,12 +221,36 @@ def limit_blas_threads(n: int) -> list[str]:
     return done
 
 
+@dataclass
+class RobustnessResult:
+    """What :func:`run_benchmark` measured.
+
+    Attributes
+    ----------
+    records : one dict per (ratio, seed, method): ratio, seed, method, found,
+        error (px, inf without H), failed, iterations, n_inliers, ms.
+    methods : row label → (registry method, scoring), in table order.
+    ratios : the outlier ratios.
+    """
+
+    records: list
+    methods: dict
+    ratios: tuple
+
+    @property
+    def summary(self) -> dict:
+        """(method, ratio) → runs, failure %, mean iterations, median error and ms."""
+        return _summary(self.records, self.ratios)
+
+
 def run_benchmark(seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
                   affine_noise=0.02, threshold=3.0, max_iterations=1000,
-                  confidence=0.999, fail_px=5.0, progress=None, methods=None):
-    """All (ratio, seed, method) runs; a list of dict records.
+                  confidence=0.999, fail_px=5.0, progress=None,
+                  methods=None) -> RobustnessResult:
+    """All (ratio, seed, method) runs (see :func:`run` for the parameters).
 
-    ``methods``: see :func:`method_rows` (default :data:`METHODS`).
+    ``methods``: see :func:`method_rows` (default :data:`METHODS`);
+    ``progress(ratio)`` is called after each ratio.
     """
     rows = method_rows(methods)
     records = []
@@ -243,7 +267,7 @@ def run_benchmark(seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
                                     n_inliers=nin, ms=wall * 1e3))
         if progress is not None:
             progress(ratio)
-    return records
+    return RobustnessResult(records, rows, tuple(ratios))
 
 
 def speed_table(trials=30, points=1000, sigma=1.0, affine_noise=0.02, threshold=3.0,
@@ -288,6 +312,7 @@ def _summary(records, ratios):
 
 
 def csv_text(records) -> str:
+    """``robustness.csv``: one row per record (:class:`RobustnessResult`)."""
     rows = [CSV_HEADER]
     for r in records:
         rows.append(f"{r['ratio']:g},{r['seed']},{r['method']},{int(r['found'])},"
@@ -334,6 +359,7 @@ def markdown_text(summary, ratios, params) -> str:
 
 
 def speed_markdown(med, ratio_w, ratio_c, params) -> str:
+    """The speed section (also ``speed.md``) from :func:`speed_table`'s figures."""
     lines = [
         "\n## Speed at 50 % outliers\n\n",
         f"{params['speed_trials']} data sets of {params['points']} correspondences, each "
@@ -374,7 +400,7 @@ def run(out_dir, seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
                 else "thread count not settable (no OpenBLAS found)")
     t0 = time.perf_counter()
     rows = method_rows(methods)             # unknown names fail before any work
-    records = run_benchmark(seeds, ratios, points, sigma, affine_noise, threshold,
+    result = run_benchmark(seeds, ratios, points, sigma, affine_noise, threshold,
                             max_iterations, confidence, fail_px,
                             progress=lambda q: log.info("outlier ratio %g done", q),
                             methods=list(rows))
@@ -386,8 +412,8 @@ def run(out_dir, seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
     med, rw, rc = speed_table(speed_trials, points, sigma, affine_noise, threshold,
                               max_iterations, confidence)
     speed = speed_markdown(med, rw, rc, params)
-    write_text_atomic(out / "robustness.csv", csv_text(records))
+    write_text_atomic(out / "robustness.csv", csv_text(result.records))
     write_text_atomic(out / "speed.md", speed.lstrip("\n").replace("## ", "# ", 1))
     md = write_text_atomic(out / "robustness.md",
-                           markdown_text(_summary(records, ratios), ratios, params) + speed)
+                           markdown_text(result.summary, ratios, params) + speed)
     return md

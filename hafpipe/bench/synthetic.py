@@ -186,14 +186,38 @@ def plane_inputs(scene, z1, z2, za, sigma, affine_noise):
 
 # -- the benchmark ---------------------------------------------------------------
 
-def run_benchmark(planes=100, sigmas=DEFAULT_SIGMAS, points=50, affine_noise=0.02, seed=0):
+@dataclass
+class SyntheticResult:
+    """What :func:`run_benchmark` measured.
+
+    Attributes
+    ----------
+    records : list of (regime, sigma, plane, method label, error px), in the
+        order regime, σ, plane, method.
+    methods : label → :class:`SyntheticMethod`, the rows in table order.
+    params : planes, sigmas, points, affine_noise, seed.
+    """
+
+    records: list
+    methods: dict
+    params: dict
+
+    @property
+    def summary(self) -> dict:
+        """:func:`summarize` of the records."""
+        return summarize(self.records)
+
+
+def run_benchmark(planes=100, sigmas=DEFAULT_SIGMAS, points=50, affine_noise=0.02, seed=0,
+                  methods=None) -> SyntheticResult:
     """Run every method on every plane, σ and regime.
 
-    Returns
-    -------
-    records : list of (regime, sigma, plane, method label, error px), in the
-        order regime, σ, plane, :data:`METHODS`.
+    Parameters
+    ----------
+    planes, sigmas, points, affine_noise, seed : see :func:`run`.
+    methods : label → :class:`SyntheticMethod` (default :data:`METHODS`).
     """
+    methods = dict(METHODS if methods is None else methods)
     rows = {}
     for p in range(planes):
         rng = np.random.default_rng([seed, p])
@@ -204,14 +228,16 @@ def run_benchmark(planes=100, sigmas=DEFAULT_SIGMAS, points=50, affine_noise=0.0
         for sigma in sigmas:
             for regime, (x1, x2, A, F) in plane_inputs(scene, z1, z2, za, sigma,
                                                       affine_noise).items():
-                for label, spec in METHODS.items():
+                for label, spec in methods.items():
                     if regime in spec.regimes:
                         H = spec.estimate(x1, x2, A, F)
                         rows[regime, sigma, p, label] = mean_transfer_error(H, scene.x1,
                                                                             scene.x2)
-    order = {label: i for i, label in enumerate(METHODS)}
+    order = {label: i for i, label in enumerate(methods)}
     keys = sorted(rows, key=lambda k: (k[0], k[1], k[2], order[k[3]]))
-    return [(*k, rows[k]) for k in keys]
+    params = dict(planes=planes, sigmas=tuple(sigmas), points=points,
+                  affine_noise=affine_noise, seed=seed)
+    return SyntheticResult([(*k, rows[k]) for k in keys], methods, params)
 
 
 def summarize(records):
@@ -241,6 +267,7 @@ def _fmt(x: float) -> str:
 
 
 def csv_text(records) -> str:
+    """``synthetic.csv``: one row per (regime, σ, plane, method), errors to 9 digits."""
     buf = io.StringIO()
     buf.write(CSV_HEADER)
     for regime, sigma, plane, label, err in records:
@@ -248,8 +275,12 @@ def csv_text(records) -> str:
     return buf.getvalue()
 
 
-def markdown_text(summary, params: dict) -> str:
-    """Tables per regime: median, mean, and median relative to OpenCV."""
+def markdown_text(summary, params: dict, methods=None) -> str:
+    """Tables per regime: median, mean, and median relative to OpenCV.
+
+    ``methods``: the rows, label → :class:`SyntheticMethod` (default :data:`METHODS`).
+    """
+    methods = METHODS if methods is None else methods
     sigmas = sorted({k[2] for k in summary})
     header = ["method"] + [f"σ={s:g}" for s in sigmas]
     lines = [
@@ -269,7 +300,7 @@ def markdown_text(summary, params: dict) -> str:
         "numerical (~1e-5 px; ours ~1e-13 px).\n",
     ]
     for regime, title in REGIMES.items():
-        labels = [lab for lab, spec in METHODS.items() if regime in spec.regimes]
+        labels = [lab for lab, spec in methods.items() if regime in spec.regimes]
         lines.append(f"\n## Regime {regime}: {title}\n")
         for what, fn in (("Median error (px)", lambda s: s["median"]),
                          ("Mean error (px)", lambda s: s["mean"])):
@@ -293,7 +324,7 @@ def markdown_text(summary, params: dict) -> str:
 
 
 def run(out_dir, planes=100, sigmas=DEFAULT_SIGMAS, points=50, affine_noise=0.02, seed=0,
-        plots=True) -> Path:
+        plots=True, methods=None) -> Path:
     """Run the benchmark and write ``synthetic.csv``, ``synthetic.md`` and plots.
 
     Parameters
@@ -303,6 +334,7 @@ def run(out_dir, planes=100, sigmas=DEFAULT_SIGMAS, points=50, affine_noise=0.02
     points : points per plane (> :data:`K_NEIGHBOURS`).
     affine_noise : spread of the regime-2 affine factor I + N(0, ·).
     seed : seed of every draw. plots : also write the PNG figures.
+    methods : label → :class:`SyntheticMethod` (default :data:`METHODS`).
 
     Returns
     -------
@@ -323,14 +355,13 @@ def run(out_dir, planes=100, sigmas=DEFAULT_SIGMAS, points=50, affine_noise=0.02
     out.mkdir(parents=True, exist_ok=True)
 
     t0 = time.perf_counter()
-    records = run_benchmark(planes, sigmas, points, affine_noise, seed)
-    log.info("synthetic benchmark: %d estimates in %.1f s", len(records),
+    result = run_benchmark(planes, sigmas, points, affine_noise, seed, methods)
+    log.info("synthetic benchmark: %d estimates in %.1f s", len(result.records),
              time.perf_counter() - t0)
-    summary = summarize(records)
-    params = dict(planes=planes, sigmas=sigmas, points=points, affine_noise=affine_noise,
-                  seed=seed)
-    write_text_atomic(out / "synthetic.csv", csv_text(records))
-    md = write_text_atomic(out / "synthetic.md", markdown_text(summary, params))
+    summary = result.summary
+    write_text_atomic(out / "synthetic.csv", csv_text(result.records))
+    md = write_text_atomic(out / "synthetic.md",
+                           markdown_text(summary, result.params, result.methods))
     if plots:
         from .plots import write_synthetic_plots
 
