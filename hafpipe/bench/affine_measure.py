@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import HafpipeError
-from ..features.delaunay import delaunay_affines, delaunay_triangles, mean_per_point
+from ..features.delaunay import (delaunay_affines, delaunay_triangles, grid_thin,
+                                 mean_per_point)
 from ..features.epipolar import correct_affines
 from ..features.refine_affine import refine_affines
 from ..geometry import affine_from_homography, apply_homography
@@ -82,15 +83,6 @@ def triangle_affines(x1: np.ndarray, x2: np.ndarray, max_edge_factor: float = 4.
     ids = np.nonzero(ok)[0]
     A = D2[ids] @ np.linalg.inv(D1[ids])
     return tri[ids].ravel(), np.repeat(A, 3, axis=0), np.repeat(ids, 3)
-
-
-def _grid_thin(x: np.ndarray, plane: np.ndarray, cell: float) -> np.ndarray:
-    """Indices keeping the first point (best ratio: matches are sorted) per grid cell and plane."""
-    if len(x) == 0:
-        return np.zeros(0, np.int64)
-    key = np.column_stack([plane, np.floor(x / cell).astype(np.int64)])
-    _, first = np.unique(key, axis=0, return_index=True)
-    return np.sort(first)
 
 
 def _delaunay_source(x1, x2, plane, n_planes, F, max_edge_factor) -> np.ndarray:
@@ -243,7 +235,8 @@ def evaluate_pair(pair: Pair, cfg: dict, cache_dir=None, sparse_points=SPARSE_PO
                                                  aff["max_edge_factor"]), derived=True)
     # Accuracy only: the same on a grid-thinned subset (triangles of a useful size).
     grid = np.zeros(len(ci), bool)
-    grid[_grid_thin(xc1, pc, DELAUNAY_GRID_PX)] = True
+    # The best-ratio match (matches are sorted) per pixel-aligned cell and plane.
+    grid[grid_thin(xc1, DELAUNAY_GRID_PX, pc, origin=(0.0, 0.0))] = True
     A_grid = np.full((len(ci), 2, 2), np.nan)
     A_grid[grid] = _delaunay_source(xc1[grid], xc2[grid], pc[grid], len(pair.planes), pair.F,
                                     aff["max_edge_factor"])

@@ -1,10 +1,10 @@
 """The image pairs of ``hafpipe bench affine`` and their ground truth.
 
-Per data set (:data:`DATASETS`), read through :mod:`hafpipe.datasets` and
-:mod:`hafpipe.io.truth`:
+Per data set (:data:`DATASETS`), read through :mod:`hafpipe.datasets`:
 
-* ``data_samples`` — the rendered building corner (``truth.json``): each
-  plane's H; the plane of a match is ``labels_1.png`` at its x1; true F.
+* ``data_samples`` — the rendered building corner (``truth.json``,
+  :mod:`hafpipe.datasets.sample`): each plane's H; the plane of a match is
+  ``labels_1.png`` at its x1; true F.
 * ``graf`` — Oxford graf 1→2 and 1→3, ``H1to2p``/``H1to3p``
   (Mikolajczyk et al., IJCV 2005; :mod:`hafpipe.datasets.oxford`).
 * ``homogr`` — the Lebeda–Matas pairs (BMVC 2012): image 1 = A, image 2 =
@@ -13,8 +13,7 @@ Per data set (:data:`DATASETS`), read through :mod:`hafpipe.datasets` and
 * ``model_house`` — Oxford VGG Model House (Werner & Zisserman, ECCV 2002),
   consecutive views, with the ground truth of ``hafpipe eval vgg``: planes
   fitted to the 3D points, each plane's H and ground-truth corner matches
-  (:func:`hafpipe.eval.vgg.fit_world_planes`,
-  :func:`hafpipe.eval.vgg.pair_truth`), F from the cameras; a match belongs
+  (:func:`hafpipe.datasets.vgg_truth.read_truth`), F from the cameras; a match belongs
   to the plane whose ground-truth corners' convex hull in image 1 contains
   x1 (the one with the lowest transfer error if several).
 
@@ -34,6 +33,7 @@ from typing import Callable
 import numpy as np
 
 from ..datasets import homogr, oxford
+from ..datasets.sample import read_sample
 from ..errors import InputError
 from ..features import asift
 from ..geometry import apply_homography, normalize_homography
@@ -114,14 +114,13 @@ def default_data_root() -> Path:
 
 
 def _data_samples_pairs(folder: Path) -> list[Pair]:
-    from ..io.truth import load_truth
-
-    truth = load_truth(folder / "truth.json")
-    labels, _ = read_image(folder / truth.files["labels_1"])
-    ids = {p.id: k for k, p in enumerate(truth.planes)}
+    """The rendered sample (:func:`hafpipe.datasets.sample.read_sample`): its
+    planes' H, the true F, a match's plane from ``labels_1.png`` at x1."""
+    sp = read_sample(folder)
+    labels = sp.labels(1)
     lut = np.full(256, -1, np.int64)
-    for pid, k in ids.items():
-        lut[pid] = k
+    for k, p in enumerate(sp.truth.planes):
+        lut[p.id] = k
     h, w = labels.shape
 
     def assign(x1, x2):
@@ -129,10 +128,9 @@ def _data_samples_pairs(folder: Path) -> list[Pair]:
         r = np.clip(np.rint(x1[:, 1]).astype(np.int64), 0, h - 1)
         return lut[labels[r, c]]
 
-    planes = tuple(TruePlane(p.name, normalize_homography(p.H)) for p in truth.planes)
-    name = str(truth.extra.get("name", folder.name))
-    return [Pair("data_samples", name, folder / truth.files["image_1"],
-                 folder / truth.files["image_2"], planes, np.asarray(truth.F, float), assign)]
+    planes = tuple(TruePlane(p.name, normalize_homography(p.H)) for p in sp.truth.planes)
+    return [Pair("data_samples", sp.name, sp.image1, sp.image2, planes,
+                 np.asarray(sp.truth.F, float), assign)]
 
 
 def _graf_pairs(folder: Path) -> list[Pair]:
@@ -160,27 +158,24 @@ def _house_pairs(folder: Path) -> list[Pair]:
     """Model House pairs with the ground truth of ``hafpipe eval vgg``.
 
     Planes, their H and their ground-truth corner matches come from
-    :func:`hafpipe.eval.vgg.fit_world_planes` and
-    :func:`hafpipe.eval.vgg.pair_truth` (default
-    :class:`~hafpipe.eval.vgg.VGGOptions`), so that both benchmarks score
-    against the same planes. A match lies on the plane whose corner
-    matches' convex hull in image 1 contains x1 — the one with the lowest
-    transfer error where hulls overlap (occlusion): the image region, not
-    only a small transfer error, decides which Jacobian is the true one.
+    :func:`hafpipe.datasets.vgg_truth.read_truth` (default
+    :class:`~hafpipe.datasets.vgg_truth.TruthOptions`), so that both
+    benchmarks score against the same planes. A match lies on the plane
+    whose corner matches' convex hull in image 1 contains x1 — the one with
+    the lowest transfer error where hulls overlap (occlusion): the image
+    region, not only a small transfer error, decides which Jacobian is the
+    true one.
     """
     from scipy.spatial import Delaunay
 
-    from ..datasets.vgg import read_sequence
-    from ..eval.vgg import fit_world_planes, pair_truth
+    from ..datasets.vgg_truth import read_truth
 
-    seq = read_sequence(folder)
-    X, table = seq.points3d(), seq.track_table()
-    world = fit_world_planes(X)
+    seq_truth = read_truth(folder)
     pairs = []
-    for v1, v2 in seq.pairs():
-        if v1.P is None or v2.P is None or v1.corners is None or v2.corners is None:
+    for v1, v2 in seq_truth.view_pairs:
+        if v1.corners is None or v2.corners is None:
             continue
-        truth = pair_truth(seq, v1, v2, world, X, table)
+        truth = seq_truth.pair(v1, v2)
         planes, hulls = [], []
         for pt in truth.planes:
             try:

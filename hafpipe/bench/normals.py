@@ -95,7 +95,7 @@ def run(out_dir, preset: str | None = "default", work=None, data_root=None,
     """
     from ..io import read_image
     from ..io.atomic import write_text_atomic
-    from ..io.truth import load_truth
+    from ..datasets.sample import read_sample
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -109,7 +109,7 @@ def run(out_dir, preset: str | None = "default", work=None, data_root=None,
     cfg = bench_config(preset, overrides)
 
     # 1. data_samples
-    truth = load_truth(Path(samples) / "truth.json")
+    truth = read_sample(samples).truth
     root = ensure_run(truth.path("image_1"), truth.path("image_2"),
                       (truth.path("camera_1"), truth.path("camera_2")),
                       work / "data_samples", cfg, force=force)
