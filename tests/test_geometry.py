@@ -1,6 +1,8 @@
 """Geometry against ground truth: the Jacobian of a homography (eqs. 9–13),
 the synthetic scene, normalization, and the paper's linear systems (eqs. 5–8)
-with the misprints listed in NOTES.md."""
+with the paper's misprints shown by tests (eq. 7: rows 1 and 4 of the printed
+matrix; the normalization of the appendix, eqs. 14–19, reduces to the chain
+rule)."""
 from __future__ import annotations
 
 import numpy as np
@@ -84,7 +86,7 @@ def test_true_homography_lies_in_the_compatible_family(scene):
     np.testing.assert_allclose(c * (M + np.outer(e, v)), scene.H, atol=1e-9)
 
 
-# -- normalization (NOTES.md, appendix: chain rule) ------------------------------
+# -- normalization (the paper's appendix, eqs. 14–19: the chain rule) -------------
 
 def test_normalization_maps_points_affines_and_F_consistently(scene):
     norm = Normalization.from_points(scene.x1, scene.x2)

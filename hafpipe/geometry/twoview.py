@@ -18,7 +18,16 @@ from ..errors import DegenerateConfigurationError
 
 
 def homogeneous(x: np.ndarray) -> np.ndarray:
-    """(..., N, 2) → (..., N, 3) by appending ones."""
+    """Homogeneous coordinates: append a 1 to every point.
+
+    Parameters
+    ----------
+    x : (..., N, 2) float
+
+    Returns
+    -------
+    (..., N, 3) float64
+    """
     return np.concatenate([x, np.ones(x.shape[:-1] + (1,))], axis=-1)
 
 
@@ -40,19 +49,39 @@ def apply_homography(H: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def transfer_error(H: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
-    """Forward transfer error ‖x2 − H(x1)‖ in pixels, shape (..., N)."""
+    """Forward transfer error ‖x2 − H(x1)‖ of each correspondence.
+
+    Parameters
+    ----------
+    H : (3, 3) or (..., 3, 3)
+    x1, x2 : (N, 2) or (..., N, 2) points in image 1 and image 2.
+
+    Returns
+    -------
+    (..., N) float64, in pixels (inf/NaN where ``H`` maps to infinity).
+    """
     return np.linalg.norm(apply_homography(H, x1) - x2, axis=-1)
 
 
 def sampson_error(F: np.ndarray, h1: np.ndarray, h2: np.ndarray,
                   absolute: bool = False) -> np.ndarray:
-    """Sampson (first-order geometric) distance to ``x2ᵀ F x1 = 0``, shape (N,).
+    """Sampson (first-order geometric) distance to ``x2ᵀ F x1 = 0``.
 
-    ``h1``, ``h2`` (N, 3) homogeneous points (last coordinate 1): the distance
-    is in their units (pixels, or normalized coordinates for an essential
-    matrix). Signed (the sign of ``x2ᵀ F x1``) unless ``absolute``. The
-    squared gradient norm is floored at 1e-300 before the root, so a point at
-    both epipoles gives a huge but finite value.
+    The squared gradient norm is floored at 1e-300 before the root, so a
+    point at both epipoles gives a huge but finite value.
+
+    Parameters
+    ----------
+    F : (3, 3) fundamental (or essential) matrix.
+    h1, h2 : (N, 3) homogeneous points (last coordinate 1) of image 1 and 2;
+        the distance is in their units (pixels, or normalized coordinates
+        for an essential matrix).
+    absolute : bool
+        Return ``|d|`` instead of the signed distance (sign of ``x2ᵀ F x1``).
+
+    Returns
+    -------
+    (N,) float64
     """
     Fx1 = h1 @ F.T
     Ftx2 = h2 @ F
@@ -94,7 +123,16 @@ def affine_from_homography(H: np.ndarray, x1: np.ndarray) -> np.ndarray:
 def homography_from_plane(K1, K2, R, t, n, d) -> np.ndarray:
     """Homography induced by the plane ``nᵀ X1 = d``: ``K2 (R + t nᵀ/d) K1⁻¹``.
 
-    Normalized to ``H[2, 2] = 1`` where possible.
+    Parameters
+    ----------
+    K1, K2 : (3, 3) intrinsics of cameras 1 and 2.
+    R, t : (3, 3), (3,) camera 2 relative to camera 1, ``X2 = R X1 + t``.
+    n, d : (3,), float — the plane ``nᵀ X1 = d`` in camera-1 coordinates.
+
+    Returns
+    -------
+    (3, 3) float64 ``H`` with ``x2 ≃ H x1``, normalized by
+    :func:`normalize_homography` (``H[2, 2] = 1`` where possible).
     """
     n = np.asarray(n, dtype=np.float64).reshape(3)
     t = np.asarray(t, dtype=np.float64).reshape(3)
@@ -103,7 +141,17 @@ def homography_from_plane(K1, K2, R, t, n, d) -> np.ndarray:
 
 
 def normalize_homography(H: np.ndarray) -> np.ndarray:
-    """Scale so that ``H[..., 2, 2] = 1`` (or unit Frobenius norm if h33≈0)."""
+    """Fix the free scale of homographies.
+
+    Parameters
+    ----------
+    H : (..., 3, 3)
+
+    Returns
+    -------
+    (..., 3, 3) float64 scaled so that ``H[..., 2, 2] = 1``, or to unit
+    Frobenius norm where ``|h33| ≤ 1e-12 ‖H‖``.
+    """
     H = np.asarray(H, dtype=np.float64)
     h33 = H[..., 2:3, 2:3]
     fro = np.linalg.norm(H, axis=(-2, -1), keepdims=True)
@@ -112,19 +160,47 @@ def normalize_homography(H: np.ndarray) -> np.ndarray:
 
 
 def skew(v) -> np.ndarray:
-    """Cross-product matrix ``[v]×`` with ``[v]× w = v × w``."""
+    """Cross-product matrix ``[v]×`` with ``[v]× w = v × w``.
+
+    Parameters
+    ----------
+    v : (3,) float
+
+    Returns
+    -------
+    (3, 3) float64, skew-symmetric.
+    """
     x, y, z = np.asarray(v, dtype=np.float64).reshape(3)
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def fundamental_from_pose(K1, K2, R, t) -> np.ndarray:
-    """``F = K2⁻ᵀ [t]× R K1⁻¹`` (unit Frobenius norm)."""
+    """Fundamental matrix of a calibrated pair: ``F = K2⁻ᵀ [t]× R K1⁻¹``.
+
+    Parameters
+    ----------
+    K1, K2 : (3, 3) intrinsics.
+    R, t : (3, 3), (3,) camera 2 relative to camera 1, ``X2 = R X1 + t``.
+
+    Returns
+    -------
+    (3, 3) float64 with ``x2ᵀ F x1 = 0`` and unit Frobenius norm.
+    """
     F = np.linalg.inv(K2).T @ skew(t) @ R @ np.linalg.inv(K1)
     return F / np.linalg.norm(F)
 
 
 def epipole2(F: np.ndarray) -> np.ndarray:
-    """Unit-norm epipole of image 2: the left null vector of F (``Fᵀ e2 = 0``)."""
+    """Epipole of image 2: the left null vector of F (``Fᵀ e2 = 0``).
+
+    Parameters
+    ----------
+    F : (3, 3)
+
+    Returns
+    -------
+    (3,) float64 of unit norm (its sign is arbitrary; it may lie at infinity).
+    """
     _, _, vt = np.linalg.svd(F.T)
     return vt[-1]
 
@@ -132,8 +208,20 @@ def epipole2(F: np.ndarray) -> np.ndarray:
 def similarity_normalization(x: np.ndarray) -> np.ndarray:
     """Hartley's isotropic normalization of a point set.
 
-    Returns the 3×3 similarity ``T`` that moves the centroid of ``x`` (N, 2)
-    to the origin and scales the mean distance from it to √2.
+    Parameters
+    ----------
+    x : (N, 2) float
+
+    Returns
+    -------
+    (3, 3) float64
+        The similarity ``T`` that moves the centroid of ``x`` to the origin
+        and scales the mean distance from it to √2.
+
+    Raises
+    ------
+    DegenerateConfigurationError
+        All points coincide (zero spread).
     """
     c = x.mean(axis=0)
     dist = np.linalg.norm(x - c, axis=1).mean()
@@ -149,9 +237,17 @@ class Normalization:
     """A pair of similarity transforms (T1, T2) and the maps they induce.
 
     Points ``x' = T x``, homographies ``H' = T2 H T1⁻¹``, affines
-    ``A' = S2 A S1⁻¹`` (``S`` the linear part of ``T``: chain rule, see
-    ``NOTES.md``), and ``F' = T2⁻ᵀ F T1⁻¹`` rescaled to unit norm (the scale of
-    F fixes the scale of HAF's particular solution, so it must be fixed too).
+    ``A' = S2 A S1⁻¹`` (``S`` the linear part of ``T``), and
+    ``F' = T2⁻ᵀ F T1⁻¹`` rescaled to unit norm (the scale of F fixes the scale
+    of HAF's particular solution, so it must be fixed too).
+
+    The affine rule is the chain rule applied to ``x2' = T2 x2``,
+    ``x1 = T1⁻¹ x1'``. Barath & Hajder derive it entry by entry in their
+    appendix ("Normalization of Affine Transformation", eqs. 14–19, for
+    axis-aligned scale + translation transforms); the ``s`` factor of their
+    eq. 19 prints ``v⁽²⁾`` where ``v⁽¹⁾`` is meant (the next three lines
+    have it right). ``F'`` is their section 2.4 ("Normalization"), after Hartley
+    & Zisserman.
     """
 
     def __init__(self, T1: np.ndarray, T2: np.ndarray):
@@ -162,27 +258,42 @@ class Normalization:
 
     @classmethod
     def from_points(cls, x1: np.ndarray, x2: np.ndarray) -> "Normalization":
+        """Hartley's normalizations (:func:`similarity_normalization`) of both point sets."""
         return cls(similarity_normalization(x1), similarity_normalization(x2))
 
     @classmethod
     def identity(cls) -> "Normalization":
+        """The pair of identity transforms (no normalization)."""
         return cls(np.eye(3), np.eye(3))
 
     def points1(self, x):
+        """Image-1 points (..., 2) in normalized coordinates, ``T1 x``."""
         return x * self.k1 + self.T1[:2, 2]
 
     def points2(self, x):
+        """Image-2 points (..., 2) in normalized coordinates, ``T2 x``."""
         return x * self.k2 + self.T2[:2, 2]
 
     def affines(self, A):
+        """Affines (..., 2, 2) in normalized coordinates, ``S2 A S1⁻¹`` (= ``A k2/k1``)."""
         return A * (self.k2 / self.k1)
 
     def fundamental(self, F):
+        """``F' = T2⁻ᵀ F T1⁻¹`` of unit Frobenius norm."""
         Fn = np.linalg.inv(self.T2).T @ F @ np.linalg.inv(self.T1)
         return Fn / np.linalg.norm(Fn)
 
     def denormalize_homography(self, Hn):
-        """H = T2⁻¹ H' T1 (batched over leading dims)."""
+        """Back to pixels: ``H = T2⁻¹ H' T1`` (batched over leading dims).
+
+        Parameters
+        ----------
+        Hn : (..., 3, 3) homographies in normalized coordinates.
+
+        Returns
+        -------
+        (..., 3, 3) homographies in pixel coordinates (scale unchanged).
+        """
         return np.linalg.inv(self.T2) @ Hn @ self.T1
 
 
@@ -196,9 +307,14 @@ def plane_compatible_basis(F: np.ndarray):
     and ``M = [f2; −f1; 0]`` this is the paper's eq. 4 with ``v = h3``; the
     form used here stays valid when the epipole is at infinity.
 
+    Parameters
+    ----------
+    F : (3, 3) fundamental matrix.
+
     Returns
     -------
-    M : (3, 3), e2 : (3,)
+    M : (3, 3) particular solution, ``[e2]× M = F``.
+    e2 : (3,) unit epipole of image 2 (the direction of the family).
     """
     e2 = epipole2(F)
     M = -skew(e2) @ F
@@ -206,7 +322,17 @@ def plane_compatible_basis(F: np.ndarray):
 
 
 def triangulate(P1, P2, x1, x2) -> np.ndarray:
-    """Linear (DLT) triangulation of matched points; returns (N, 3)."""
+    """Linear (DLT) triangulation of matched points (``cv2.triangulatePoints``).
+
+    Parameters
+    ----------
+    P1, P2 : (3, 4) camera matrices.
+    x1, x2 : (N, 2) matched points in image 1 and image 2.
+
+    Returns
+    -------
+    (N, 3) float64 points in the frame of the cameras' world.
+    """
     import cv2
 
     X = cv2.triangulatePoints(
