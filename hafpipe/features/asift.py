@@ -127,9 +127,19 @@ class Features:
     def to_original(self, sx: float, sy: float, shape: tuple[int, int]) -> "Features":
         """The same features in the image before a resampling ``x' = (x + ½)·s − ½``.
 
-        ``sx, sy`` are the realised per-axis factors of the resampling (pixel
-        centres at integers, as ``cv2.resize`` aligns them); frames get the
-        chain rule ``F = diag(1/sx, 1/sy) · F'``.
+        Frames get the chain rule ``F = diag(1/sx, 1/sy) · F'``.
+
+        Parameters
+        ----------
+        sx, sy : float
+            The realised per-axis factors of the resampling (new size / old
+            size; pixel centres at integers, as ``cv2.resize`` aligns them).
+        shape : (height, width)
+            Size of the original image.
+
+        Returns
+        -------
+        Features
         """
         inv = np.array([1.0 / sx, 1.0 / sy])
         return replace(self, xy=(self.xy + 0.5) * inv - 0.5,

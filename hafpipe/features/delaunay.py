@@ -262,7 +262,24 @@ def delaunay_affines(x1, x2, F, triangles=None, max_edge_factor=4.0):
 
 
 def mean_per_point(n: int, point: np.ndarray, A: np.ndarray):
-    """Average several ACs of the same point: returns (A_mean (n,2,2), count (n,))."""
+    """Average the several ACs each point got (e.g. one per incident triangle).
+
+    Parameters
+    ----------
+    n : int
+        Number of points.
+    point : (M,) int
+        Point index of each AC.
+    A : (M, 2, 2) float
+        The ACs.
+
+    Returns
+    -------
+    mean : (n, 2, 2) float64
+        Mean AC per point, NaN for points without any.
+    count : (n,) int64
+        Number of ACs averaged per point.
+    """
     acc = np.zeros((n, 2, 2))
     np.add.at(acc, point, A)
     count = np.bincount(point, minlength=n)
@@ -273,10 +290,23 @@ def mean_per_point(n: int, point: np.ndarray, A: np.ndarray):
 
 
 def neighbour_affines(x1, x2, k: int = 8) -> np.ndarray:
-    """Local affine fit x2 ≈ M x1 + b on each point's k nearest neighbours (N, 2, 2).
+    """Local affine fit ``x2 ≈ M x1 + b`` on each point's k nearest neighbours.
 
-    Vectorised: one batched least-squares solve for all points. Points with
-    degenerate neighbourhoods get NaN.
+    Vectorised: one batched least-squares solve for all points (neighbours
+    found in image 1, the point itself included, fit centred on the point).
+
+    Parameters
+    ----------
+    x1, x2 : (N, 2) float
+        Correspondences.
+    k : int
+        Neighbours per point (besides the point itself).
+
+    Returns
+    -------
+    (N, 2, 2) float64
+        ``M`` per point; NaN where the neighbourhood is degenerate
+        (collinear, or fewer than 3 points in all).
     """
     n = len(x1)
     k = min(k + 1, n)

@@ -88,6 +88,7 @@ class Matches:
 
     @classmethod
     def empty(cls) -> "Matches":
+        """No matches (N = 0), with every field of the right shape and dtype."""
         z = np.zeros(0)
         return cls(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2, 2)),
                    z, z, z, z, z, z, z, z, z)

@@ -29,7 +29,25 @@ __all__ = ["as_grey_float32"]
 
 
 def as_grey_float32(img, name: str = "image") -> np.ndarray:
-    """A grey float32 image: uint8/uint16 are scaled to [0, 1], colour (BGR) is converted."""
+    """A grey float32 image for the refinement.
+
+    Parameters
+    ----------
+    img : (H, W) grey or (H, W, 3|4) BGR(A) array, both sides ≥ 8
+        uint8/uint16 are scaled to [0, 1], other dtypes kept as values;
+        colour is converted with ``cv2.cvtColor``.
+    name : str
+        Used in error messages.
+
+    Returns
+    -------
+    (H, W) float32, C-contiguous.
+
+    Raises
+    ------
+    InputError
+        Wrong shape, too small, or not finite.
+    """
     a = np.asarray(img)
     if a.ndim == 3 and a.shape[2] in (3, 4):
         a = cv2.cvtColor(a, cv2.COLOR_BGR2GRAY if a.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)

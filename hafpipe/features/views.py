@@ -29,6 +29,15 @@ def view_params(n_tilts: int = 5, tilt_step: float = math.sqrt(2.0),
     ``setViewParams`` (``getViewParams`` returns nothing from Python), so the
     keypoints' ``class_id`` indexes exactly these arrays.
 
+    Parameters
+    ----------
+    n_tilts : int
+        Tilt levels above 1 (OpenCV's ``maxTilt``).
+    tilt_step : float
+        Ratio of consecutive tilts.
+    roll_step : float
+        Degrees; the roll step at tilt t is ``roll_step / t``.
+
     Returns
     -------
     tilts, rolls : (V,) float64 — tilt factors and roll angles in degrees.

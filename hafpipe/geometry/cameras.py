@@ -301,7 +301,22 @@ def fundamental_from_cameras(P1, P2) -> np.ndarray:
 
 
 def pair_projections(K1, K2, R, t) -> tuple[np.ndarray, np.ndarray]:
-    """``P1 = K1 [I | 0]`` and ``P2 = K2 [R | t]`` of a pair in the camera-1 frame."""
+    """Camera matrices of a calibrated pair with camera 1 as the world frame.
+
+    Parameters
+    ----------
+    K1, K2 : (3, 3) intrinsics.
+    R, t : (3, 3), (3,) camera 2 relative to camera 1, ``X2 = R X1 + t``.
+
+    Returns
+    -------
+    P1, P2 : (3, 4) float64, ``K1 [I | 0]`` and ``K2 [R | t]``.
+
+    Raises
+    ------
+    InputError
+        A matrix has the wrong shape or is not finite.
+    """
     K1 = as_array(K1, (3, 3), "K1")
     K2 = as_array(K2, (3, 3), "K2")
     R = as_array(R, (3, 3), "R")
@@ -311,7 +326,18 @@ def pair_projections(K1, K2, R, t) -> tuple[np.ndarray, np.ndarray]:
 
 
 def depths(R, t, X) -> tuple[np.ndarray, np.ndarray]:
-    """Depths (N,) of camera-1 points ``X`` (N, 3) in camera 1 and camera 2."""
+    """Depths of camera-1 points in camera 1 and in camera 2.
+
+    Parameters
+    ----------
+    R, t : (3, 3), (3,) camera 2 relative to camera 1, ``X2 = R X1 + t``.
+    X : (N, 3) points in camera-1 coordinates.
+
+    Returns
+    -------
+    z1, z2 : (N,) float64, the z coordinates of ``X1`` and ``X2``
+        (positive in front of the camera).
+    """
     X = np.asarray(X, dtype=np.float64)
     return X[:, 2], X @ np.asarray(R)[2] + np.asarray(t).reshape(3)[2]
 

@@ -212,7 +212,19 @@ def normal_from_homography(H, K1, K2, R, t):
 
 
 def angle_between(n1, n2) -> np.ndarray:
-    """Angle in radians between (..., 3) directions (signs matter), via atan2."""
+    """Angle between directions (signs matter: n and −n are π apart).
+
+    Computed as ``atan2(‖n1 × n2‖, n1 · n2)``, accurate at small and large
+    angles; the inputs need not be unit vectors.
+
+    Parameters
+    ----------
+    n1, n2 : (..., 3) float, broadcast against each other.
+
+    Returns
+    -------
+    (...,) float64 angles in radians, in [0, π].
+    """
     n1 = np.asarray(n1, dtype=np.float64)
     n2 = np.asarray(n2, dtype=np.float64)
     c = np.linalg.norm(np.cross(n1, n2), axis=-1)

@@ -38,6 +38,7 @@ class Camera:
 
     @property
     def centre(self) -> np.ndarray:
+        """(3,) camera centre in the scene frame, ``−Rᵀ t``."""
         return -self.R.T @ self.t
 
     @property
@@ -51,6 +52,14 @@ class Camera:
         With pixel centres at integers, fine pixel ``x'`` relates to coarse
         ``x`` by ``x' = factor·x + (factor − 1)/2``; averaging each
         factor×factor block of the fine image gives the coarse pixel.
+
+        Parameters
+        ----------
+        factor : int
+
+        Returns
+        -------
+        Camera
         """
         s, o = float(factor), (factor - 1) / 2.0
         S = np.array([[s, 0.0, o], [0.0, s, o], [0.0, 0.0, 1.0]])
@@ -58,7 +67,16 @@ class Camera:
                        height=self.height * factor)
 
     def rays(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Scene-frame directions (M, 3) of the rays through pixels (x, y)."""
+        """Scene-frame directions of the rays through pixels.
+
+        Parameters
+        ----------
+        x, y : arrays of equal shape (M elements), pixel coordinates.
+
+        Returns
+        -------
+        (M, 3) float64 directions ``Rᵀ K⁻¹ [x, y, 1]ᵀ`` (unit camera-frame z).
+        """
         B = np.linalg.inv(self.K).T @ self.R  # rows of the result: Rᵀ K⁻¹ [x y 1]ᵀ
         return np.outer(x.ravel(), B[0]) + np.outer(y.ravel(), B[1]) + B[2]
 
@@ -94,6 +112,7 @@ class Patch:
 
     @property
     def normal(self) -> np.ndarray:
+        """(3,) unit normal ``axis_u × axis_v`` (scene frame)."""
         return np.cross(self.axis_u, self.axis_v)
 
     @property

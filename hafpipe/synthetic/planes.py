@@ -48,7 +48,36 @@ def random_plane_scene(rng: np.random.Generator, n_points=50, plane_half_size=12
     origin with a uniformly random normal, redrawn while it is seen at a
     grazing angle (|cos| < ``min_obliquity``) by either camera. Points:
     uniform on a ``2·plane_half_size`` square of the plane, redrawn until all
-    project inside both images.
+    project inside both images. The draws, in order per attempt: camera 1's
+    centre (2 uniforms) and roll, camera 2's, the normal (3 normals), then the
+    points — callers' figures depend on this order.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    n_points : int
+    plane_half_size : float
+        Half side of the square of the plane the points are drawn from.
+    square : float
+        Side of the square of camera centres.
+    distance : float
+        Height ``z`` of the camera centres above the origin.
+    K : (3, 3), optional
+        Intrinsics of both cameras; default :func:`default_intrinsics` of
+        ``image_size``.
+    min_obliquity : float
+        Smallest |cos| between the plane normal and either camera's view
+        direction of the origin.
+    image_size : (width, height)
+
+    Returns
+    -------
+    PlaneScene
+
+    Raises
+    ------
+    RuntimeError
+        No valid scene in 1000 attempts.
     """
     K = default_intrinsics(width=image_size[0], height=image_size[1]) if K is None else K
     w, h = image_size
@@ -93,6 +122,19 @@ def perturb_affines(A, sigma_rel, noise):
     error of standard deviation ``σ‖A‖_F/2``, so ``E‖ΔA‖²_F = σ²‖A‖²_F``:
     the error model behind :mod:`hafpipe.solvers.problem`'s affine weighting, and
     the simulated AC sources of ``hafpipe eval vgg``.
+
+    Parameters
+    ----------
+    A : (N, 2, 2) float
+        Exact affines.
+    sigma_rel : float
+        Relative error σ.
+    noise : (N, 2, 2) float
+        Standard normal draws.
+
+    Returns
+    -------
+    (N, 2, 2) float64
     """
     A = np.asarray(A, dtype=np.float64)
     scale = sigma_rel * np.linalg.norm(A, axis=(1, 2)) / 2

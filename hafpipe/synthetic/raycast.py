@@ -61,7 +61,19 @@ def pixel_grid(camera: Camera) -> tuple[np.ndarray, np.ndarray]:
 
 
 def label_image(scene: Scene, camera: Camera) -> np.ndarray:
-    """(H, W) uint8 plane id of the ray through each pixel centre, 255 = none."""
+    """Plane id seen through each pixel centre.
+
+    Parameters
+    ----------
+    scene : Scene
+    camera : Camera
+
+    Returns
+    -------
+    (H, W) uint8
+        ``plane_id`` of the nearest patch hit, :data:`BACKGROUND_LABEL` (255)
+        for none.
+    """
     x, y = pixel_grid(camera)
     index, _, _ = ray_cast(scene, camera, x, y)
     ids = np.array([p.plane_id for p in scene.patches] + [BACKGROUND_LABEL], dtype=np.uint8)

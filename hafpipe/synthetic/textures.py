@@ -157,7 +157,19 @@ def procedural_texture(shape: tuple[int, int], palette, seed: int,
 
 
 def texture_shape(patch: Patch, pixels_per_metre: float) -> tuple[int, int]:
-    """(rows, cols) of a patch's texture: rows along ``axis_v``, cols along ``axis_u``."""
+    """Size of a patch's texture image.
+
+    Parameters
+    ----------
+    patch : Patch
+    pixels_per_metre : float
+
+    Returns
+    -------
+    (rows, cols)
+        Rows along ``axis_v``, columns along ``axis_u``, one more than the
+        patch size in texture pixels (the texels sit on the edges).
+    """
     Lu, Lv = patch.size
     return int(np.ceil(Lv * pixels_per_metre)) + 1, int(np.ceil(Lu * pixels_per_metre)) + 1
 

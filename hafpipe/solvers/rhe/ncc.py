@@ -21,7 +21,23 @@ _REMAP_MAX_ROWS = 32000
 
 
 def prepare_image(image, name: str = "image") -> np.ndarray:
-    """A grey image as a C-contiguous float32 (H, W) array (values unchanged)."""
+    """A grey image as a C-contiguous float32 (H, W) array (values unchanged).
+
+    Parameters
+    ----------
+    image : (H, W) numeric array, both sides ≥ 2.
+    name : str
+        Used in error messages.
+
+    Returns
+    -------
+    (H, W) float32
+
+    Raises
+    ------
+    InputError
+        Not 2-D, too small, not numeric, or not finite.
+    """
     try:
         a = np.asarray(image)
     except (TypeError, ValueError) as exc:  # pragma: no cover - exotic input
