@@ -1,7 +1,15 @@
-"""Feature detection and matching: ASIFT/SIFT matches carrying local affines.
+"""Feature detection and matching, and the affines that come with the matches.
 
-See :mod:`hafpipe.features.asift` for the geometry of the simulated views and
-of the keypoint frames (``A = F2 · F1⁻¹``).
+* ASIFT/SIFT matches carrying local affines: :mod:`.asift` (detection,
+  :func:`match`; the geometry of the simulated views and of the keypoint
+  frames ``A = F2 · F1⁻¹``), :mod:`.match_config`, :mod:`.views`,
+  :mod:`.matching`;
+* :mod:`.delaunay` — Delaunay meshes and grid thinning of the matched points
+  (the one home of both rules) and the affines derived from them;
+* :mod:`.refine_affine` — photometric refinement of ACs (batched
+  Lucas–Kanade in :mod:`.lk`, ECC in :mod:`.ecc`, patch sampling in
+  :mod:`.patches`, options and result in :mod:`.refine_options`);
+* :mod:`.epipolar` — epipolar consistency of ACs.
 """
 from .asift import (METHODS, Features, MatchConfig, Matches, dedup_matches, detect,
                     keypoint_frames, match, match_features, view_offsets, view_params)
