@@ -12,7 +12,7 @@ from scipy.stats import chi2
 
 from hafpipe.errors import InputError
 from hafpipe.robust.loss import MagsacLoss, MsacLoss, make_loss
-from hafpipe.robust.ransac import ransac_homography
+from hafpipe.robust.homography import ransac_homography
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_ransac import h_error, planted  # noqa: E402

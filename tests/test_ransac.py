@@ -9,8 +9,8 @@ from hafpipe.errors import EstimationError, InputError
 from hafpipe.solvers.problem import prepare
 from hafpipe.geometry import transfer_error
 from hafpipe.solvers.refine import _terms, lm_refine
-from hafpipe.robust.ransac import (HomographyEstimator, RansacResult,
-                                   ransac, ransac_homography, required_iterations)
+from hafpipe.robust.homography import HomographyEstimator, ransac_homography
+from hafpipe.robust.ransac import RansacResult, ransac, required_iterations
 from hafpipe.solvers.refine import _residuals, refine_homography
 from hafpipe.synthetic import random_plane_scene
 
@@ -382,12 +382,9 @@ def test_sample_test_is_a_property_of_the_solver():
     assert est.sample_ok(sample)[0]
 
 
-def test_homography_names_still_importable_from_ransac_module():
-    import importlib
+def test_robust_package_exports():
+    import hafpipe
+    from hafpipe import robust
 
-    # (the package attribute hafpipe.robust.ransac is the function: import the module)
-    generic = importlib.import_module("hafpipe.robust.ransac")
-    homography = importlib.import_module("hafpipe.robust.homography")
-
-    assert generic.ransac_homography is homography.ransac_homography
-    assert generic.HomographyEstimator is homography.HomographyEstimator
+    assert robust.ransac_homography is ransac_homography is hafpipe.ransac_homography
+    assert robust.HomographyEstimator is HomographyEstimator

@@ -15,6 +15,11 @@ from ..errors import HafpipeError, InputError
 #: What a method can need besides the points (``Method.needs``).
 NEEDS = ("points", "acs", "F", "calibration", "images")
 
+#: Inflation of the estimated affine σ for ACs derived from the points
+#: (Delaunay/3PT): their errors are correlated with the point noise, see
+#: :mod:`hafpipe.solvers.problem`. √(points per affine), about 3.
+DERIVED_AFFINE_SIGMA_SCALE = 3.0
+
 #: The pipeline's AC sources (those of :mod:`hafpipe.stages.affine`): what an
 #: AC method accepts as ``@SOURCE`` unless the caller offers more.
 AC_SOURCES = ("delaunay", "asift", "refined")
@@ -42,7 +47,7 @@ class PlaneInput:
     derived : the ACs were computed from the points themselves (Delaunay/3PT,
         neighbour fits): their estimated σ is inflated by ``sigma_scale``.
     sigma_scale : the inflation used when ``derived``; None:
-        :data:`hafpipe.methods.DERIVED_AFFINE_SIGMA_SCALE`.
+        :data:`DERIVED_AFFINE_SIGMA_SCALE`.
     quality : (N,) per-AC weights of the affine rows in [0, 1], or None.
     calibration : :class:`Calibration` (RHE) or None.
     images : (grey1, grey2) float images (RHE) or None.
@@ -80,7 +85,6 @@ class PlaneInput:
             return 1.0
         if self.sigma_scale is not None:
             return float(self.sigma_scale)
-        from .robust import DERIVED_AFFINE_SIGMA_SCALE
         return DERIVED_AFFINE_SIGMA_SCALE
 
 
@@ -357,7 +361,7 @@ def describe(width: int = 10) -> str:
     return "\n".join(f"{m.name:<{width}} {m.summary}" for m in REGISTRY.values())
 
 
-__all__ = ["NEEDS", "AC_SOURCES", "Calibration", "PlaneInput", "PlaneResult", "Method",
+__all__ = ["NEEDS", "AC_SOURCES", "DERIVED_AFFINE_SIGMA_SCALE", "Calibration", "PlaneInput", "PlaneResult", "Method",
            "REGISTRY", "register", "unregister", "method_names", "get_method", "MethodSpec",
            "parse_method", "describe"]
 

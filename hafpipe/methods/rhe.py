@@ -85,9 +85,19 @@ class RHECandidates:
         """Mean RMS over the candidates (the paper's "RHE AVG")."""
         return float(np.mean(self.rms))
 
+    @property
+    def scores(self) -> np.ndarray:
+        """(len(results),) the candidates' NCC scores."""
+        return np.array([r.score for r in self.results], dtype=np.float64)
+
     def pick(self, by: str) -> int:
         """Index of the candidate chosen ``by`` "ncc" (best photo-consistency)
-        or "rms" (lowest RMS on the selection points)."""
+        or "rms" (lowest RMS on the selection points).
+
+        "ncc" is ``np.argmax`` of the scores, as the estimate stage has always
+        picked (a NaN score, which RHE does not produce for an ``ok`` edge in
+        practice, would win); ``np.nanargmax(self.scores)`` ignores NaN.
+        """
         if by == "ncc":
             return int(np.argmax([r.score for r in self.results]))
         if by == "rms":

@@ -13,12 +13,10 @@ import numpy as np
 
 from ..errors import HafpipeError
 from ..geometry import normalize_homography
-from .registry import PlaneInput, PlaneResult, get_method
+from .registry import DERIVED_AFFINE_SIGMA_SCALE, PlaneInput, PlaneResult, get_method
 
-#: Inflation of the estimated affine σ for ACs derived from the points
-#: (Delaunay/3PT): their errors are correlated with the point noise, see
-#: :mod:`hafpipe.solvers.problem`. √(points per affine), about 3.
-DERIVED_AFFINE_SIGMA_SCALE = 3.0
+__all__ = ["DERIVED_AFFINE_SIGMA_SCALE", "scoring_options", "opencv_estimator", "opencv_fit",
+           "ransac_estimator", "estimate_plane"]
 
 
 def scoring_options(section: Mapping) -> dict:

@@ -39,8 +39,7 @@ import numpy as np
 from ..errors import HafpipeError, InputError
 from ..geometry import transfer_error
 from ..io.results import Estimates
-from ..methods import (Calibration, PlaneInput, RHEContext, get_method, parse_method,
-                       scoring_options)
+from ..methods import Calibration, PlaneInput, RHEContext, parse_method, scoring_options
 from . import affine as affine_stage
 from . import fundamental as fundamental_stage
 from . import match as match_stage
