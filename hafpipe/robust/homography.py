@@ -81,13 +81,31 @@ class HomographyEstimator:
         return idx if self.active is None else self.active[idx]
 
     def solve(self, idx):
-        """Linear solves of a batch of samples (B, k) → Hn (B, 3, 3), ok (B,)."""
+        """Linear solves of a batch of samples at the current :attr:`weighting`.
+
+        Parameters
+        ----------
+        idx : (B, k) int sample indices (relative to ``active``).
+
+        Returns
+        -------
+        Hn : (B, 3, 3) normalized homographies; ok : (B,) bool.
+        """
         return self.problem.solve(self._global(idx), weighting=self.weighting)
 
     def residuals(self, models, out=None):
-        """Squared forward transfer errors in pixels², (B, 3, 3) → (B, N).
+        """Squared forward transfer errors in pixels².
 
         ``u2' = (h1·x1)/(h3·x1)``; points mapped to infinity give inf/NaN.
+
+        Parameters
+        ----------
+        models : (B, 3, 3) normalized homographies.
+        out : optional (B, N) float64 buffer written and returned.
+
+        Returns
+        -------
+        (B, N) float64.
         """
         models = np.asarray(models, dtype=np.float64)
         b = models.shape[0]
@@ -195,7 +213,8 @@ class HomographyEstimator:
         return lm_refine(model, pb.x1[idx], pb.x2[idx], A, pb.basis, pw, aw)
 
     def to_pixels(self, Hn):
-        """Normalized model(s) (..., 3, 3) → pixels with ``H[2, 2] = 1``."""
+        """Normalized model(s) (..., 3, 3) → pixels with ``H[2, 2] = 1``
+        (:meth:`Problem.to_pixels`)."""
         return self.problem.to_pixels(Hn)
 
 
@@ -206,7 +225,8 @@ def _orient(a, b, c):
 
 
 def default_min_inliers(sample_size: int) -> int:
-    """A minimal sample plus one confirming correspondence, never fewer than 4."""
+    """The default ``min_inliers`` of :func:`ransac_homography`: a minimal
+    sample plus one confirming correspondence, never fewer than 4."""
     return max(4, sample_size + 1)
 
 
