@@ -19,9 +19,9 @@ signature: :func:`ransac` (this generic loop) ``"msac"``;
 pipeline's ``estimate.scoring``); :func:`hafpipe.robust.sequential.segment_planes`
 ``"msac"``.
 
-The homography estimator built on it, :class:`HomographyEstimator`, and
-:func:`ransac_homography` live in :mod:`hafpipe.robust.homography` (also
-importable from here).
+The homography estimator built on it, ``HomographyEstimator``, and
+``ransac_homography`` live in :mod:`hafpipe.robust.homography` (which
+imports this module, not the reverse).
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ from ..scratch import MAX_BATCH_ELEMENTS, scratch
 from .loss import Loss, make_loss
 
 __all__ = ["Estimator", "RansacResult", "ransac", "required_iterations", "check_parameters",
-           "FINAL_IRLS", "HomographyEstimator", "ransac_homography"]
+           "FINAL_IRLS"]
 
 
 # MAX_BATCH_ELEMENTS (from hafpipe.scratch, whose buffer cap is sized from it):
@@ -114,8 +114,9 @@ class RansacResult:
     Attributes
     ----------
     model : the best model, or None on failure. For
-        :func:`ransac_homography` a (3, 3) homography in pixels with
-        ``H[2, 2] = 1``; for a bare :class:`HomographyEstimator` the
+        :func:`~hafpipe.robust.homography.ransac_homography` a (3, 3)
+        homography in pixels with ``H[2, 2] = 1``; for a bare
+        :class:`~hafpipe.robust.homography.HomographyEstimator` the
         homography in the problem's normalized coordinates.
     inliers : (N,) bool — squared residual below ``threshold²``.
     residuals : (N,) float or None — squared residuals of ``model`` (the
@@ -235,7 +236,8 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
     threshold : float
         Inlier threshold ``t`` on the residual (not squared): a data point
         is an inlier when ``residual² < t²``. Same units as the estimator's
-        residuals (pixels for :class:`HomographyEstimator`).
+        residuals (pixels for
+        :class:`~hafpipe.robust.homography.HomographyEstimator`).
     confidence : float in (0, 1]
         Probability of having drawn at least one all-inlier sample when
         stopping (1 runs ``max_iterations``).
@@ -465,12 +467,3 @@ def _final_irls(estimator, model, loss: Loss, min_support):
         model, raw = m2, r2
     return model, raw < loss.inlier_t2, raw, nref
 
-
-def __getattr__(name):
-    """``HomographyEstimator``, ``ransac_homography``, ``default_min_inliers``:
-    from :mod:`hafpipe.robust.homography` (imported on first use, as that
-    module imports this one)."""
-    if name in ("HomographyEstimator", "ransac_homography", "default_min_inliers"):
-        from . import homography
-        return getattr(homography, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
