@@ -9,7 +9,7 @@ import numpy as np
 
 from ..report import markdown_table
 from .affine_measure import (ACCURACY_SOURCES, CORRECT_PX, DELAUNAY_GRID_PX, ECC_TIMING_ACS,
-                             SOURCES, SPARSE_POINTS, PairResult, method_label)
+                             METHODS, SOURCES, SPARSE_POINTS, PairResult, plane_methods)
 from .affine_pairs import DATASETS
 
 __all__ = ["CSV_FIELDS", "summary_accuracy", "render_markdown", "render_csv"]
@@ -121,8 +121,8 @@ def render_markdown(results: list[PairResult], command: str, notes: list[str],
     for r in hom:
         if r["method"] not in labels:
             labels.append(r["method"])
-    order = (["true H", "opencv", "magsac", "3pt"]
-             + [method_label(mth, s) for mth in ("ha", "haf") for s in SOURCES])
+    # Columns: the floor, then the methods in the order of a pair with F.
+    order = ["true H"] + [str(spec) for spec in plane_methods(True, SOURCES, METHODS)]
     labels = [lb for lb in order if lb in labels] + [lb for lb in labels if lb not in order]
     for setting, title in (("all", "all common points"),
                            ("sparse", f"{sparse_points} random common points, median over draws")):

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from ...bench.affine import DATASETS, ECC_TIMING_ACS, SPARSE_DRAWS, SPARSE_POINTS, run_bench
+from ...bench.affine import (DATASETS, ECC_TIMING_ACS, METHODS, SOURCES, SPARSE_DRAWS,
+                             SPARSE_POINTS, plane_methods, run_bench)
 from ...errors import InputError
 from ..params import NameList
 
@@ -32,10 +33,13 @@ from ..params import NameList
               show_default=True, help="Draws per plane of the sparse setting.")
 @click.option("--ecc-n", type=click.IntRange(0), default=ECC_TIMING_ACS, show_default=True,
               help="ACs per pair timed with ECC (0 = skip).")
+@click.option("--methods", type=NameList(), default=",".join(METHODS), show_default=True,
+              help="Registered methods of the homography part (AC methods run once per "
+                   "AC source, methods needing F only where it is known, RHE never).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.pass_context
 def affine_command(ctx, out_dir, datasets, preset, overrides, data_root, cache_dir, no_cache,
-                   sparse_points, sparse_draws, ecc_n, seed):
+                   sparse_points, sparse_draws, ecc_n, methods, seed):
     """Accuracy of each AC source vs the true Jacobian, and HA/HAF homographies with each.
 
     Writes affine.md and affine.csv into --out.
@@ -55,12 +59,15 @@ def affine_command(ctx, out_dir, datasets, preset, overrides, data_root, cache_d
         args += ["--draws", str(sparse_draws)]
     if ecc_n != ECC_TIMING_ACS:
         args += ["--ecc-n", str(ecc_n)]
+    if tuple(methods) != METHODS:
+        args += ["--methods", ",".join(methods)]
     if seed:
         args += ["--seed", str(seed)]
     try:
+        plane_methods(True, SOURCES, methods)       # unknown names fail before any work
         run_bench(datasets, out_dir, preset, overrides, None if no_cache else cache_dir,
                   data_root, None, sparse_points, sparse_draws, seed, ecc_n,
-                  shlex.join(args), say)
+                  shlex.join(args), say, tuple(methods))
     except InputError as exc:
         raise click.ClickException(str(exc)) from None
     say(f"wrote {out_dir / 'affine.md'} and {out_dir / 'affine.csv'}")
