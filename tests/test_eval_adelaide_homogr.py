@@ -368,6 +368,53 @@ def test_homogr_flagged_methods_and_cli(homogr_dir, tmp_path, capsys):
                                   str(tmp_path)], capsys)
 
 
+def _lmeds(inp, section):
+    """A toy method: OpenCV's LMedS homography (the "one solver file")."""
+    from hafpipe.errors import HafpipeError
+    from hafpipe.geometry import normalize_homography, transfer_error
+    from hafpipe.methods import PlaneResult
+
+    H, _ = cv2.findHomography(inp.x1, inp.x2, cv2.LMEDS)
+    if H is None:
+        raise HafpipeError("toy-lmeds found no homography")
+    H = normalize_homography(H)
+    return PlaneResult(H, transfer_error(H, inp.x1, inp.x2) < section["threshold"])
+
+
+@pytest.fixture
+def toy_method():
+    """``toy-lmeds`` in the method registry for one test."""
+    from hafpipe.methods import REGISTRY, Method, register, unregister
+
+    m = register(Method("toy-lmeds", "OpenCV LMedS (a test's toy)", _lmeds,
+                        frozenset({"points"}), sample_size=4))
+    yield m
+    unregister("toy-lmeds")
+    assert "toy-lmeds" not in REGISTRY
+
+
+def test_registered_toy_method_runs_through_eval_homogr(toy_method, homogr_dir, tmp_path):
+    """One registry entry is all a method needs to be evaluated: the CLI
+    accepts it, runs it (on all matches and @refined) and reports it as hafpipe's."""
+    js = tmp_path / "h.json"
+    hafpipe_main(["-q", "eval", "homogr", str(homogr_dir), "--out", str(tmp_path / "out"),
+                  "--methods", "opencv,toy-lmeds,toy-lmeds@refined", "--seeds", "1",
+                  "--json", str(js)])
+    doc = json.loads(js.read_text())
+    assert doc["hafpipe"] == ["toy-lmeds", "toy-lmeds@refined"] and doc["peers"] == ["opencv"]
+    for m in ("toy-lmeds", "toy-lmeds@refined"):
+        assert doc["per_pair"]["tex"][m] < 1.0, m      # exact warp: sub-pixel
+    assert doc["best_hafpipe"] in ("toy-lmeds", "toy-lmeds@refined")
+    assert "toy-lmeds" in homogr.method_names()
+
+
+def test_unregistered_toy_method_is_unknown(homogr_dir, tmp_path, capsys):
+    assert "toy-lmeds" not in homogr.method_names()
+    assert "unknown toy-lmeds" in _fails(["eval", "homogr", str(homogr_dir), "--out",
+                                          str(tmp_path), "--methods", "toy-lmeds"],
+                                         capsys, one_line=False)
+
+
 # --------------------------------------------------------------------------
 # real data (slow)
 # --------------------------------------------------------------------------

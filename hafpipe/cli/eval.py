@@ -28,6 +28,19 @@ config_option = click.option("--config", "config", default=None,
                              help="Config preset name (configs/NAME.toml) or TOML file.")
 
 
+class RegisteredNames(NameList):
+    """A comma-separated list of names checked against ``choices()`` when
+    parsed (so that methods registered after import are accepted)."""
+
+    def __init__(self, choices):
+        super().__init__(None)
+        self.choices_of = choices
+
+    def convert(self, value, param, ctx):
+        self.choices = list(self.choices_of())
+        return super().convert(value, param, ctx)
+
+
 def _progress(msg: str) -> None:
     click.echo(msg, err=True)
 
@@ -60,9 +73,9 @@ class VGGMethodList(click.ParamType):
 
 
 def _vgg_families() -> str:
-    from ..eval.vgg_methods import FAMILIES
+    from ..eval.vgg_methods import families
 
-    return ", ".join(FAMILIES)
+    return ", ".join(families())
 
 
 @eval_group.command("vgg")
@@ -98,9 +111,9 @@ def vgg_command(directory, out_dir, json_path, config, pairs, draws, seed, metho
 # adelaide
 # --------------------------------------------------------------------------
 def _adelaide_methods() -> list[str]:
-    from ..eval.adelaide_segment import METHODS
+    from ..eval.adelaide_segment import methods
 
-    return list(METHODS)
+    return list(methods())
 
 
 def _adelaide_default(name: str):
@@ -111,7 +124,7 @@ def _adelaide_default(name: str):
 
 @eval_group.command("adelaide")
 @report_options("Write the JSON here [default: OUT/adelaide.json].")
-@click.option("--methods", type=NameList(_adelaide_methods()), default=None,
+@click.option("--methods", type=RegisteredNames(_adelaide_methods), default=None,
               help=f"Comma-separated, the first is the reported default "
                    f"({', '.join(_adelaide_methods())}) [default: all].")
 @click.option("--seeds", type=click.IntRange(min=1), default=5, show_default=True,
@@ -152,15 +165,15 @@ def adelaide_command(directory, out_dir, json_path, methods, seeds, repeats, seq
 # homogr
 # --------------------------------------------------------------------------
 def _homogr_methods() -> list[str]:
-    from ..eval.homogr_methods import METHODS
+    from ..eval.homogr_methods import method_names
 
-    return list(METHODS)
+    return method_names()
 
 
 @eval_group.command("homogr")
 @report_options("Write the JSON here [default: OUT/homogr.json].")
 @config_option
-@click.option("--methods", type=NameList(_homogr_methods()), default=None,
+@click.option("--methods", type=RegisteredNames(_homogr_methods), default=None,
               help=f"Comma-separated ({', '.join(_homogr_methods())}) [default: all; peers "
                    "only where installed].")
 @click.option("--seeds", type=click.IntRange(min=1), default=3, show_default=True,

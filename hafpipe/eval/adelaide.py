@@ -76,13 +76,13 @@ from ..errors import InputError
 from ..metrics import misclassification
 from ..robust.merge import merge_interleaved, mixing_index, reassign_and_refit  # noqa: F401
 from .. import report
-from . import adelaide_report
+from . import adelaide_report, adelaide_segment
 from .adelaide_report import PROGRESSIVE_X_MEAN, json_summary, markdown, summary  # noqa: F401
-from .adelaide_segment import (DEFAULT_METHOD, METHODS, AdelaideOptions,  # noqa: F401
-                               Segmentation, SegmentationMethod, SequenceACs, segment,
+from .adelaide_segment import (DEFAULT_METHOD, AdelaideOptions, Segmentation,  # noqa: F401
+                               SegmentationMethod, SequenceACs, methods, segment,
                                sequence_affines)
 
-__all__ = ["AdelaideOptions", "AdelaideConfig", "SegmentationMethod", "METHODS",
+__all__ = ["AdelaideOptions", "AdelaideConfig", "SegmentationMethod", "methods",
            "DEFAULT_METHOD", "SequenceACs", "Segmentation", "sequence_affines",
            "reassign_and_refit", "mixing_index", "merge_interleaved", "segment",
            "AdelaideResult", "evaluate", "summary", "json_summary", "markdown",
@@ -125,6 +125,7 @@ class AdelaideResult:
     runs: list = field(default_factory=list)        # {sequence, method, seed, …}
     refined_acs: bool = True
     seconds: float = 0.0
+    descriptions: dict = field(default_factory=dict)   # method → its description
 
 
 def evaluate(data, methods=None, config: AdelaideConfig = AdelaideConfig(), *,
@@ -136,7 +137,8 @@ def evaluate(data, methods=None, config: AdelaideConfig = AdelaideConfig(), *,
     data : folder in the AdelaideRMF layout
         (:func:`hafpipe.datasets.adelaide.find_sequences`), or a list of its
         :class:`~hafpipe.datasets.adelaide.AdelaideSequence`.
-    methods : keys of :data:`METHODS` (default all, the default method first).
+    methods : keys of :func:`~hafpipe.eval.adelaide_segment.methods` (default
+        all, the default method first).
     config : :class:`AdelaideConfig`.
     command : the command line for the report.
     progress : optional ``progress(message)``.
@@ -149,13 +151,15 @@ def evaluate(data, methods=None, config: AdelaideConfig = AdelaideConfig(), *,
 
     from ..datasets.adelaide import find_sequences, read_sequence
 
-    methods = report.check_methods(methods, METHODS)
+    table = adelaide_segment.methods()
+    methods = report.check_methods(methods, list(table))
     options, seeds, repeats = config.options, config.seeds, config.repeats
     seqs = find_sequences(data) if isinstance(data, (str, Path)) else list(data)
     result = AdelaideResult(command=command, methods=methods, seeds=int(seeds),
-                            repeats=int(repeats), options=options)
+                            repeats=int(repeats), options=options,
+                            descriptions={m: table[m].description for m in methods})
     t_start = time.perf_counter()
-    need_acs = any(METHODS[m].solver == "ha" for m in methods)
+    need_acs = any(table[m].acs is not None for m in methods)
     for seq in seqs:
         m, g1, g2 = read_sequence(seq)
         acs = sequence_affines(g1, g2, m.x1, m.x2, options) if need_acs else None

@@ -10,7 +10,6 @@ from dataclasses import asdict
 import numpy as np
 
 from .. import report
-from .adelaide_segment import METHODS
 
 __all__ = ["PROGRESSIVE_X_MEAN", "summary", "json_summary", "csv_rows", "markdown"]
 
@@ -46,7 +45,7 @@ def summary(result, method: str) -> dict:
         }
     per_seed = np.array([v["misclassification_per_seed"] for v in per.values()])
     return {
-        "description": METHODS[method].description,
+        "description": result.descriptions[method],
         "per_sequence": per,
         "mean_misclassification": float(np.mean([v["misclassification"] for v in per.values()]))
         if per else math.nan,
@@ -116,7 +115,7 @@ def markdown(result) -> str:
                  f"seconds the median segmentation time (ACs excluded). Total "
                  f"{result.seconds:.0f} s.\n")
     lines.append("Methods:\n")
-    lines += [f"- `{m}` — {METHODS[m].description}" for m in result.methods]
+    lines += [f"- `{m}` — {result.descriptions[m]}" for m in result.methods]
     lines.append("\n## Misclassification (%) per sequence\n")
     header = ["sequence", "points", "outliers", "planes"]
     for m in result.methods:

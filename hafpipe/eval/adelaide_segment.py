@@ -1,7 +1,8 @@
 """The segmentation methods of ``hafpipe eval adelaide`` (see
 :mod:`hafpipe.eval.adelaide` for the protocol): their settings
 (:class:`AdelaideOptions`), the ACs of the given points
-(:func:`sequence_affines`), the method table (:data:`METHODS`) and
+(:func:`sequence_affines`), the method table (:func:`methods`, built from
+the method registry) and
 :func:`segment`, the one place a method name becomes a segmentation."""
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import numpy as np
 from ..errors import InputError
 from ..robust.merge import merge_interleaved, reassign_and_refit
 
-__all__ = ["AdelaideOptions", "SegmentationMethod", "METHODS", "DEFAULT_METHOD",
+__all__ = ["AdelaideOptions", "SegmentationMethod", "DESCRIPTIONS", "methods", "DEFAULT_METHOD",
            "SequenceACs", "sequence_affines", "Segmentation", "segment"]
 
 @dataclass(frozen=True)
@@ -77,8 +78,9 @@ class SegmentationMethod:
 
     Attributes
     ----------
-    solver : "ha" or "dlt" — the minimal solver of the sequential RANSAC.
-    acs : "refined" | "neighbour" | None — which ACs feed HA.
+    solver : the registered method (:mod:`hafpipe.methods`) whose solver is
+        the minimal solver of the sequential RANSAC.
+    acs : "refined" | "neighbour" | None — which ACs feed an AC solver.
     post : bool — run the reassignment and merging (steps 2–3).
     description : str — for the report.
     """
@@ -89,22 +91,51 @@ class SegmentationMethod:
     description: str
 
 
-METHODS = {
-    "ha": SegmentationMethod("ha", "refined", True,
-                     "HA (2 refined ACs) sequential RANSAC + reassignment + interleaved merging"),
-    "dlt": SegmentationMethod("dlt", None, True,
-                      "4-point DLT sequential RANSAC + the same reassignment and merging"),
-    "dlt-plain": SegmentationMethod("dlt", None, False,
-                            "4-point DLT sequential RANSAC alone (the textbook baseline)"),
-    "ha-plain": SegmentationMethod("ha", "refined", False,
-                           "HA (refined ACs) sequential RANSAC alone (ablation)"),
-    "ha-neighbour": SegmentationMethod("ha", "neighbour", True,
-                               "as ha, but ACs from neighbour fits only (ablation, no images; "
-                               "affine σ × 3 as for derived ACs)"),
+#: Descriptions of the built-in variants (the report's and the JSON's text).
+DESCRIPTIONS = {
+    "ha": "HA (2 refined ACs) sequential RANSAC + reassignment + interleaved merging",
+    "dlt": "4-point DLT sequential RANSAC + the same reassignment and merging",
+    "dlt-plain": "4-point DLT sequential RANSAC alone (the textbook baseline)",
+    "ha-plain": "HA (refined ACs) sequential RANSAC alone (ablation)",
+    "ha-neighbour": "as ha, but ACs from neighbour fits only (ablation, no images; "
+                    "affine σ × 3 as for derived ACs)",
 }
-"""Registry of the methods (``--methods`` choices)."""
 
 DEFAULT_METHOD = "ha"
+
+
+def methods() -> dict[str, SegmentationMethod]:
+    """The segmentation variants (``--methods`` choices), the default first.
+
+    From every registered method with a hafpipe solver that needs no F, no
+    calibration and no images (:mod:`hafpipe.methods`; the data have points
+    only): ``NAME`` (sequential RANSAC, with the refined ACs for an AC
+    solver, + reassignment and merging), ``NAME-plain`` (sequential RANSAC
+    alone) and, for an AC solver, ``NAME-neighbour`` (all steps, ACs from
+    neighbour fits: no image information).
+    """
+    from ..methods import REGISTRY
+
+    table = {}
+    for m in REGISTRY.values():
+        if m.solver is None or m.needs_F or m.needs_calibration or m.needs_images:
+            continue
+        acs = "refined" if m.needs_acs else None
+        generic = f"{m.name}: {m.summary}; sequential RANSAC"
+        table[m.name] = SegmentationMethod(
+            m.name, acs, True,
+            DESCRIPTIONS.get(m.name, f"{generic} + reassignment + interleaved merging"))
+        table[f"{m.name}-plain"] = SegmentationMethod(
+            m.name, acs, False, DESCRIPTIONS.get(f"{m.name}-plain", f"{generic} alone"))
+        if m.needs_acs:
+            table[f"{m.name}-neighbour"] = SegmentationMethod(
+                m.name, "neighbour", True,
+                DESCRIPTIONS.get(f"{m.name}-neighbour",
+                                 f"as {m.name}, but ACs from neighbour fits only"))
+    order = [DEFAULT_METHOD] if DEFAULT_METHOD in table else []
+    return {k: table[k] for k in order + [k for k in table if k not in order]}
+
+
 
 
 # --------------------------------------------------------------------------
@@ -217,13 +248,13 @@ class Segmentation:
 
 def segment(x1, x2, acs: SequenceACs | None, method: str = DEFAULT_METHOD,
             options: AdelaideOptions = AdelaideOptions(), seed: int = 0) -> Segmentation:
-    """Segment correspondences into planes with one method of :data:`METHODS`.
+    """Segment correspondences into planes with one method of :func:`methods`.
 
     Parameters
     ----------
     x1, x2 : (N, 2) correspondences.
-    acs : :class:`SequenceACs` (needed by the HA methods).
-    method : a key of :data:`METHODS`.
+    acs : :class:`SequenceACs` (needed by the AC methods).
+    method : a key of :func:`methods`.
     options : :class:`AdelaideOptions`.
     seed : seed of the sequential RANSAC.
 
@@ -231,17 +262,19 @@ def segment(x1, x2, acs: SequenceACs | None, method: str = DEFAULT_METHOD,
     -------
     Segmentation
     """
+    from ..methods import DERIVED_AFFINE_SIGMA_SCALE, get_method
     from ..robust.sequential import segment_planes
-    from ..methods import DERIVED_AFFINE_SIGMA_SCALE
 
+    table = methods()
     try:
-        spec = METHODS[method]
+        spec = table[method]
     except KeyError:
-        raise InputError(f"unknown method {method!r} (known: {', '.join(METHODS)})") from None
+        raise InputError(f"unknown method {method!r} (known: {', '.join(table)})") from None
+    solver = get_method(spec.solver)
     x1 = np.asarray(x1, np.float64)
     x2 = np.asarray(x2, np.float64)
     kw = {}
-    if spec.solver == "ha":
+    if solver.needs_acs:
         if acs is None:
             raise InputError(f"method {method!r} needs ACs")
         A, w = acs.for_source(spec.acs)
@@ -251,7 +284,7 @@ def segment(x1, x2, acs: SequenceACs | None, method: str = DEFAULT_METHOD,
             # pipeline's Delaunay ACs (see hafpipe.solvers.problem, "affine_sigma_scale").
             kw["affine_sigma_scale"] = DERIVED_AFFINE_SIGMA_SCALE
     t0 = time.perf_counter()
-    res = segment_planes(x1, x2, method=spec.solver, threshold=options.find_threshold,
+    res = segment_planes(x1, x2, method=solver.solver, threshold=options.find_threshold,
                          min_support=options.min_support, max_planes=options.max_planes,
                          seed=seed, confidence=options.confidence,
                          max_iterations=options.max_iterations, **kw)

@@ -14,8 +14,9 @@ manually annotated validation points (label 1 of ``<pair>_pts.txt``, about
 ``‖x_B − H(x_A)‖`` (the inverted ground truth scores 1e-13 px: a check of
 the direction, reported as ``truth``).
 
-Methods (:data:`METHODS`), all with the same inlier threshold
-(``[estimate] threshold`` of the config, 2 px by default) and seeds:
+Methods (:mod:`hafpipe.eval.homogr_methods`: the registry's, by role, and
+two optional peers), all with the same inlier threshold (``[estimate]
+threshold`` of the config, 2 px by default) and seeds:
 
 * peers — ``opencv`` (``cv2.findHomography`` RANSAC, LM-refined),
   ``magsac`` (OpenCV USAC_MAGSAC), and ``poselib`` / ``gcransac`` when the
@@ -56,13 +57,13 @@ from ..errors import HafpipeError, InputError
 from ..metrics import mean_transfer_error
 from .. import report
 from . import homogr_report
-from .homogr_methods import (DEFAULT_METHODS, FLAGGED, METHODS, OURS, PEERS,  # noqa: F401
-                             available_methods, estimate)
+from .homogr_methods import (available_methods, default_methods, estimate,  # noqa: F401
+                             method_names, roles)
 from .pairs import PairMatches, pair_matches
 
 log = logging.getLogger(__name__)
 
-__all__ = ["METHODS", "PEERS", "OURS", "FLAGGED", "DEFAULT_METHODS", "HomogrConfig",
+__all__ = ["method_names", "default_methods", "roles", "HomogrConfig",
            "PairData", "pair_data", "estimate", "available_methods", "HomogrResult",
            "evaluate", "command_line", "run"]
 
@@ -125,6 +126,7 @@ class HomogrResult:
     pairs: list = field(default_factory=list)   # {pair, n_matches, n_refined, n_val, …}
     runs: list = field(default_factory=list)    # {pair, method, seed, mean_error_px, …}
     seconds: dict = field(default_factory=dict)
+    roles: dict = field(default_factory=dict)   # role → method names (homogr_methods.roles)
 
 
 def evaluate(data, methods=None, config: HomogrConfig = HomogrConfig(), *, cache_dir=None,
@@ -136,7 +138,8 @@ def evaluate(data, methods=None, config: HomogrConfig = HomogrConfig(), *, cache
     data : folder in the homogr layout
         (:func:`hafpipe.datasets.homogr.find_pairs`), or a list of its
         :class:`~hafpipe.datasets.homogr.HomogrPair`.
-    methods : names of :data:`METHODS` (default :data:`DEFAULT_METHODS`).
+    methods : names of :func:`~hafpipe.eval.homogr_methods.method_names`
+        (default :func:`~hafpipe.eval.homogr_methods.default_methods`).
     config : :class:`HomogrConfig`.
     cache_dir : folder of the match caches (None: no cache).
     command : the command line for the report.
@@ -161,9 +164,9 @@ def evaluate(data, methods=None, config: HomogrConfig = HomogrConfig(), *, cache
     found = find_pairs(data) if isinstance(data, (str, Path)) else list(data)
     result = HomogrResult(command=command, methods=run_methods, skipped=skipped,
                           seeds=int(config.seeds), threshold=float(section["threshold"]),
-                          sweep=sweep)
+                          sweep=sweep, roles=roles())
     need_refined = any(m.endswith("@refined") for m in run_methods)
-    need_F = any(m in FLAGGED for m in run_methods)
+    need_F = any(m in result.roles["flagged"] for m in run_methods)
     t_all = time.perf_counter()
     t_est = 0.0
     for pair in found:

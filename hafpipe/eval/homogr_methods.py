@@ -1,33 +1,76 @@
-"""The methods of ``hafpipe eval homogr``: the peers (OpenCV, and PoseLib /
-GC-RANSAC when installed), hafpipe's own, the ablations and the flagged
-ones (see :mod:`hafpipe.eval.homogr`), and :func:`estimate`, the one place a
-method name becomes a homography."""
+"""The methods of ``hafpipe eval homogr``, built from the method registry
+(:mod:`hafpipe.methods`) plus this evaluation's optional peers, and
+:func:`estimate`, the one place a method name becomes a homography.
+
+Roles (:func:`roles`), in the order of the tables:
+
+* peers — the registry's OpenCV entries (:data:`REGISTRY_PEERS`) and the
+  optional packages :data:`OPTIONAL_PEERS` (``poselib``, ``gcransac``). Those
+  two are evaluation-local, not registry entries: they are no hafpipe
+  method (the estimate stage and the other evaluations cannot use them), they
+  need what only this evaluation passes (GC-RANSAC the image sizes), and
+  they are skipped when their package is not importable;
+* hafpipe — every other registered method that needs no more than points,
+  ACs and F, and no F: a point method as ``NAME`` and ``NAME@refined`` (on
+  the matches whose AC the refinement accepted, with their refined points),
+  an AC method as ``NAME@asift`` and ``NAME@refined``;
+* ablation — ``PEER@refined`` of the registry's peers: the peers on the same
+  refined subset (how much of a difference is the refinement's);
+* flagged — the registered methods that need F (``3pt``, and ``haf`` as
+  ``@asift`` / ``@refined``): not meaningful on the planar homogr scenes
+  (:data:`FLAG_NOTE`).
+
+Methods that need a calibration or the images (RHE) are not run: the homogr
+pairs have no cameras.
+"""
 from __future__ import annotations
 
 import numpy as np
 
 from ..errors import HafpipeError
+from ..methods import REGISTRY, PlaneInput, parse_method
 from .. import report
 from .pairs import PairMatches
 
-__all__ = ["METHODS", "PEERS", "OURS", "PEERS_REFINED", "FLAGGED", "DEFAULT_METHODS",
-           "FLAG_NOTE", "available_methods", "estimate"]
+__all__ = ["REGISTRY_PEERS", "OPTIONAL_PEERS", "FLAG_NOTE", "roles", "method_names",
+           "default_methods", "available_methods", "estimate"]
 
-PEERS = ("opencv", "magsac", "poselib", "gcransac")
-OURS = ("dlt", "dlt@refined", "ha@asift", "ha@refined")
-PEERS_REFINED = ("opencv@refined", "magsac@refined")
-FLAGGED = ("3pt", "haf@asift", "haf@refined")
-METHODS = PEERS + OURS + PEERS_REFINED + FLAGGED
-"""Every method name (``--methods`` choices)."""
-
-#: Methods run without ``--methods``: all (peers only where importable).
-DEFAULT_METHODS = METHODS
+#: Registry entries that are other libraries' estimators: compared as peers.
+REGISTRY_PEERS = ("opencv", "magsac")
+#: Evaluation-local peers: name → the package that must be importable.
+OPTIONAL_PEERS = {"poselib": "poselib", "gcransac": "pygcransac"}
 
 #: Why the flagged methods are not comparable here.
 FLAG_NOTE = ("needs F; the homogr scenes are planar, so F is not determined by the matches "
              "(MAGSAC F used anyway): not meaningful, excluded from the comparison")
 
-_OPTIONAL = {"poselib": "poselib", "gcransac": "pygcransac"}
+
+def roles() -> dict[str, list[str]]:
+    """The method names by role: ``peers``, ``hafpipe``, ``ablation``, ``flagged``
+    (see the module docstring), each in registry order."""
+    usable = [m for m in REGISTRY.values() if not (m.needs_calibration or m.needs_images)]
+    peers = [m.name for m in usable if m.name in REGISTRY_PEERS]
+    ours, flagged = [], []
+    for m in usable:
+        if m.name in REGISTRY_PEERS:
+            continue
+        if m.needs_acs:
+            variants = [f"{m.name}@asift", f"{m.name}@refined"]
+        else:
+            variants = [m.name] if m.needs_F else [m.name, f"{m.name}@refined"]
+        (flagged if m.needs_F else ours).extend(variants)
+    return {"peers": peers + list(OPTIONAL_PEERS), "hafpipe": ours,
+            "ablation": [f"{p}@refined" for p in peers], "flagged": flagged}
+
+
+def method_names() -> list[str]:
+    """Every method name (``--methods`` choices): peers, hafpipe, ablation, flagged."""
+    return [m for group in roles().values() for m in group]
+
+
+def default_methods() -> list[str]:
+    """Methods run without ``--methods``: all (peers only where importable)."""
+    return method_names()
 
 
 def _importable(module: str) -> bool:
@@ -39,26 +82,22 @@ def _importable(module: str) -> bool:
 def available_methods(methods=None) -> tuple[list[str], dict[str, str]]:
     """The methods to run and the skipped ones with the reason.
 
-    ``methods`` None selects :data:`DEFAULT_METHODS`; peers whose package is
-    not importable are skipped (not an error).
+    ``methods`` None selects :func:`default_methods`; optional peers whose
+    package is not importable are skipped (not an error).
+
+    Raises
+    ------
+    InputError
+        An unknown name.
     """
-    wanted = report.check_methods(methods, METHODS, DEFAULT_METHODS)
+    wanted = report.check_methods(methods, method_names(), default_methods())
     run, skipped = [], {}
     for m in wanted:
-        if m in _OPTIONAL and not _importable(_OPTIONAL[m]):
-            skipped[m] = f"package {_OPTIONAL[m]} not installed"
+        if m in OPTIONAL_PEERS and not _importable(OPTIONAL_PEERS[m]):
+            skipped[m] = f"package {OPTIONAL_PEERS[m]} not installed"
         else:
             run.append(m)
     return run, skipped
-
-
-def _opencv(method, x1, x2, section, seed):
-    from ..methods import estimate_plane
-
-    import cv2
-
-    cv2.setRNGSeed(int(seed))
-    return estimate_plane(method, x1, x2, None, None, section)[0]
 
 
 def _poselib(x1, x2, section, seed):
@@ -87,17 +126,29 @@ def _gcransac(x1, x2, shapes, section, seed):
     return np.asarray(H, np.float64).reshape(3, 3)
 
 
+#: The optional peers' estimators: name → f(x1, x2, shapes, section, seed).
+_PEER_ESTIMATORS = {"poselib": lambda x1, x2, shapes, section, seed:
+                    _poselib(x1, x2, section, seed),
+                    "gcransac": _gcransac}
+
+
 def estimate(method: str, data: PairMatches, section: dict, seed: int = 0, F=None) -> np.ndarray:
     """One method's homography A → B (x2 ≃ H x1) from a pair's correspondences.
 
+    A registered method runs through :meth:`hafpipe.methods.Method.run` on all
+    the matches (an AC method on those with an ASIFT AC; ``@refined`` on the
+    accepted refined ACs and their points), after ``cv2.setRNGSeed(seed)``
+    (OpenCV's methods draw from OpenCV's global RNG; hafpipe's from
+    ``section["seed"]``).
+
     Parameters
     ----------
-    method : a name of :data:`METHODS`.
+    method : a name of :func:`method_names`.
     data : :class:`hafpipe.eval.pairs.PairMatches`.
     section : the ``[estimate]`` config section (threshold, confidence,
         max_iterations, refine); its ``seed`` is replaced by ``seed``.
     seed : RNG seed of the robust estimator.
-    F : (3, 3) fundamental matrix (3pt, haf only).
+    F : (3, 3) fundamental matrix (methods that need it only).
 
     Returns
     -------
@@ -109,28 +160,24 @@ def estimate(method: str, data: PairMatches, section: dict, seed: int = 0, F=Non
         The method failed (too few correspondences, no model, no refined ACs,
         no F).
     """
-    from ..methods import estimate_plane
+    import cv2
 
     section = dict(section, seed=int(seed))
-    name, _, source = method.partition("@")
-    if name == "poselib":
-        return _poselib(data.x1, data.x2, section, seed)
-    if name == "gcransac":
-        return _gcransac(data.x1, data.x2, data.shapes, section, seed)
-    if name in ("3pt", "haf") and F is None:
+    if method in _PEER_ESTIMATORS:
+        return _PEER_ESTIMATORS[method](data.x1, data.x2, data.shapes, section, seed)
+    spec = parse_method(method, point_sources=("refined",))
+    m = spec.method
+    if m.needs_F and F is None:
         raise HafpipeError(f"{method}: no fundamental matrix")
     x1, x2, A = data.x1, data.x2, None
-    if source == "refined":
+    if spec.source == "refined":
         ok = data.refined_ok
         if not ok.any():
             raise HafpipeError(f"{method}: no refined ACs")
         x1, x2, A = data.x1[ok], data.x2_refined[ok], data.A_refined[ok]
-    elif name in ("ha", "haf"):
+    elif m.needs_acs:
         ok = np.all(np.isfinite(data.A), axis=(1, 2))
         x1, x2, A = data.x1[ok], data.x2[ok], data.A[ok]
-    if name in ("opencv", "magsac"):
-        return _opencv(name, x1, x2, section, seed)
-    if name in ("dlt", "3pt"):
-        A = None
-    H, _ = estimate_plane(name, x1, x2, A, F, section)
-    return np.asarray(H, np.float64)
+    cv2.setRNGSeed(int(seed))
+    r = m.run(PlaneInput(x1, x2, A if m.needs_acs else None, F if m.needs_F else None), section)
+    return np.asarray(r.H, np.float64)

@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from .. import report
-from .homogr_methods import FLAG_NOTE, FLAGGED, OURS, PEERS, PEERS_REFINED
+from .homogr_methods import FLAG_NOTE
 
 __all__ = ["pair_error", "json_summary", "csv_rows", "markdown"]
 
@@ -53,8 +53,8 @@ def json_summary(result) -> dict:
     ``seconds``.
     """
     per_pair, mean, median = _means(result)
-    peers = [m for m in result.methods if m in PEERS]
-    ours = [m for m in result.methods if m in OURS]
+    peers = [m for m in result.methods if m in result.roles["peers"]]
+    ours = [m for m in result.methods if m in result.roles["hafpipe"]]
     sweep = {}
     for thr in [result.threshold] + list(result.sweep):
         _, mn, md = _means(result, thr)
@@ -68,7 +68,8 @@ def json_summary(result) -> dict:
         "median_error_px": median,
         "peers": peers,
         "hafpipe": ours,
-        "flagged": {m: FLAG_NOTE for m in result.methods if m in FLAGGED},
+        "flagged": {m: FLAG_NOTE for m in result.methods
+                    if m in result.roles["flagged"]},
         "best_peer": _best(mean, peers),
         "best_hafpipe": _best(mean, ours),
         "skipped": result.skipped,
@@ -87,12 +88,14 @@ def csv_rows(result) -> list[dict]:
     return [dict(r) for r in result.runs]
 
 
-def _label(m: str) -> str:
-    return f"{m} †" if m in FLAGGED else (f"{m} ‡" if m in PEERS_REFINED else m)
+def _label(result, m: str) -> str:
+    return (f"{m} †" if m in result.roles["flagged"]
+            else (f"{m} ‡" if m in result.roles["ablation"] else m))
 
 
 def _timing(result) -> dict:
-    """method → (median seconds, median over pairs of its time / OpenCV's), at the reported threshold."""
+    """method → (median seconds, median over pairs of its time / OpenCV's), at the
+    reported threshold."""
     runs = [r for r in result.runs if r["threshold_px"] == result.threshold]
     if not runs or "opencv" not in result.methods:
         return {}
@@ -127,9 +130,10 @@ def markdown(result) -> str:
     rows = [[p] + [f(per_pair[p][m], 2) for m in result.methods] for p in per_pair]
     rows.append(["**mean**"] + [f"**{f(mean[m], 2)}**" for m in result.methods])
     rows.append(["median"] + [f(median[m], 2) for m in result.methods])
-    lines.append(report.markdown_table(["pair"] + [_label(m) for m in result.methods], rows))
-    peers = [m for m in result.methods if m in PEERS]
-    ours = [m for m in result.methods if m in OURS]
+    lines.append(report.markdown_table(["pair"] + [_label(result, m) for m in result.methods],
+                                       rows))
+    peers = [m for m in result.methods if m in result.roles["peers"]]
+    ours = [m for m in result.methods if m in result.roles["hafpipe"]]
     bp, bo = _best(mean, peers), _best(mean, ours)
     if bp and bo:
         worst_peer = max(mean[m] for m in peers)
@@ -138,10 +142,10 @@ def markdown(result) -> str:
         lines.append(f"\nBest hafpipe method: `{bo}` {f(mean[bo], 2)} px mean — {verdict}. "
                      f"Best peer: `{bp}` {f(mean[bp], 2)} px; worst peer "
                      f"{f(worst_peer, 2)} px.\n")
-    if any(m in PEERS_REFINED for m in result.methods):
+    if any(m in result.roles["ablation"] for m in result.methods):
         lines.append("‡ an OpenCV peer on hafpipe's refined subset (the matches whose AC the "
                      "refinement accepted, with the refined points): an ablation, not a peer.\n")
-    if any(m in FLAGGED for m in result.methods):
+    if any(m in result.roles["flagged"] for m in result.methods):
         lines.append(f"† {FLAG_NOTE}.\n")
     timing = _timing(result)
     if timing:
@@ -150,8 +154,8 @@ def markdown(result) -> str:
                      "over pairs of its ratio to OpenCV RANSAC's median on the same pair.\n")
         lines.append(report.markdown_table(
             ["method", "median ms", "× OpenCV RANSAC"],
-            [[_label(m), f(1e3 * timing[m][0], 2), f(timing[m][1], 2)] for m in result.methods
-             if m in timing]))
+            [[_label(result, m), f(1e3 * timing[m][0], 2), f(timing[m][1], 2)]
+             for m in result.methods if m in timing]))
     if result.sweep:
         lines.append("\n## Threshold sensitivity: mean (median) over the pairs, px\n")
         rows = []
@@ -161,7 +165,7 @@ def markdown(result) -> str:
                         + [f"{f(mn[m], 2)} ({f(md[m], 2)})" for m in result.methods]
                         + [f"{_best(mn, ours) or '—'} / {_best(mn, peers) or '—'}"])
         lines.append(report.markdown_table(
-            ["threshold (px)"] + [_label(m) for m in result.methods]
+            ["threshold (px)"] + [_label(result, m) for m in result.methods]
             + ["best hafpipe / best peer"], rows))
     if result.skipped:
         lines.append("Skipped: " + "; ".join(f"`{m}` ({why})"

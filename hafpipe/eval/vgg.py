@@ -78,15 +78,15 @@ from ..synthetic import perturb_affines
 from .. import report
 from . import vgg_report
 from .pairs import PairMatches, pair_matches
-from .vgg_methods import (DENSE_LABELS, SIMULATED, SOURCES, SPARSE_LABELS, FAMILIES,  # noqa: F401
-                          affines, dense_estimate, expand_methods, is_rhe, rhe_errors,
-                          source_of, sparse_error)
+from .vgg_methods import (SIMULATED, SOURCES, affines, dense_estimate,  # noqa: F401
+                          dense_label, expand_methods, families, is_rhe, min_k, needs_images, parse,
+                          rhe_errors, source_of, sparse_error, sparse_label)
 
 log = logging.getLogger(__name__)
 
 __all__ = ["VGGConfig", "VGGResult", "PairCorrespondences", "pair_correspondences",
            "select_on_planes", "evaluate", "run", "command_line", "DEFAULT_KS",
-           "SOURCES", "SIMULATED", "FAMILIES", "expand_methods",
+           "SOURCES", "SIMULATED", "families", "expand_methods",
            "fit_world_planes", "pair_truth", "plane_homography"]
 
 DEFAULT_KS = (2, 3, 4, 6, 10)
@@ -223,6 +223,7 @@ def evaluate(data, methods=None, config: VGGConfig = VGGConfig(), *, cache_dir=N
                        ks=tuple(config.ks), draws=config.draws, options=config,
                        config=None if config.preset is None else str(config.preset))
     rhe_specs = [s for s in dense_specs if is_rhe(s)]
+    use_images = needs_images(dense_specs)
     timing = {"match": 0.0, "refine": 0.0, "dense": 0.0, "rhe": 0.0, "sparse": 0.0}
     for ip, truth in enumerate(gt.pairs()):
         v1, v2 = truth.view1, truth.view2
@@ -233,7 +234,7 @@ def evaluate(data, methods=None, config: VGGConfig = VGGConfig(), *, cache_dir=N
         # Only RHE needs the images here (the matcher reads them itself when
         # its cache misses).
         grey = ((img_io.read_image(v1.image)[0], img_io.read_image(v2.image)[0])
-                if rhe_specs else None)
+                if use_images else None)
         if correspondences is not None:
             corr = correspondences(v1, v2)
         else:
@@ -257,7 +258,7 @@ def evaluate(data, methods=None, config: VGGConfig = VGGConfig(), *, cache_dir=N
             fit = np.sort(rng.choice(idx, min(n_fit, len(idx)), replace=False))
             t0 = time.perf_counter()
             result.dense += _dense_plane(dense_specs, corr, fit, truth, plane, section,
-                                         max_edge_factor)
+                                         max_edge_factor, grey)
             timing["dense"] += time.perf_counter() - t0
             if rhe_specs:
                 t0 = time.perf_counter()
@@ -273,18 +274,19 @@ def evaluate(data, methods=None, config: VGGConfig = VGGConfig(), *, cache_dir=N
     return result
 
 
-def _dense_plane(specs, corr, fit, truth, plane, section, max_edge_factor) -> list[dict]:
+def _dense_plane(specs, corr, fit, truth, plane, section, max_edge_factor,
+                 grey) -> list[dict]:
     """Every dense method but RHE on one plane → list of row dicts."""
     rows = []
     for spec in specs:
         if is_rhe(spec):
             continue
         rec = {"pair": truth.name, "plane": plane.name, "method": spec,
-               "label": DENSE_LABELS[spec], "n_fit": len(fit)}
+               "label": dense_label(spec), "n_fit": len(fit)}
         t1 = time.perf_counter()
         try:
-            H, n_inliers, n_used = dense_estimate(spec, corr, fit, truth.F, section,
-                                                  max_edge_factor)
+            H, n_inliers, n_used = dense_estimate(spec, corr, fit, truth, section,
+                                                  max_edge_factor, grey)
             rec.update(rms_px=rms_transfer_error(H, plane.x1, plane.x2), n_inliers=n_inliers,
                        n_used=n_used)
         except HafpipeError as exc:
@@ -302,7 +304,7 @@ def _rhe_plane(specs, corr, fit, idx, truth, plane, grey, section) -> list[dict]
         extra = {"n_edges": n_edges, "n_edges_ok": n_ok}
     except HafpipeError as exc:
         errs, extra = {s: math.nan for s in specs}, {"error": str(exc)}
-    return [{"pair": truth.name, "plane": plane.name, "method": s, "label": DENSE_LABELS[s],
+    return [{"pair": truth.name, "plane": plane.name, "method": s, "label": dense_label(s),
              "n_fit": len(fit), "rms_px": errs[s], **extra} for s in specs]
 
 
@@ -310,7 +312,7 @@ def _sparse_plane(specs, corr, idx, truth, plane, config, seed, max_edge_factor)
     """Sparse draws on one plane → list of row dicts."""
     if not specs:
         return []
-    sources = {s.partition("@")[2] for s in specs if "@" in s}
+    sources = {parse(s).source for s in specs} - {None}
     x2s, As = {"asift": corr.x2[idx]}, {}
     sim = sorted(sources & SIMULATED.keys())
     if sim:
@@ -340,10 +342,10 @@ def _sparse_plane(specs, corr, idx, truth, plane, config, seed, max_edge_factor)
             x2d = {s: v[pick] for s, v in x2s.items()}
             Ad = {s: v[pick] for s, v in As.items()}
             for spec in specs:
-                if k < SPARSE_LABELS[spec][1]:
+                if k < min_k(spec):
                     continue
                 rows.append({"pair": truth.name, "plane": plane.name, "method": spec,
-                             "label": SPARSE_LABELS[spec][0], "k": k, "draw": draw,
+                             "label": sparse_label(spec), "k": k, "draw": draw,
                              "rms_px": sparse_error(spec, x1, x2d, Ad, truth.F, plane)})
     return rows
 

@@ -1,12 +1,23 @@
-"""The methods of ``hafpipe eval vgg``: their names, labels, AC sources, and
-the one place each protocol turns a method name into a homography.
+"""The methods of ``hafpipe eval vgg``: the specs each protocol runs, built
+from the method registry (:mod:`hafpipe.methods`) plus this evaluation's own
+sources, and the one place each protocol turns a spec into a homography.
 
-Dense specs (:data:`DENSE_LABELS`): the RANSAC methods, ``ha``/``haf`` once
-per AC source (:data:`SOURCES`), and RHE's three picks. Sparse specs
-(:data:`SPARSE_LABELS`): the non-robust solvers on k points, ``@refined``
-DLT/3PT on the refined points, HA/HAF with every real or simulated
-(:data:`SIMULATED`) AC source. ``--methods`` takes families
-(:data:`FAMILIES`) or single specs (:func:`expand_methods`).
+*Dense* specs: every registered method except ``dlt`` (the paper's Table 3
+compares the RANSACs against OpenCV's 4-point RSC, which plays that part),
+an AC method once per AC source (:data:`SOURCES`: the pipeline's
+``delaunay``, ``asift``, ``refined`` plus this evaluation's
+``delaunay-grid``); RHE as the paper's three figures from one set of
+candidate planes (:data:`RHE_PICKS`: ``rhe-avg``, the evaluation's own;
+``rhe-min`` and ``rhe-ncc``, the registry's ``rhe-min`` and ``rhe``).
+
+*Sparse* specs: every registered method with a hafpipe solver
+(:attr:`hafpipe.methods.Method.solver`), fitted once, non-robustly, to k ≥ its
+sample size points; a point method also ``@refined`` (on the refined
+points), an AC method once per real source and then once per simulated
+source (:data:`SIMULATED`).
+
+``--methods`` takes families (a registered name, or ``rhe`` for the three
+RHE figures: all its specs) or single specs (:func:`expand_methods`).
 """
 from __future__ import annotations
 
@@ -16,52 +27,125 @@ import numpy as np
 
 from ..errors import HafpipeError, InputError
 from ..metrics import rms_transfer_error
+from ..methods import REGISTRY, Calibration, PlaneInput, parse_method
 
-__all__ = ["SOURCES", "DELAUNAY_GRID_PX", "SIMULATED", "DENSE_LABELS", "SPARSE_LABELS",
-           "FAMILIES", "expand_methods", "affines", "dense_estimate", "rhe_errors",
-           "sparse_estimate"]
+__all__ = ["SOURCES", "DELAUNAY_GRID_PX", "SIMULATED", "RHE_PICKS", "DENSE_EXCLUDED",
+           "dense_specs", "sparse_specs", "ratio_pairs", "needs_images", "dense_label",
+           "sparse_label", "min_k", "families", "expand_methods", "is_rhe", "parse", "source_of",
+           "affines", "dense_estimate", "rhe_errors", "sparse_estimate", "sparse_error"]
 
-#: AC sources for HA/HAF.
+#: AC sources for AC methods: the pipeline's and the thinned-mesh Delaunay.
 SOURCES = ("delaunay", "delaunay-grid", "asift", "refined")
 #: Grid (px) of the thinned mesh of the ``delaunay-grid`` source.
 DELAUNAY_GRID_PX = 32.0
 #: Simulated AC sources of the sparse protocol: name → relative error σ of
 #: ground-truth-plane affines (:func:`hafpipe.synthetic.perturb_affines`).
 SIMULATED = {"sim1": 0.01, "sim3": 0.03}
+#: RHE's figures: spec → how the candidate is chosen ("avg": the mean error
+#: over all candidates, the paper's RHE AVG; "rms": the lowest RMS on the
+#: plane's correspondences, registry ``rhe-min``; "ncc": the best
+#: photo-consistency, registry ``rhe``, alias ``rhe-ncc``).
+RHE_PICKS = {"rhe-avg": "avg", "rhe-min": "rms", "rhe-ncc": "ncc"}
+#: Registered methods the dense protocol leaves out (see the module docstring).
+DENSE_EXCLUDED = ("dlt",)
 
-#: Dense methods: spec → table label. ``ha``/``haf`` get one entry per source.
-DENSE_LABELS = {
-    "opencv": "OpenCV RSC",
-    "magsac": "OpenCV USAC_MAGSAC",
-    "3pt": "3PT RSC",
-    **{f"{m}@{s}": f"{m.upper()} RSC ({s})" for m in ("ha", "haf") for s in SOURCES},
-    "rhe-avg": "RHE AVG",
-    "rhe-min": "RHE MIN",
-    "rhe-ncc": "RHE NCC",
-}
-
-#: Sparse methods: spec → (label, smallest k).
-SPARSE_LABELS = {
-    "dlt": ("DLT", 4),
-    "dlt@refined": ("DLT (refined points)", 4),
-    "3pt": ("3PT", 3),
-    "3pt@refined": ("3PT (refined points)", 3),
-    **{f"ha@{s}": (f"HA ({s})", 2) for s in SOURCES},
-    **{f"haf@{s}": (f"HAF ({s})", 1) for s in SOURCES},
-    **{f"{m}@{s}": (f"{m.upper()} (simulated ACs, {100 * sig:.0f} %)", k)
-       for m, k in (("ha", 2), ("haf", 1)) for s, sig in SIMULATED.items()},
-}
-
-#: Method families accepted by ``--methods`` (a family selects all its specs).
-FAMILIES = ("opencv", "magsac", "dlt", "3pt", "ha", "haf", "rhe")
+_LABELS = {"opencv": "OpenCV RSC", "magsac": "OpenCV USAC_MAGSAC", "rhe-avg": "RHE AVG",
+           "rhe-min": "RHE MIN", "rhe-ncc": "RHE NCC"}
 
 
-def expand_methods(families) -> tuple[list[str], list[str]]:
+def _is_rhe_method(m) -> bool:
+    """A registered RHE pick: it needs the calibration and images and has no solver."""
+    return m.needs_calibration and m.needs_images and m.solver is None
+
+
+def dense_specs() -> list[str]:
+    """Every dense spec, in table order (registry order, RHE's figures last)."""
+    out, rhe = [], False
+    for m in REGISTRY.values():
+        if m.name in DENSE_EXCLUDED:
+            continue
+        if _is_rhe_method(m):
+            rhe = True
+        elif m.needs_acs:
+            out += [f"{m.name}@{s}" for s in SOURCES]
+        else:
+            out.append(m.name)
+    return out + (list(RHE_PICKS) if rhe else [])
+
+
+def sparse_specs() -> list[str]:
+    """Every sparse spec, in table order (simulated AC sources last)."""
+    solvers = [m for m in REGISTRY.values() if m.solver is not None]
+    out = []
+    for m in solvers:
+        out += [f"{m.name}@{s}" for s in SOURCES] if m.needs_acs else [m.name, f"{m.name}@refined"]
+    out += [f"{m.name}@{s}" for m in solvers if m.needs_acs for s in SIMULATED]
+    return out
+
+
+def ratio_pairs() -> list[tuple[str, str]]:
+    """(AC method, point method) pairs whose sparse medians are compared: each
+    AC solver with the first point solver of the same need for F (HA / DLT,
+    HAF / 3PT)."""
+    solvers = [m for m in REGISTRY.values() if m.solver is not None]
+    out = []
+    for m in solvers:
+        if m.needs_acs:
+            den = next((d for d in solvers if not d.needs_acs and d.needs_F == m.needs_F), None)
+            if den is not None:
+                out.append((m.name, den.name))
+    return out
+
+
+def needs_images(specs) -> bool:
+    """Some dense spec needs the grey images (RHE's figures, or a method that
+    says so)."""
+    return any(is_rhe(s) or parse(s).method.needs_images for s in specs)
+
+
+def dense_label(spec: str) -> str:
+    """Table label of a dense spec (``HA RSC (refined)``)."""
+    if spec in _LABELS:
+        return _LABELS[spec]
+    ms = parse(spec)
+    return f"{ms.name.upper()} RSC" + (f" ({ms.source})" if ms.source else "")
+
+
+def sparse_label(spec: str) -> str:
+    """Table label of a sparse spec (``DLT (refined points)``, ``HA (simulated ACs, 3 %)``)."""
+    ms = parse(spec)
+    name, source = ms.name.upper(), ms.source
+    if source in SIMULATED:
+        return f"{name} (simulated ACs, {100 * SIMULATED[source]:.0f} %)"
+    if source == "refined" and not ms.method.needs_acs:
+        return f"{name} (refined points)"
+    return name + (f" ({source})" if source else "")
+
+
+def min_k(spec: str) -> int:
+    """Smallest sparse sample of a spec: its method's minimal sample."""
+    return int(parse(spec).method.sample_size)
+
+
+def families() -> list[str]:
+    """The names ``--methods`` accepts as families: the registered methods the
+    protocols run, and ``rhe`` (RHE's three figures)."""
+    specs = dense_specs() + sparse_specs()
+    names = [n for n, m in REGISTRY.items() if not _is_rhe_method(m)
+             and any(s == n or s.startswith(n + "@") for s in specs)]
+    return names + (["rhe"] if any(is_rhe(s) for s in specs) and "rhe" not in names else [])
+
+
+def _family_of(spec: str) -> str:
+    return "rhe" if is_rhe(spec) else parse(spec).name
+
+
+def expand_methods(selection) -> tuple[list[str], list[str]]:
     """Dense and sparse method specs selected by families or specs.
 
     Parameters
     ----------
-    families : names of :data:`FAMILIES` (all their specs) or single specs
+    selection : names of :func:`families` (all their specs) or single specs
         (``ha@refined``, ``rhe-min``); None selects everything.
 
     Returns
@@ -73,32 +157,40 @@ def expand_methods(families) -> tuple[list[str], list[str]]:
     InputError
         An unknown name.
     """
-    if families is None:
-        return list(DENSE_LABELS), list(SPARSE_LABELS)
+    dense_all, sparse_all = dense_specs(), sparse_specs()
+    if selection is None:
+        return dense_all, sparse_all
+    fams = families()
     dense, sparse = [], []
-    for f in families:
+    for f in selection:
         f = f.strip()
-        if f in FAMILIES:
-            dense += [m for m in DENSE_LABELS if m.split("@")[0].split("-")[0] == f]
-            sparse += [m for m in SPARSE_LABELS if m.split("@")[0] == f]
-        elif f in DENSE_LABELS or f in SPARSE_LABELS:
-            dense += [f] if f in DENSE_LABELS else []
-            sparse += [f] if f in SPARSE_LABELS else []
+        if f in fams:
+            dense += [m for m in dense_all if _family_of(m) == f]
+            sparse += [m for m in sparse_all if _family_of(m) == f]
+        elif f in dense_all or f in sparse_all:
+            dense += [f] if f in dense_all else []
+            sparse += [f] if f in sparse_all else []
         else:
-            raise InputError(f"unknown method {f!r} (families: {', '.join(FAMILIES)}; "
+            raise InputError(f"unknown method {f!r} (families: {', '.join(fams)}; "
                              f"or a spec such as ha@refined, rhe-min)")
     keep = lambda xs, order: [m for m in order if m in xs]  # noqa: E731
-    return keep(dense, DENSE_LABELS), keep(sparse, SPARSE_LABELS)
+    return keep(dense, dense_all), keep(sparse, sparse_all)
 
 
 def is_rhe(spec: str) -> bool:
-    """The spec is one of RHE's picks (run per plane for all of them at once)."""
-    return spec.startswith("rhe")
+    """The spec is one of RHE's figures (all computed per plane at once)."""
+    return spec in RHE_PICKS
+
+
+def parse(spec: str):
+    """The :class:`hafpipe.methods.MethodSpec` of a dense/sparse spec (not an
+    RHE figure), this evaluation's sources allowed."""
+    return parse_method(spec, ac_sources=SOURCES + tuple(SIMULATED), point_sources=("refined",))
 
 
 def source_of(spec: str) -> str:
     """The AC/point source of a spec (``"asift"`` when it names none)."""
-    return spec.partition("@")[2] or "asift"
+    return parse(spec).source or "asift"
 
 
 def affines(source, corr, idx, F, max_edge_factor):
@@ -133,52 +225,73 @@ def affines(source, corr, idx, F, max_edge_factor):
     return corr.x2[idx], mean_per_point(len(idx), p, A)[0]
 
 
-def dense_estimate(spec, corr, fit, F, section, max_edge_factor):
-    """One dense method's H from the fitting half ``fit`` of a plane.
+def dense_estimate(spec, corr, fit, truth, section, max_edge_factor, grey=None):
+    """One dense method's H from the fitting half ``fit`` of a plane
+    (:meth:`hafpipe.methods.Method.run`).
+
+    Parameters
+    ----------
+    spec : a dense spec (not an RHE figure).
+    corr : :class:`hafpipe.eval.pairs.PairMatches`; fit : (M,) indices into it.
+    truth : the pair's :class:`~hafpipe.datasets.vgg_truth.PairTruth` (F, K, R, t).
+    section : the ``[estimate]`` config section.
+    max_edge_factor : of the Delaunay ACs.
+    grey : the pair's grey images, for a method that needs them.
 
     Returns
     -------
     (H, number of inliers, number of correspondences used)
-    """
-    from ..methods import estimate_plane
 
-    name, _, source = spec.partition("@")
+    Raises
+    ------
+    HafpipeError
+        The method failed, or the source's ACs are unavailable.
+    """
+    ms = parse(spec)
+    m = ms.method
     x1, x2, A = corr.x1[fit], corr.x2[fit], None
-    if name in ("ha", "haf"):
-        x2, A = affines(source, corr, fit, F, max_edge_factor)
+    source = ms.source or ""
+    if m.needs_acs:
+        x2, A = affines(source, corr, fit, truth.F, max_edge_factor)
         ok = np.all(np.isfinite(A), axis=(1, 2)) & np.all(np.isfinite(x2), axis=1)
         x1, x2, A = x1[ok], x2[ok], A[ok]
-    H, inl = estimate_plane(name, x1, x2, A, F, section, derived=source.startswith("delaunay"))
-    return H, int(np.sum(inl)), len(x1)
+    cal = Calibration(truth.K1, truth.K2, truth.R, truth.t) if m.needs_calibration else None
+    r = m.run(PlaneInput(x1, x2, A, truth.F, derived=source.startswith("delaunay"),
+                         calibration=cal, images=grey if m.needs_images else None), section)
+    return r.H, int(np.sum(r.inliers)), len(x1)
 
 
 def rhe_errors(specs, corr, fit, all_idx, truth, plane, grey, section):
-    """RHE AVG / MIN / NCC errors on the ground-truth corners.
+    """RHE's figures (:data:`RHE_PICKS`) on the ground-truth corners.
+
+    The candidate planes are :func:`hafpipe.methods.rhe_candidates` of the
+    fitting half's edges, judged ("rms") on all the plane's correspondences.
 
     Returns
     -------
     ({spec: rms px}, edges that gave a plane, edges tried)
-    """
-    from ..solvers.rhe import rhe_many
-    from ..methods import rhe_edges
 
-    x1, x2 = corr.x1[fit], corr.x2[fit]
-    edges = rhe_edges(x1, np.arange(len(fit)), section["rhe_max_edges"],
-                      section["rhe_min_edge_px"], section["seed"])
-    res = [r for r in rhe_many(grey[0], grey[1], truth.K1, truth.K2, truth.R, truth.t, x1, x2,
-                               edges, patch_size=section["rhe_patch_size"]) if r.ok]
-    if not res:
-        raise HafpipeError(f"RHE: none of the {len(edges)} edges gave a plane")
-    gt = np.array([rms_transfer_error(r.H, plane.x1, plane.x2) for r in res])
-    own = np.array([rms_transfer_error(r.H, corr.x1[all_idx], corr.x2[all_idx]) for r in res])
-    score = np.array([r.score for r in res])
-    out = {"rhe-avg": float(np.mean(gt)), "rhe-min": float(gt[np.argmin(own)]),
-           "rhe-ncc": float(gt[np.nanargmax(score)])}
-    return {s: out[s] for s in specs}, len(res), len(edges)
+    Raises
+    ------
+    HafpipeError
+        No edge gave a plane.
+    """
+    from ..methods import rhe_candidates
+
+    inp = PlaneInput(corr.x1[fit], corr.x2[fit], F=truth.F,
+                     calibration=Calibration(truth.K1, truth.K2, truth.R, truth.t),
+                     images=grey, select_x1=corr.x1[all_idx], select_x2=corr.x2[all_idx])
+    c = rhe_candidates(inp, section)
+    gt = np.array([rms_transfer_error(r.H, plane.x1, plane.x2) for r in c.results])
+    score = np.array([r.score for r in c.results])
+    out = {"avg": float(np.mean(gt)), "rms": float(gt[np.argmin(c.rms)]),
+           "ncc": float(gt[np.nanargmax(score)])}
+    return {s: out[RHE_PICKS[s]] for s in specs}, len(c.results), c.n_edges
 
 
 def sparse_estimate(spec, x1, x2s, As, F):
-    """A non-robust fit of one sparse method on the points ``x1``.
+    """A non-robust fit of one sparse method on the points ``x1``
+    (:meth:`hafpipe.methods.Method.fit`).
 
     ``x2s``/``As``: source → (k, 2) points in image 2 / (k, 2, 2) ACs.
 
@@ -187,15 +300,11 @@ def sparse_estimate(spec, x1, x2s, As, F):
     HafpipeError
         Degenerate sample.
     """
-    from ..solvers.problem import estimate_homography
-    from ..methods import DERIVED_AFFINE_SIGMA_SCALE
-
-    name, _, source = spec.partition("@")
-    x2 = x2s[source or "asift"]
-    A = As.get(source) if name in ("ha", "haf") else None
-    derived = source.startswith("delaunay")
-    return estimate_homography(x1, x2, A, F if name in ("3pt", "haf") else None, method=name,
-                               affine_sigma_scale=DERIVED_AFFINE_SIGMA_SCALE if derived else 1.0)
+    ms = parse(spec)
+    m = ms.method
+    source = ms.source or ""
+    return m.fit(PlaneInput(x1, x2s[source or "asift"], As.get(source) if m.needs_acs else None,
+                            F, derived=source.startswith("delaunay")))
 
 
 def sparse_error(spec, x1, x2s, As, F, plane) -> float:

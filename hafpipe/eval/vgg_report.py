@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from .. import report
-from .vgg_methods import DENSE_LABELS, SIMULATED, SOURCES, SPARSE_LABELS
+from .vgg_methods import SIMULATED, SOURCES, dense_label, ratio_pairs, sparse_label
 
 __all__ = ["dense_timing", "relative_to", "floors", "sparse_medians", "sparse_ratios",
            "json_summary", "csv_rows", "markdown"]
@@ -74,7 +74,7 @@ def sparse_medians(result, excess: bool = False):
 def sparse_ratios(med: dict) -> list[tuple[str, str, dict]]:
     """(numerator, denominator, {k: ratio of medians}) of HA/DLT and HAF/3PT per source."""
     out = []
-    for num_family, den in (("ha", "dlt"), ("haf", "3pt")):
+    for num_family, den in ratio_pairs():
         for s in (*SOURCES, *SIMULATED):
             num = f"{num_family}@{s}"
             for d in ([den, f"{den}@refined"] if s == "refined" else [den]):
@@ -160,7 +160,7 @@ def markdown(result) -> str:
     if keys:
         lines.append("\n## Dense: RMS error (px) per plane\n")
         fl = floors(result)
-        rows = [[DENSE_LABELS[m]] + [f(by_plane[key].get(m)) for key in keys]
+        rows = [[dense_label(m)] + [f(by_plane[key].get(m)) for key in keys]
                 for m in result.dense_methods]
         rows.append(["*floor (GT H)*"] + [f(fl.get(key)) for key in keys])
         lines.append(report.markdown_table(["method"] + [f"{p} {q}" for p, q in keys], rows))
@@ -171,7 +171,7 @@ def markdown(result) -> str:
         for m in result.dense_methods:
             v = [by_plane[key].get(m, math.nan) for key in keys]
             rel_fl = [a / fl[key] for a, key in zip(v, keys) if np.isfinite(a) and key in fl]
-            rows.append([DENSE_LABELS[m], f(np.nanmean(v) if np.isfinite(v).any() else None),
+            rows.append([dense_label(m), f(np.nanmean(v) if np.isfinite(v).any() else None),
                          f"{100 * rel_cv[m]:.0f} %" if np.isfinite(rel_cv.get(m, math.nan))
                          else "—",
                          f"{100 * rel_mg[m]:.0f} %" if np.isfinite(rel_mg.get(m, math.nan))
@@ -193,7 +193,7 @@ def markdown(result) -> str:
                          "plane for all its edges at once, is left out).\n")
             lines.append(report.markdown_table(
                 ["method", "median ms", "× OpenCV RSC"],
-                [[DENSE_LABELS[m], f(1e3 * t, 2), f(r, 2)] for m, (t, r) in timing.items()]))
+                [[dense_label(m), f(1e3 * t, 2), f(r, 2)] for m, (t, r) in timing.items()]))
     med, fails = sparse_medians(result)
     if med:
         lines.append(f"\n## Sparse: median RMS error (px) from k correspondences "
@@ -211,7 +211,7 @@ def markdown(result) -> str:
                 if fails[m][k]:
                     c += f" ({fails[m][k]} failed)"
                 cells.append(c)
-            rows.append([SPARSE_LABELS[m][0]] + cells)
+            rows.append([sparse_label(m)] + cells)
         lines.append(report.markdown_table(["method"] + [f"k={k}" for k in result.ks], rows))
         lines.append("\nFailures (degenerate samples) count as an infinite error in the "
                      "median. Delaunay ACs of a draw come from the plane's full mesh. "
@@ -225,7 +225,7 @@ def markdown(result) -> str:
         lines.append("\n### Sparse: median excess over the floor, √max(rms² − floor², 0) (px)\n")
         lines.append(report.markdown_table(
             ["method"] + [f"k={k}" for k in result.ks],
-            [[SPARSE_LABELS[m][0]] + [f(exc[m].get(k)) if k in exc[m] else "" for k in result.ks]
+            [[sparse_label(m)] + [f(exc[m].get(k)) if k in exc[m] else "" for k in result.ks]
              for m in result.sparse_methods if m in exc]))
         lines.append("\nThe ground-truth corners are themselves ~floor px off any plane-induced "
                      "H, so every error tends to the floor as k grows; the excess approximates "
@@ -233,11 +233,11 @@ def markdown(result) -> str:
         ratios = sparse_ratios(med)
         if ratios:
             lines.append("\n### Sparse: ratios of the medians\n")
-            rows = [[f"{SPARSE_LABELS[a][0]} / {SPARSE_LABELS[b][0]}"]
+            rows = [[f"{sparse_label(a)} / {sparse_label(b)}"]
                     + [f(r.get(k), 2) if k in r else "" for k in result.ks]
                     for a, b, r in ratios]
             ratios_x = dict(((a, b), r) for a, b, r in sparse_ratios(exc))
-            rows += [[f"{SPARSE_LABELS[a][0]} / {SPARSE_LABELS[b][0]}, excess"]
+            rows += [[f"{sparse_label(a)} / {sparse_label(b)}, excess"]
                      + [f(r.get(k), 2) if k in r else "" for k in result.ks]
                      for (a, b), r in ratios_x.items()]
             lines.append(report.markdown_table(["ratio"] + [f"k={k}" for k in result.ks], rows))
