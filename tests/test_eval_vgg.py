@@ -388,8 +388,10 @@ def test_rhe_edges():
 
 def test_expand_methods():
     dense, sparse = vgg.expand_methods(["ha@refined", "rhe", "dlt"])
-    assert dense == ["ha@refined", "rhe-avg", "rhe-min", "rhe-ncc"]
+    assert dense == ["ha@refined", "rhe-avg", "rhe-min", "rhe"]
     assert sparse == ["dlt", "dlt@refined", "ha@refined"]
+    # The registry's alias of the NCC pick selects that figure alone.
+    assert vgg.expand_methods(["rhe-ncc", "rhe-min"]) == (["rhe-min", "rhe"], [])
     with pytest.raises(InputError, match="unknown method"):
         vgg.expand_methods(["sift"])
 

@@ -8,7 +8,7 @@ an AC method once per AC source (:data:`SOURCES`: the pipeline's
 ``delaunay``, ``asift``, ``refined`` plus this evaluation's
 ``delaunay-grid``); RHE as the paper's three figures from one set of
 candidate planes (:data:`RHE_PICKS`: ``rhe-avg``, the evaluation's own;
-``rhe-min`` and ``rhe-ncc``, the registry's ``rhe-min`` and ``rhe``).
+``rhe-min`` and ``rhe``, the registry's picks: lowest RMS, best NCC).
 
 *Sparse* specs: every registered method with a hafpipe solver
 (:attr:`hafpipe.methods.Method.solver`), fitted once, non-robustly, to k ≥ its
@@ -16,8 +16,9 @@ sample size points; a point method also ``@refined`` (on the refined
 points), an AC method once per real source and then once per simulated
 source (:data:`SIMULATED`).
 
-``--methods`` takes families (a registered name, or ``rhe`` for the three
-RHE figures: all its specs) or single specs (:func:`expand_methods`).
+``--methods`` takes families (a registered name, all its specs; ``rhe``:
+the three RHE figures) or single specs (:func:`expand_methods`; the
+registry's aliases too: ``rhe-ncc`` is the NCC figure ``rhe`` alone).
 """
 from __future__ import annotations
 
@@ -45,12 +46,12 @@ SIMULATED = {"sim1": 0.01, "sim3": 0.03}
 #: over all candidates, the paper's RHE AVG; "rms": the lowest RMS on the
 #: plane's correspondences, registry ``rhe-min``; "ncc": the best
 #: photo-consistency, registry ``rhe``, alias ``rhe-ncc``).
-RHE_PICKS = {"rhe-avg": "avg", "rhe-min": "rms", "rhe-ncc": "ncc"}
+RHE_PICKS = {"rhe-avg": "avg", "rhe-min": "rms", "rhe": "ncc"}
 #: Registered methods the dense protocol leaves out (see the module docstring).
 DENSE_EXCLUDED = ("dlt",)
 
 _LABELS = {"opencv": "OpenCV RSC", "magsac": "OpenCV USAC_MAGSAC", "rhe-avg": "RHE AVG",
-           "rhe-min": "RHE MIN", "rhe-ncc": "RHE NCC"}
+           "rhe-min": "RHE MIN", "rhe": "RHE NCC"}
 
 
 def _is_rhe_method(m) -> bool:
@@ -167,14 +168,26 @@ def expand_methods(selection) -> tuple[list[str], list[str]]:
         if f in fams:
             dense += [m for m in dense_all if _family_of(m) == f]
             sparse += [m for m in sparse_all if _family_of(m) == f]
-        elif f in dense_all or f in sparse_all:
-            dense += [f] if f in dense_all else []
-            sparse += [f] if f in sparse_all else []
+        elif _canonical(f) in dense_all or _canonical(f) in sparse_all:
+            c = _canonical(f)
+            dense += [c] if c in dense_all else []
+            sparse += [c] if c in sparse_all else []
         else:
             raise InputError(f"unknown method {f!r} (families: {', '.join(fams)}; "
                              f"or a spec such as ha@refined, rhe-min)")
     keep = lambda xs, order: [m for m in order if m in xs]  # noqa: E731
     return keep(dense, dense_all), keep(sparse, sparse_all)
+
+
+def _canonical(spec: str) -> str:
+    """A spec as listed (``rhe-avg``), or as the registry spells it (aliases
+    resolved: ``rhe-ncc`` → ``rhe``); the text itself if it parses not."""
+    if spec in RHE_PICKS:
+        return spec
+    try:
+        return str(parse(spec))
+    except InputError:
+        return spec
 
 
 def is_rhe(spec: str) -> bool:
