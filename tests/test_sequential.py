@@ -165,23 +165,19 @@ def test_assign_drops_weak_planes_and_reassigns():
     np.testing.assert_array_equal(labels, [0, 0, 0, 0, 2, 2, -1])
 
 
-def test_assign_drop_rules_differ_when_a_drop_rescues_a_plane():
-    """Planes 1 and 2 get one point each (min_support 2). Dropping every weak
-    plane at once (segment_planes) loses both; dropping the weakest only
-    (merge's reassignment; a tie goes to the lowest id) hands plane 1's
-    point to plane 2, which then has enough."""
+def test_assign_drops_the_weakest_first_so_a_drop_can_rescue_a_plane():
+    """Planes 1 and 2 get one point each (min_support 2): dropping the
+    weakest only (a tie goes to the lowest id) hands plane 1's point to
+    plane 2, which then has enough (dropping both at once would lose it)."""
     from hafpipe.robust.assign import assign_nearest
     r = np.array([[0.1, 0.1, 0.1, 5.0, 5.0, 5.0],
                   [5.0, 5.0, 5.0, 0.3, 5.0, 5.0],
                   [5.0, 5.0, 5.0, 0.5, 0.7, 5.0]])
-    labels, keep = assign_nearest(r, 1.0, min_support=2, drop="all")
-    assert keep == [0]
-    np.testing.assert_array_equal(labels, [0, 0, 0, -1, -1, -1])
-    labels, keep = assign_nearest(r, 1.0, min_support=2, drop="weakest")
+    labels, keep = assign_nearest(r, 1.0, min_support=2)
     assert keep == [0, 2]
     np.testing.assert_array_equal(labels, [0, 0, 0, 2, 2, -1])
-    with pytest.raises(InputError, match="drop"):
-        assign_nearest(r, 1.0, 2, drop="some")
+    labels, keep = assign_nearest(r, 1.0, min_support=4)
+    assert keep == [] and np.all(labels == -1)
 
 
 @pytest.mark.parametrize("kwargs, match", [

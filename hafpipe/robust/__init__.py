@@ -7,8 +7,8 @@
   :data:`hafpipe.solvers.SOLVERS`;
 * :mod:`.sequential` — :func:`segment_planes`, sequential RANSAC around the
   same :func:`ransac`;
-* :mod:`.assign` — :func:`assign_nearest`, the nearest-plane assignment of
-  the segmentation and of :mod:`.merge` (reassignment and merging of planes).
+* :mod:`.assign` — :func:`assign_nearest`, the one nearest-plane assignment
+  of the segmentation and of :mod:`.merge` (reassignment and merging of planes).
 
 Scoring defaults: ``ransac`` MSAC, ``ransac_homography`` MAGSAC++,
 ``segment_planes`` MSAC (each signature says so).

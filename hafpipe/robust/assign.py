@@ -1,56 +1,49 @@
-"""Nearest-plane assignment: the one rule both reassignments use.
+"""Nearest-plane assignment: the one rule of both reassignments.
 
 :func:`assign_nearest` labels every point with the plane of smallest residual
-below a threshold and drops planes left with too little support. Its two
-callers differ in their residuals (the caller computes them) and in which
-weak planes a round drops (the ``drop`` parameter):
+below a threshold and drops planes left with too little support, the weakest
+first. Its two callers give their own residuals:
 
 * :func:`hafpipe.robust.sequential.segment_planes` — squared transfer errors
-  of its normalized problem (px², threshold²), ``drop="all"``: every plane
-  under ``min_support`` goes at once (the greedy search's leftovers);
+  of its normalized problem (px², against threshold²), between refits with
+  the segmentation's own solver;
 * :func:`hafpipe.robust.merge.reassign_and_refit` — transfer errors in px,
-  ``drop="weakest"``: only the weakest plane goes, and the others are judged
-  again with its points reassigned (a merge can leave two thin planes of
-  which one is rescued by the other's points).
+  between DLT + LM refits.
 
-Both behaviours are kept because each is what the published figures were
-produced with (the pipeline's planes, ``docs/results/adelaide.json``):
-unifying them would change those figures.
+The segmentation used to drop every plane under ``min_support`` at once; it
+now drops the weakest first as the merge step always did (a weak plane's
+points can rescue another). That changed none of the published figures:
+the demo's planes, the nine run folders of ``bench normals`` and every
+AdelaideRMF misclassification (5 methods × 10 sequences × 5 seeds) are
+identical under both rules.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
-
-__all__ = ["assign_nearest", "DROP_RULES"]
-
-#: Values of ``drop`` in :func:`assign_nearest`.
-DROP_RULES = ("all", "weakest")
+__all__ = ["assign_nearest"]
 
 
-def assign_nearest(residuals, threshold: float, min_support: int, drop: str = "all"):
-    """Labels from the residuals of K planes, weak planes dropped.
+def assign_nearest(residuals, threshold: float, min_support: int):
+    """Labels from the residuals of K planes, weak planes dropped weakest first.
 
     Each point goes to the plane with the smallest residual if that is below
     ``threshold`` (same units as ``residuals``; ties: the lowest plane id).
-    While some kept plane has fewer than ``min_support`` points, planes are
-    dropped — all of those (``drop="all"``) or the one with fewest points
-    (``"weakest"``, the lowest id among equals) — and the assignment is
-    repeated over the planes kept.
+    While some kept plane has fewer than ``min_support`` points, the one
+    with fewest (the lowest id among equals) is dropped and the points are
+    assigned again over the planes kept.
 
     Parameters
     ----------
     residuals : (K, N) float, +inf (not NaN) where a plane cannot map a point.
-    threshold : float; min_support : int; drop : one of :data:`DROP_RULES`.
+    threshold : float
+    min_support : int
 
     Returns
     -------
     labels : (N,) int — the original plane id (0…K−1) or −1.
     keep : list of the kept plane ids, increasing.
     """
-    if drop not in DROP_RULES:
-        raise InputError(f"drop must be one of {DROP_RULES}, got {drop!r}")
     R = np.asarray(residuals)
     keep = list(range(R.shape[0]))
     n = R.shape[1]
@@ -63,8 +56,5 @@ def assign_nearest(residuals, threshold: float, min_support: int, drop: str = "a
         weak = [k for k in keep if counts[k] < min_support]
         if not weak:
             return labels, keep
-        if drop == "all":
-            keep = [k for k in keep if k not in weak]
-        else:
-            keep.remove(min(weak, key=lambda k: counts[k]))
+        keep.remove(min(weak, key=lambda k: counts[k]))
     return np.full(n, -1), []

@@ -49,8 +49,7 @@ def reassign_and_refit(x1, x2, homographies, threshold, min_support, max_rounds=
     homographies : sequence of (3, 3), x2 ≃ H x1.
     threshold : px — a point is an outlier if no plane maps it this close.
     min_support : planes with fewer points are dropped (the weakest first,
-        its points reassigned: :func:`~hafpipe.robust.assign.assign_nearest`
-        with ``drop="weakest"``).
+        its points reassigned: :func:`~hafpipe.robust.assign.assign_nearest`).
     max_rounds : cap on the rounds.
 
     Returns
@@ -61,8 +60,7 @@ def reassign_and_refit(x1, x2, homographies, threshold, min_support, max_rounds=
     Hs = [np.asarray(H, np.float64) for H in homographies]
     labels = np.full(len(x1), -1)
     for _ in range(max_rounds):
-        new, keep = assign_nearest(_residuals(Hs, x1, x2), threshold, min_support,
-                                   drop="weakest")
+        new, keep = assign_nearest(_residuals(Hs, x1, x2), threshold, min_support)
         remap = np.full(len(Hs) + 1, -1)
         remap[keep] = np.arange(len(keep))
         new = remap[new]                       # −1 stays −1 (last entry)

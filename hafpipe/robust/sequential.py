@@ -8,7 +8,7 @@ inliers, repeat. The greedy order lets an early plane take points that fit a
 later one better, so at the end every correspondence is reassigned to the
 plane with the smallest transfer error below the threshold, planes that fall
 below ``min_support`` are dropped (and their points reassigned;
-:func:`hafpipe.robust.assign.assign_nearest`, all weak planes at once), planes whose
+the weakest first, :func:`hafpipe.robust.assign.assign_nearest`), planes whose
 point set changed are refitted on it, and assignment and refit alternate
 until the labels are stable (at most a few rounds).
 """
@@ -200,8 +200,8 @@ def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
 
 
 def _reassign(est, models, sets, t2, min_support, max_rounds):
-    """Alternate assignment (:func:`~hafpipe.robust.assign.assign_nearest`,
-    ``drop="all"``) and refits until labels are stable.
+    """Alternate assignment (:func:`~hafpipe.robust.assign.assign_nearest`)
+    and refits until labels are stable.
 
     ``models`` (K, 3, 3) normalized, updated in place; ``sets`` the point
     sets the models were last fitted to. A plane whose set changed is
@@ -212,7 +212,7 @@ def _reassign(est, models, sets, t2, min_support, max_rounds):
     for _ in range(max_rounds):
         r2 = est.residuals(models)
         r2 = np.where(np.isfinite(r2), r2, np.inf)
-        new_labels, keep = assign_nearest(r2, t2, min_support, drop="all")
+        new_labels, keep = assign_nearest(r2, t2, min_support)
         if labels is not None and np.array_equal(new_labels, labels):
             break
         labels = new_labels
