@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import shutil
 import time
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -64,49 +65,57 @@ __all__ = [
     "rms_transfer", "mean_transfer_vs_truth", "vertical_from_lines",
     "long_horizontal_from_lines", "classify_planes", "bench_config", "ensure_run", "load_run",
     "measure_samples", "measure_house", "house_references", "rhe_speed_on_run", "csv_text",
-    "fmt", "command_line", "run",
+    "fmt", "command_line", "NormalsResult", "evaluate", "run",
 ]
 
 # ---------------------------------------------------------------------------
 # Driver
 # ---------------------------------------------------------------------------
 
-def run(out_dir, preset: str | None = "default", work=None, data_root=None,
-        pairs=MODEL_HOUSE_PAIRS, overrides=(), rhe_pairs: int = 10, force: bool = False,
-        samples=SAMPLES) -> Path:
-    """Run the benchmark; write ``normals.md`` and ``normals.csv`` into ``out_dir``.
+@dataclass
+class NormalsResult:
+    """What :func:`evaluate` measured.
+
+    Attributes
+    ----------
+    sample_root : the data_samples run folder.
+    sample_planes : list of :class:`SamplePlane`, one per true plane.
+    unmatched : found planes of the sample that match no true plane.
+    house_runs : list of :class:`HouseRun` (preset, then variant runs).
+    notes : lines for the Model House section.
+    speed : the RHE timing (:class:`~hafpipe.bench.rhe_speed.RHESpeed`) or None,
+        with ``speed_where`` (the plane timed), ``n_edges`` and ``worst``
+        (see :func:`rhe_speed_on_run`).
+    """
+
+    sample_root: Path
+    sample_planes: list
+    unmatched: list
+    house_runs: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+    speed: object = None
+    speed_where: str = ""
+    n_edges: int = 0
+    worst: dict = field(default_factory=dict)
+
+
+def evaluate(cfg: dict, variant_cfg: dict, work, data_root=None, pairs=MODEL_HOUSE_PAIRS,
+             rhe_pairs: int = 10, force: bool = False, samples=SAMPLES) -> NormalsResult:
+    """Run (or reuse) the pipeline runs and measure them.
 
     Parameters
     ----------
-    out_dir : output folder (created).
-    preset : configuration preset of every run (``configs/<preset>.toml``).
-    work : folder of the cached run folders (default ``out/bench-normals``).
-    data_root : the shared data folder (default ``../shared/data`` of the
-        repository); Model House is skipped with a note when it is absent.
-    pairs : Model House view pairs, e.g. ``(("000", "001"),)``.
-    overrides : extra ``section.key=value`` for every run (reported).
-    rhe_pairs : point pairs of the RHE timing (0: skip the timing).
-    force : redo every pipeline stage.
-    samples : the data_samples folder.
-
-    Returns
-    -------
-    Path of ``normals.md``.
+    cfg : configuration of every run (:func:`bench_config`).
+    variant_cfg : the same with :data:`SIDE_WALL_VARIANT`, for the Model House
+        pairs rerun when a side wall is missing.
+    work : folder of the cached run folders.
+    data_root, pairs, rhe_pairs, force, samples : see :func:`run`.
     """
-    from ..io import read_image
-    from ..io.atomic import write_text_atomic
     from ..datasets.sample import read_sample
+    from ..io import read_image
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    work_arg = work
-    work = Path(work) if work is not None else Path("out") / "bench-normals"
+    work = Path(work)
     data_root = Path(data_root) if data_root is not None else DEFAULT_DATA
-    started = datetime.now(timezone.utc)
-    t0 = time.perf_counter()
-    csv_rows: list = []
-    overrides = tuple(overrides)
-    cfg = bench_config(preset, overrides)
 
     # 1. data_samples
     truth = read_sample(samples).truth
@@ -115,10 +124,10 @@ def run(out_dir, preset: str | None = "default", work=None, data_root=None,
                       work / "data_samples", cfg, force=force)
     labels_img = read_image(truth.path("labels_1"))[0]
     sample_planes, unmatched = measure_samples(load_run(root), truth, labels_img)
-    text_samples = samples_section(sample_planes, unmatched, root, csv_rows)
+    result = NormalsResult(root, sample_planes, unmatched)
 
     # 2. Model House
-    house_runs, notes = [], []
+    house_runs, notes = result.house_runs, result.notes
     seq = data_root / "vgg" / "model_house"
     speed_src = None
     if not seq.is_dir():
@@ -127,7 +136,6 @@ def run(out_dir, preset: str | None = "default", work=None, data_root=None,
     else:
         from ..io.cameras import read_camera
 
-        variant_cfg = bench_config(preset, (*overrides, *SIDE_WALL_VARIANT))
         by_pair = {}
         for a, b in pairs:
             img1, img2 = (seq / "images" / f"house.{v}.pgm" for v in (a, b))
@@ -159,18 +167,8 @@ def run(out_dir, preset: str | None = "default", work=None, data_root=None,
                 speed_src = (r.root, r.plane_of("front wall"), r.references.get("front wall"),
                              f"Model House {r.name}, front wall (plane {r.plane_of('front wall')})")
                 break
-        if house_runs:
-            first = house_runs[0]
-            png = first.root / "render" / "normals.png"
-            if png.exists():
-                name = f"normals_model_house_{first.pair[0]}-{first.pair[1]}.png"
-                shutil.copy2(png, out / name)
-                notes.append(f"Normals drawn by the pipeline on pair {first.name}: "
-                             f"[{name}]({name}) (from `{png}`).")
-    text_house = house_section(house_runs, notes, csv_rows)
 
     # 3. RHE speed
-    text_speed = ""
     if rhe_pairs > 0:
         if speed_src is None:
             wl = next((sp for sp in sample_planes if sp.match is not None), None)
@@ -179,9 +177,63 @@ def run(out_dir, preset: str | None = "default", work=None, data_root=None,
                 speed_src = (root, wl.match.found_id, tp.normal,
                              f"data_samples, {wl.name} (plane {wl.match.found_id})")
         if speed_src is not None:
-            speed, n_edges, worst = rhe_speed_on_run(speed_src[0], speed_src[1],
-                                                     speed_src[2], n_pairs=rhe_pairs)
-            text_speed = speed_section(speed, speed_src[3], n_edges, worst, csv_rows)
+            result.speed, result.n_edges, result.worst = rhe_speed_on_run(
+                speed_src[0], speed_src[1], speed_src[2], n_pairs=rhe_pairs)
+            result.speed_where = speed_src[3]
+    return result
+
+
+def run(out_dir, preset: str | None = "default", work=None, data_root=None,
+        pairs=MODEL_HOUSE_PAIRS, overrides=(), rhe_pairs: int = 10, force: bool = False,
+        samples=SAMPLES) -> Path:
+    """Run the benchmark; write ``normals.md`` and ``normals.csv`` into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : output folder (created).
+    preset : configuration preset of every run (``configs/<preset>.toml``).
+    work : folder of the cached run folders (default ``out/bench-normals``).
+    data_root : the shared data folder (default ``../shared/data`` of the
+        repository); Model House is skipped with a note when it is absent.
+    pairs : Model House view pairs, e.g. ``(("000", "001"),)``.
+    overrides : extra ``section.key=value`` for every run (reported).
+    rhe_pairs : point pairs of the RHE timing (0: skip the timing).
+    force : redo every pipeline stage.
+    samples : the data_samples folder.
+
+    Returns
+    -------
+    Path of ``normals.md``.
+    """
+    from ..io.atomic import write_text_atomic
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    work_arg = work
+    work = Path(work) if work is not None else Path("out") / "bench-normals"
+    started = datetime.now(timezone.utc)
+    t0 = time.perf_counter()
+    csv_rows: list = []
+    overrides = tuple(overrides)
+    cfg = bench_config(preset, overrides)
+    variant_cfg = bench_config(preset, (*overrides, *SIDE_WALL_VARIANT))
+    res = evaluate(cfg, variant_cfg, work, data_root, pairs, rhe_pairs, force, samples)
+
+    text_samples = samples_section(res.sample_planes, res.unmatched, res.sample_root, csv_rows)
+    notes = list(res.notes)
+    if res.house_runs:
+        first = res.house_runs[0]
+        png = first.root / "render" / "normals.png"
+        if png.exists():
+            name = f"normals_model_house_{first.pair[0]}-{first.pair[1]}.png"
+            shutil.copy2(png, out / name)
+            notes.append(f"Normals drawn by the pipeline on pair {first.name}: "
+                         f"[{name}]({name}) (from `{png}`).")
+    text_house = house_section(res.house_runs, notes, csv_rows)
+    text_speed = ""
+    if res.speed is not None:
+        text_speed = speed_section(res.speed, res.speed_where, res.n_edges, res.worst,
+                                   csv_rows)
 
     params = dict(out=out_dir, preset=preset, overrides=overrides, pairs=tuple(pairs),
                   rhe_pairs=rhe_pairs, work=work_arg)
