@@ -84,7 +84,7 @@ def resolve_source(aff: dict, wanted: str | None, default: str) -> str | None:
     return None
 
 
-def rhe_context(ws, cfg: dict, f=None, m=None) -> RHEContext:
+def rhe_context(ws, cfg: dict, f=None, m=None, who: str = "rhe") -> RHEContext:
     """The RHE inputs of a run folder: calibration, grey images, matches.
 
     Parameters
@@ -92,6 +92,7 @@ def rhe_context(ws, cfg: dict, f=None, m=None) -> RHEContext:
     ws : the run folder; cfg : the resolved config (its ``[estimate]``).
     f, m : fundamental.npz and matches.npz if already loaded (read from
         ``ws`` otherwise).
+    who : the methods that need them, for the error message.
 
     Raises
     ------
@@ -103,7 +104,7 @@ def rhe_context(ws, cfg: dict, f=None, m=None) -> RHEContext:
     if f is None:
         f = fundamental_stage.load(ws)
     if not bool(f["calibrated"]):
-        raise InputError("estimate: rhe needs calibrated cameras (--cameras P1 P2)")
+        raise InputError(f"estimate: {who} needs calibrated cameras (--cameras P1 P2)")
     inputs = match_stage.load_inputs(ws)
     g1 = img_io.read_image(inputs["image1"]["path"])[0]
     g2 = img_io.read_image(inputs["image2"]["path"])[0]
@@ -142,9 +143,9 @@ def run(job) -> Estimates:
     planes = segment_stage.load(ws)
     aff = affine_stage.load(ws)
     n = len(m.x1)
-    needs_rhe = any(spec.method.needs_calibration or spec.method.needs_images
-                    for spec in specs)
-    rhe_ctx = rhe_context(ws, cfg, f, m) if needs_rhe else None
+    needing = [str(spec) for spec in specs
+               if spec.method.needs_calibration or spec.method.needs_images]
+    rhe_ctx = rhe_context(ws, cfg, f, m, who=", ".join(needing)) if needing else None
     by_source = {}
     records = []
     for k in range(len(planes["H"])):
