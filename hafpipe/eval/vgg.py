@@ -69,8 +69,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..datasets.vgg_truth import (PairTruth, PlaneTruth, TruthOptions, WorldPlane,  # noqa: F401
-                                  fit_world_planes, pair_truth, plane_homography, read_truth)
+from ..datasets.vgg_truth import PairTruth, TruthOptions, read_truth
 from ..errors import HafpipeError, InputError
 from ..geometry import affine_from_homography, homogeneous, sampson_error, transfer_error
 from ..metrics import rms_transfer_error
@@ -86,8 +85,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["VGGConfig", "VGGResult", "PairCorrespondences", "pair_correspondences",
            "select_on_planes", "evaluate", "run", "command_line", "DEFAULT_KS",
-           "SOURCES", "SIMULATED", "families", "expand_methods",
-           "fit_world_planes", "pair_truth", "plane_homography"]
+           "SOURCES", "SIMULATED", "families", "expand_methods"]
 
 DEFAULT_KS = (2, 3, 4, 6, 10)
 
