@@ -26,6 +26,43 @@ def as_finite_array(x, name: str, shape: tuple, what: str | None = None) -> np.n
     return a
 
 
+def as_array(M, shape: tuple, name: str) -> np.ndarray:
+    """Return ``M`` as a finite float64 array of exactly ``shape``, or raise.
+
+    :func:`as_finite_array` for fixed shapes (the matrices and vectors of
+    :mod:`hafpipe.geometry`: K, R, t, P, H), accepting a ``(3, 1)`` column
+    where ``(3,)`` is meant; messages give ``shape`` as a tuple.
+
+    Parameters
+    ----------
+    M : array-like
+        The value.
+    shape : tuple of int
+        The shape it must have, e.g. ``(3, 3)`` for K or R, ``(3,)`` for t.
+    name : str
+        Used in error messages.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``M`` as float64 with ``shape``, finite.
+
+    Raises
+    ------
+    InputError
+        Not numeric, wrong shape, or not finite.
+    """
+    try:
+        a = np.asarray(M, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a numeric {shape} array: {exc}") from None
+    if a.shape != shape and len(shape) == 1 and a.size == shape[0]:
+        a = a.reshape(shape)              # a (3, 1) column where (3,) is meant
+    if a.shape != shape:
+        raise InputError(f"{name} must have shape {shape}, got {a.shape}")
+    return as_finite_array(a, name, shape)
+
+
 def as_points(x, name: str, n: int | None = None) -> np.ndarray:
     """Return ``x`` as a finite float64 array of shape (N, 2)."""
     a = as_finite_array(x, name, (None, 2))

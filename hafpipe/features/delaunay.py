@@ -33,8 +33,7 @@ import numpy as np
 from scipy.spatial import Delaunay, cKDTree
 
 from ..errors import InputError
-from ..solvers.problem import rank2
-from ..geometry import Normalization, affine_from_homography, plane_compatible_basis
+from ..geometry import Normalization, affine_from_homography, plane_compatible_basis, rank2
 from ..solvers import three_point
 
 

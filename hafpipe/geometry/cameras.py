@@ -25,53 +25,18 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import DegenerateConfigurationError, InputError
+from ..types import as_array, as_points
 from .twoview import fundamental_from_pose, homogeneous, sampson_error, skew, triangulate
-from ..types import as_points
 
 __all__ = [
     "Camera", "camera_from_P", "relative_pose", "fundamental_from_cameras",
     "fundamental_from_pose", "PoseEstimate", "pose_from_essential",
-    "pair_projections", "triangulate_optimal", "depths", "as_array",
+    "pair_projections", "triangulate_optimal", "depths",
 ]
 
 # Tolerances used when validating user-given matrices.
 _ROTATION_TOL = 1e-6      # ‖RᵀR − I‖ and |det R − 1|
 _REPRODUCE_TOL = 1e-8     # relative Frobenius error of P after decomposition
-
-
-def as_array(M, shape, name) -> np.ndarray:
-    """A float64 array of a given shape, or an :class:`~hafpipe.errors.InputError`.
-
-    Parameters
-    ----------
-    M : array-like
-        The value (a ``(3, 1)`` column is accepted where ``(3,)`` is meant).
-    shape : tuple of int
-        The shape it must have, e.g. ``(3, 3)`` for K or R, ``(3,)`` for t.
-    name : str
-        Used in error messages.
-
-    Returns
-    -------
-    numpy.ndarray
-        ``M`` as float64 with ``shape``, finite.
-
-    Raises
-    ------
-    InputError
-        Not numeric, wrong shape, or not finite.
-    """
-    try:
-        a = np.asarray(M, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a numeric {shape} array: {exc}") from None
-    if a.shape != shape and len(shape) == 1 and a.size == shape[0]:
-        a = a.reshape(shape)              # a (3, 1) column where (3,) is meant
-    if a.shape != shape:
-        raise InputError(f"{name} must have shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise InputError(f"{name} contains NaN or inf")
-    return a
 
 
 def _check_intrinsics(K: np.ndarray, name: str = "K") -> None:

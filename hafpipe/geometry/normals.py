@@ -38,9 +38,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cameras import as_array, depths, triangulate_optimal
 from ..errors import DegenerateConfigurationError, InputError
-from ..types import as_affines, as_points
+from ..types import as_affines, as_array, as_points
+from .cameras import depths, triangulate_optimal
 
 __all__ = ["normals_from_affines", "normal_from_homography", "robust_mean_normal",
            "angle_between"]

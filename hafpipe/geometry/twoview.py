@@ -190,6 +190,25 @@ def fundamental_from_pose(K1, K2, R, t) -> np.ndarray:
     return F / np.linalg.norm(F)
 
 
+def rank2(F: np.ndarray) -> np.ndarray:
+    """Closest rank-2 matrix (Frobenius), unit norm.
+
+    Parameters
+    ----------
+    F : (3, 3)
+        An estimate of a fundamental matrix, of any rank.
+
+    Returns
+    -------
+    (3, 3) float64
+        ``U diag(s1, s2, 0) Vᵀ`` from the SVD ``F = U diag(s) Vᵀ``, divided by
+        its Frobenius norm.
+    """
+    U, s, Vt = np.linalg.svd(F)
+    F2 = U @ np.diag([s[0], s[1], 0.0]) @ Vt
+    return F2 / np.linalg.norm(F2)
+
+
 def epipole2(F: np.ndarray) -> np.ndarray:
     """Epipole of image 2: the left null vector of F (``Fᵀ e2 = 0``).
 

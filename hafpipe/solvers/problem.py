@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import DegenerateConfigurationError, InputError
 from ..geometry import (Normalization, affine_from_homography, normalize_homography,
-                       plane_compatible_basis)
+                       plane_compatible_basis, rank2)
 from . import SOLVERS, Solver, refine_homography
 from ..types import as_affines, as_matrix3, as_points
 from .weighting import AffineWeighting, SigmaEstimate, VarianceComponents
@@ -80,13 +80,6 @@ def get_solver(method: str) -> Solver:
     except KeyError:
         raise InputError(
             f"unknown method {method!r}; choose one of {', '.join(SOLVERS)}") from None
-
-
-def rank2(F: np.ndarray) -> np.ndarray:
-    """Closest rank-2 matrix (Frobenius), unit norm."""
-    U, s, Vt = np.linalg.svd(F)
-    F2 = U @ np.diag([s[0], s[1], 0.0]) @ Vt
-    return F2 / np.linalg.norm(F2)
 
 
 class Problem:

@@ -13,7 +13,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..geometry import homography_from_plane
-from .model import intrinsics, look_at, plane_in_camera, projection_matrix, two_view_pose
+from ..io.cameras import projection_matrix
+from .model import intrinsics, look_at, plane_in_camera, two_view_pose
 
 __all__ = ["Camera", "Patch", "Scene", "corner_scene"]
 

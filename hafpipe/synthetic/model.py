@@ -3,9 +3,11 @@
 Both :func:`hafpipe.synthetic.planes.random_plane_scene` (random plane
 scenes) and :mod:`hafpipe.synthetic.rendered` (the building corner of
 ``data_samples/``) place pinhole cameras with :func:`look_at` and
-:func:`intrinsics`, project with :func:`projection_matrix` / :func:`project`,
-take camera 2 relative to camera 1 with :func:`two_view_pose` and express a
-world plane in camera-1 coordinates with :func:`plane_in_camera`; its
+:func:`intrinsics`, project with :func:`hafpipe.io.cameras.projection_matrix`
+and :func:`project`, take camera 2 relative to camera 1 with
+:func:`two_view_pose` (:func:`hafpipe.geometry.cameras.relative_pose` of bare
+poses) and express a world plane in camera-1 coordinates with
+:func:`plane_in_camera`; its
 homography is :func:`hafpipe.geometry.homography_from_plane`
 (``H = K2 (R + t nᵀ/d) K1⁻¹``).
 
@@ -18,8 +20,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["look_at", "intrinsics", "default_intrinsics", "projection_matrix", "project",
-           "two_view_pose", "plane_in_camera"]
+from ..geometry.cameras import Camera, relative_pose
+
+__all__ = ["look_at", "intrinsics", "default_intrinsics", "project", "two_view_pose",
+           "plane_in_camera"]
 
 
 def look_at(centre, target, roll, up=(0.0, 1.0, 0.0)) -> np.ndarray:
@@ -89,22 +93,6 @@ def default_intrinsics(f=800.0, width=800, height=600) -> np.ndarray:
     return intrinsics(f, width / 2.0, height / 2.0)
 
 
-def projection_matrix(K, R, t) -> np.ndarray:
-    """The 3×4 camera matrix ``P = K [R | t]`` (world → image).
-
-    Parameters
-    ----------
-    K : (3, 3) intrinsics
-    R : (3, 3) rotation world → camera
-    t : (3,) translation, ``X_cam = R X + t``
-
-    Returns
-    -------
-    (3, 4) float64
-    """
-    return K @ np.hstack([R, np.asarray(t)[:, None]])
-
-
 def project(P, X) -> np.ndarray:
     """Project (N, 3) world points with a 3×4 matrix.
 
@@ -124,6 +112,9 @@ def project(P, X) -> np.ndarray:
 def two_view_pose(R1, t1, R2, t2) -> tuple[np.ndarray, np.ndarray]:
     """Camera 2 relative to camera 1 from both world poses.
 
+    :func:`hafpipe.geometry.cameras.relative_pose` (the one implementation)
+    of two cameras given by their poses alone.
+
     Parameters
     ----------
     R1, t1 : (3, 3), (3,)
@@ -138,8 +129,8 @@ def two_view_pose(R1, t1, R2, t2) -> tuple[np.ndarray, np.ndarray]:
     t : (3,)
         ``t2 − R t1``, so that ``X2 = R X1 + t``.
     """
-    R = R2 @ R1.T
-    return R, t2 - R @ t1
+    eye = np.eye(3)
+    return relative_pose(Camera(eye, R1, t1), Camera(eye, R2, t2))
 
 
 def plane_in_camera(R, t, normal, point=None) -> tuple[np.ndarray, float]:

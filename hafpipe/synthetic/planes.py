@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import affine_from_homography, fundamental_from_pose, homography_from_plane
-from .model import (default_intrinsics, look_at, plane_in_camera, project, projection_matrix,
-                    two_view_pose)
+from ..io.cameras import projection_matrix
+from .model import default_intrinsics, look_at, plane_in_camera, project, two_view_pose
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,8 @@ import numpy as np
 
 from ...errors import DegenerateConfigurationError
 from ...geometry import homography_from_plane
-from ...geometry.cameras import as_array, depths, triangulate_optimal
-from ...types import as_points
+from ...geometry.cameras import depths, triangulate_optimal
+from ...types import as_array, as_points
 
 __all__ = ["homography_of_angle"]
 
