@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Regenerate the bundled synthetic sample data in ``data_samples/``.
 
-Renders the building-corner stereo pair of :func:`hafpipe.synthetic.rendered.corner_scene`
+Renders the building-corner stereo pair of :func:`hafpipe.synthetic.corner.corner_scene`
 (two textured walls at 90° and the textured ground, two calibrated 640×480
 views) and writes::
 

@@ -1,7 +1,8 @@
 """Delaunay meshes and grid thinning of matched points, and the affines derived from them.
 
-The one home of both mesh rules (the estimate and affine stages, the
-benchmarks and the pictures of :mod:`hafpipe.viz` all use them):
+The one home of both mesh rules (RHE's edges,
+:func:`hafpipe.methods.rhe_edges`, the affine stage, the benchmarks and the
+pictures of :mod:`hafpipe.viz` all use them):
 
 * :func:`delaunay_triangles` — a plane's Delaunay triangles without the
   long ones (longest edge > ``max_edge_factor`` × the median edge length),
@@ -100,8 +101,8 @@ def delaunay_triangles(x: np.ndarray, max_edge_factor: float = 4.0, *,
     drop_degenerate : bool
         Also drop the triangles of (near) zero area: twice the area at most
         ``1e-9 · max_edge²``. The pictures of :mod:`hafpipe.viz` use it; the
-        affine sources and the estimate stage do not (their outputs must not
-        change), which is why it is a parameter.
+        affine sources and :func:`hafpipe.methods.rhe_edges` do not (their
+        outputs must not change), which is why it is a parameter.
 
     Returns
     -------

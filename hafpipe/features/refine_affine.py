@@ -23,18 +23,9 @@ Two methods are available (:data:`METHODS`):
 Both are evaluated by the same code (NCC, residual, drift, covariance), so
 their figures are comparable. See ``hafpipe.bench.affine_speed``.
 
-Patch sampling
---------------
-Every AC uses the same grid of ``(2R+1)²`` samples, ``g ∈ {−R…R}²``, spaced
-``s = radius / R`` image-1 pixels, so that ACs of different feature scales
-share one batch. The warp is written in grid units,
-``W(g) = c + M' g`` with ``M' = s A`` and ``c = x2``. Each image is sampled
-from the level of its Gaussian pyramid (``cv2.pyrDown``; level ℓ pixel
-coordinates are ``x / 2^ℓ``) whose resolution matches the sample spacing,
-so large patches are not aliased and both images are compared at a similar
-blur. Coarse-to-fine: ``levels`` stages, stage k on a grid of ``R / 2^k``
-samples from pyramid levels k higher; the coarse stages widen the basin of
-convergence where the initial A is poor (strong tilt, similarity frames).
+The patch grid, the warp in grid units and the pyramid levels each AC is
+sampled from are described in :mod:`hafpipe.features.patches` ("Patch
+sampling").
 
 Modules: :mod:`.refine_options` (options, status codes, result),
 :mod:`.patches` (patch geometry and sampling), :mod:`.lk` (the batched
@@ -58,9 +49,8 @@ from .refine_options import METHOD_NAMES, RefinedACs, RefineOptions, RefineStatu
 __all__ = ["RefineStatus", "RefineOptions", "RefinedACs", "refine_affines", "METHODS",
            "as_grey_float32"]
 
-METHODS = {"lk": _refine_lk, "ecc": _refine_ecc}
+METHODS = dict(zip(METHOD_NAMES, (_refine_lk, _refine_ecc)))
 """Registry of refinement methods: name → function(context, options)."""
-assert tuple(METHODS) == METHOD_NAMES
 
 
 # --------------------------------------------------------------------------- driver

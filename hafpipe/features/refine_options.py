@@ -30,12 +30,13 @@ class RefineStatus(IntEnum):
 
 @dataclass(frozen=True)
 class RefineOptions:
-    """Settings of :func:`refine_affines` (all thresholds live here).
+    """Settings of :func:`hafpipe.features.refine_affine.refine_affines` (all thresholds live here).
 
     Attributes
     ----------
     method : {"lk", "ecc"}
-        Registry key of :data:`METHODS`. "lk" is the default: equally
+        One of :data:`METHOD_NAMES`, a key of
+        :data:`hafpipe.features.refine_affine.METHODS`. "lk" is the default: equally
         accurate and 3–4× faster per AC (``hafpipe bench affine-speed``).
     photometric : bool
         LK only: estimate a per-AC gain and bias (I2 ≈ g·I1 + b) jointly with
@@ -108,7 +109,9 @@ class RefineOptions:
 
 @dataclass(frozen=True)
 class RefinedACs:
-    """Result of :func:`refine_affines`, one row per input AC (accepted or not).
+    """Result of :func:`hafpipe.features.refine_affine.refine_affines`, one row per input AC.
+
+    Rejected ACs are kept, with their reason in ``status``.
 
     Attributes
     ----------

@@ -1,4 +1,4 @@
-"""The reconstructed planes in 3D: a trimesh scene, its export, an off-screen PNG.
+"""The reconstructed planes in 3D as a trimesh scene.
 
 The scene is in camera-1 coordinates (camera 1 at the origin looking along
 +z, image x to the right, image y down; camera 2 at ``−Rᵀ t`` for
@@ -27,9 +27,10 @@ The scene is in camera-1 coordinates (camera 1 at the origin looking along
 only: used by the PLY export to give points their plane's normal).
 
 This module builds the scene; :mod:`.scene_export` writes it as PLY/GLB and
-:mod:`.scene_png` renders it off-screen. Only ``numpy`` and the viz helpers
-are imported at module level; trimesh and pyvista are imported when a
-function needs them.
+:mod:`.scene_png` renders it off-screen. trimesh is imported only when a
+function needs it; at module level this imports numpy, the viz helpers and
+hafpipe's own input checks and Delaunay triangulation
+(:mod:`hafpipe.features.delaunay`).
 """
 from __future__ import annotations
 
