@@ -338,6 +338,9 @@ def test_normals_bad_inputs(scene):
         draw_normals(img, scene.x1, scene.normal, scene.K1, R=scene.R, X=X1)   # t missing
     with pytest.raises(InputError):
         draw_normals(img, scene.x1, np.zeros(3), scene.K1)
+    for step in (0, -5.0, np.nan):      # the message names the caller's parameter
+        with pytest.raises(InputError, match="step must be > 0"):
+            draw_normals(img, scene.x1, scene.normal, scene.K1, X=X1, step=step)
 
 
 def test_caption_texts_and_legend():

@@ -31,7 +31,7 @@ Both inherit the point noise, and their errors are correlated with it.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import Delaunay, cKDTree
+from scipy.spatial import Delaunay, QhullError, cKDTree
 
 from ..errors import InputError
 from ..geometry import Normalization, affine_from_homography, plane_compatible_basis, rank2
@@ -50,7 +50,7 @@ def _mesh(x, max_edge_factor=4.0, max_edge=None, measure=None, drop_degenerate=F
         return None
     try:
         mesh = Delaunay(x)
-    except Exception:  # qhull: all points collinear/coincident (or not finite)
+    except (QhullError, ValueError):  # collinear, coincident or inf points; NaN (ValueError)
         return None
     tri = mesh.simplices.astype(np.int64)
     if not len(tri):

@@ -40,7 +40,15 @@ def _arrow_subset(x, step: float, labels) -> np.ndarray:
     Returns
     -------
     (M,) int64 sorted indices into ``x``.
+
+    Raises
+    ------
+    InputError
+        ``step`` is not positive (checked here so that the message names the
+        caller's parameter, not grid_thin's ``cell``).
     """
+    if not step > 0:
+        raise InputError(f"step must be > 0, got {step}")
     return grid_thin(x, step, labels, origin=(0.0, 0.0), pick="centre")
 
 
@@ -74,7 +82,6 @@ def _per_point_normals(normals, labels: np.ndarray) -> np.ndarray:
             out[labels == k] = v
     out[labels < 0] = np.nan
     return out
-
 
 
 def _flip_to_camera(n: np.ndarray, P: np.ndarray, lab: np.ndarray, per_point: bool) -> np.ndarray:
