@@ -4,10 +4,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hafpipe.geometry.cameras import (Camera, camera_from_P, fundamental_from_cameras,
-                             pose_from_essential, relative_pose, triangulate_optimal)
 from hafpipe.errors import DegenerateConfigurationError, InputError
 from hafpipe.geometry import fundamental_from_pose, homogeneous
+from hafpipe.geometry.cameras import (Camera, camera_from_P, fundamental_from_cameras,
+                                      pose_from_essential, relative_pose, triangulate_optimal)
 from hafpipe.synthetic import look_at, project, random_plane_scene
 
 

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from hafpipe.geometry.cameras import triangulate_optimal
 from hafpipe.errors import DegenerateConfigurationError, InputError
 from hafpipe.geometry import affine_from_homography, homography_from_plane
+from hafpipe.geometry.cameras import triangulate_optimal
 from hafpipe.geometry.normals import (angle_between, normal_from_homography, normals_from_affines,
-                             robust_mean_normal)
+                                      robust_mean_normal)
 from hafpipe.synthetic import default_intrinsics, random_plane_scene
 
 

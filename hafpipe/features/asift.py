@@ -241,7 +241,6 @@ def _detect(image: np.ndarray, cfg: MatchConfig) -> Features:
                     size, angle, response, tilts, rolls, tuple(image.shape))
 
 
-
 def match(image1, image2, config=None,
           progress: ProgressCallback | None = None) -> Matches:
     """Detect and match two grey images; every match carries its local affine.

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import DegenerateConfigurationError, InputError
 from ..geometry import (Normalization, affine_from_homography, normalize_homography,
-                       plane_compatible_basis, rank2)
+                        plane_compatible_basis, rank2)
 from . import SOLVERS, Solver, refine_homography
 from ..types import as_affines, as_matrix3, as_points
 from .weighting import AffineWeighting, SigmaEstimate, VarianceComponents

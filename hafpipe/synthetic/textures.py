@@ -17,7 +17,6 @@ __all__ = ["procedural_texture", "texture_shape", "patch_textures"]
 _REMAP_WIDTH = 16384  # cv2.remap needs dst.cols < SHRT_MAX
 
 
-
 def _value_noise(rng: np.random.Generator, shape: tuple[int, int], cell: float) -> np.ndarray:
     """Band-limited noise of unit std at scale ``cell`` px (bicubic-upsampled white noise)."""
     import cv2
@@ -187,7 +186,6 @@ def patch_textures(scene: Scene) -> list[list[np.ndarray]]:
             levels.append(level)
         pyramids.append(levels)
     return pyramids
-
 
 
 def _remap(src: np.ndarray, mx: np.ndarray, my: np.ndarray) -> np.ndarray:

@@ -106,7 +106,6 @@ def _unit(v: np.ndarray, name: str) -> np.ndarray:
     return v / norm
 
 
-
 def _fix(p) -> tuple[int, int]:
     """Sub-pixel point for cv2 drawing with ``shift=_SHIFT``."""
     return (int(round(float(p[0]) * _ONE)), int(round(float(p[1]) * _ONE)))
@@ -121,4 +120,3 @@ def _text_style(shape) -> tuple[float, int]:
 
 def _dot_radius(shape) -> int:
     return int(max(2, round(min(shape[0], shape[1]) / 260.0)))
-

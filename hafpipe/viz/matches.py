@@ -10,6 +10,7 @@ from .captions import draw_legend, plane_caption, side_by_side
 from .colors import darker, plane_color_bgr
 from .drawing import _ONE, _OUTLIER_BGR, _SHIFT, _as_labels, _dot_radius, _fix
 
+
 def _subsample(labels: np.ndarray, max_items: int | None, seed: int) -> np.ndarray:
     """Indices of at most ``max_items`` items, each label keeping its share."""
     n = len(labels)

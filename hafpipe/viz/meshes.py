@@ -18,6 +18,7 @@ from .captions import draw_legend
 from .colors import darker, plane_color_bgr
 from .drawing import _ONE, _OUTLIER_BGR, _SHIFT, _as_labels, _dot_radius, _fix, as_bgr_image
 
+
 def draw_plane_meshes(img, x, labels, triangles_per_plane: Mapping[int, np.ndarray] | None = None,
                       alpha: float = 0.35, max_edge_factor: float = 4.0,
                       draw_points: bool = True, legend: bool = True) -> np.ndarray:

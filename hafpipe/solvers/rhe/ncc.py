@@ -54,7 +54,6 @@ def prepare_image(image, name: str = "image") -> np.ndarray:
     return a
 
 
-
 def _patch_grid(image1, centres, patch_size):
     """Integer pixel grid around each centre and image 1's values there.
 

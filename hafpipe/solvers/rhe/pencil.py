@@ -88,7 +88,6 @@ def _validate_calibration(K1, K2, R, t):
             as_array(R, (3, 3), "R"), as_array(t, (3,), "t"))
 
 
-
 def homography_of_angle(K1, K2, R, t, x1_pair, x2_pair, alpha):
     """``(H_α, n_α, d_α)`` of the pencil through two correspondences at angle α.
 

@@ -86,7 +86,6 @@ def _wrap(alpha):
     return float(np.mod(alpha, np.pi))
 
 
-
 def _search(scorer, coarse, fine, candidates, tol, return_scores):
     """Coarse grid → fine grids around the best peaks → Brent refinement.
 
