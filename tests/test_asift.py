@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from hafpipe import affine_from_homography
 from hafpipe.errors import InputError
-from hafpipe.features import (Features, MatchConfig, Matches, dedup_matches, detect,
+from hafpipe.features import (Features, MatchConfig, MatchTable, dedup_matches, detect,
                               keypoint_frames, match, match_features, view_offsets,
                               view_params)
 from hafpipe.geometry import apply_homography
@@ -81,7 +81,7 @@ def rotation_angle(M):
     return np.degrees(np.arctan2(M[:, 1, 0] - M[:, 0, 1], M[:, 0, 0] + M[:, 1, 1]))
 
 
-def ac_errors(m: Matches, H):
+def ac_errors(m: MatchTable, H):
     """Transfer error (px) and relative AC error ‖A − J‖_F / ‖J‖_F per match."""
     err = np.linalg.norm(apply_homography(H, m.x1) - m.x2, axis=1)
     J = affine_from_homography(H, m.x1)
@@ -373,11 +373,11 @@ def test_too_few_features_give_empty_matches():
 
 
 def test_matches_container():
-    empty = Matches.empty()
+    empty = MatchTable.empty()
     assert len(empty) == 0 and len(empty.correspondences()) == 0
     with pytest.raises(InputError, match="A"):
-        Matches(np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((3, 2, 2)),
-                *[np.zeros(2)] * 9)
+        MatchTable(np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((3, 2, 2)),
+                   *[np.zeros(2)] * 9)
 
 
 def test_subset_and_correspondences(rotated):

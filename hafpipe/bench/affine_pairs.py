@@ -244,14 +244,14 @@ def cached_matches(pair: Pair, match_cfg: dict, cache_dir: Path | None, grey=Non
     """ASIFT matches of a pair, from the cache when it is up to date.
 
     The cache file ``<cache_dir>/<dataset>_<pair>.npz`` (kind
-    :data:`CACHE_KIND`) stores every :class:`~hafpipe.features.asift.Matches`
+    :data:`CACHE_KIND`) stores every :class:`~hafpipe.features.matching.MatchTable`
     field, the seconds matching took and a fingerprint of the match
     configuration and of both images' bytes; a different fingerprint means
     it is recomputed and rewritten.
 
     Returns
     -------
-    matches : Matches; seconds : float (of the original matching); cached : bool.
+    matches : MatchTable; seconds : float (of the original matching); cached : bool.
     """
     from ..pipeline import file_digest, stable_hash
 
@@ -264,8 +264,8 @@ def cached_matches(pair: Pair, match_cfg: dict, cache_dir: Path | None, grey=Non
             try:
                 doc = schema.load_npz(path, CACHE_KIND, CACHE_VERSION)
                 if str(doc["fingerprint"]) == fp:
-                    names = [f.name for f in dataclasses.fields(asift.Matches)]
-                    return (asift.Matches(**{k: doc[k] for k in names}),
+                    names = [f.name for f in dataclasses.fields(asift.MatchTable)]
+                    return (asift.MatchTable(**{k: doc[k] for k in names}),
                             float(doc["seconds"]), True)
             except InputError as exc:
                 log.warning("affine bench: ignoring cache %s: %s", path, exc)

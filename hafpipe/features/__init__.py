@@ -11,10 +11,10 @@
   :mod:`.patches`, options and result in :mod:`.refine_options`);
 * :mod:`.epipolar` — epipolar consistency of ACs.
 """
-from .asift import (METHODS, Features, MatchConfig, Matches, dedup_matches, detect,
+from .asift import (METHODS, Features, MatchConfig, MatchTable, dedup_matches, detect,
                     keypoint_frames, match, match_features, view_offsets, view_params)
 
 __all__ = [
-    "METHODS", "Features", "MatchConfig", "Matches", "dedup_matches", "detect",
+    "METHODS", "Features", "MatchConfig", "MatchTable", "dedup_matches", "detect",
     "keypoint_frames", "match", "match_features", "view_offsets", "view_params",
 ]

@@ -40,7 +40,7 @@ Conventions: x2 ≃ H x1; ``A[i, r, c] = ∂x2_r / ∂x1_c`` at ``x1[i]``; image
 
 Errors: a bad image (not a 2-D uint8 numpy array, a side < 16 px) or a bad
 option raises :class:`~hafpipe.errors.InputError`; too few keypoints or no
-surviving match is not an error but an empty :class:`Matches`.
+surviving match is not an error but an empty :class:`MatchTable`.
 
 Accuracy (measured, see ``tests/test_asift.py``): against the true Jacobian
 of a known warp the relative error ‖A − J‖_F/‖J‖_F has a median of 0.12–0.18
@@ -52,9 +52,9 @@ Modules: :mod:`.match_config` (:class:`MatchConfig`), :mod:`.views`
 test, de-duplication); this one detects and re-exports the public API::
 
     detect(image, method="asift", ...) -> Features
-    match_features(features1, features2, config=None) -> Matches
-    match(image1, image2, config=None, progress=None) -> Matches
-    MatchConfig, Features, Matches, view_params, view_offsets, keypoint_frames,
+    match_features(features1, features2, config=None) -> MatchTable
+    match(image1, image2, config=None, progress=None) -> MatchTable
+    MatchConfig, Features, MatchTable, view_params, view_offsets, keypoint_frames,
     dedup_matches
 """
 from __future__ import annotations
@@ -69,11 +69,11 @@ import numpy as np
 
 from ..errors import InputError
 from .match_config import MAX_TILT, METHODS, MIN_IMAGE_SIDE, MatchConfig, _as_config
-from .matching import Matches, dedup_matches, match_features
+from .matching import MatchTable, dedup_matches, match_features
 from .views import SIFT_OFFSET, keypoint_frames, view_offsets, view_params
 
 __all__ = [
-    "MatchConfig", "Features", "Matches", "METHODS", "MAX_TILT", "MIN_IMAGE_SIDE",
+    "MatchConfig", "Features", "MatchTable", "METHODS", "MAX_TILT", "MIN_IMAGE_SIDE",
     "SIFT_OFFSET",
     "view_params", "view_offsets", "keypoint_frames", "detect", "match_features", "match",
     "dedup_matches",
@@ -242,7 +242,7 @@ def _detect(image: np.ndarray, cfg: MatchConfig) -> Features:
 
 
 def match(image1, image2, config=None,
-          progress: ProgressCallback | None = None) -> Matches:
+          progress: ProgressCallback | None = None) -> MatchTable:
     """Detect and match two grey images; every match carries its local affine.
 
     Parameters
@@ -255,8 +255,8 @@ def match(image1, image2, config=None,
 
     Returns
     -------
-    Matches (see :func:`match_features`). Too few features or no surviving
-    match give an *empty* :class:`Matches`, not an error: the caller decides
+    MatchTable (see :func:`match_features`). Too few features or no surviving
+    match give an *empty* :class:`MatchTable`, not an error: the caller decides
     how many it needs.
 
     Raises

@@ -22,14 +22,19 @@ from .match_config import MatchConfig, _as_config
 if TYPE_CHECKING:
     from .asift import Features
 
-__all__ = ["Matches", "dedup_matches", "match_features"]
+__all__ = ["MatchTable", "dedup_matches", "match_features"]
 
 _FLANN_KDTREE = 1  # cvflann::FLANN_INDEX_KDTREE
 
 
 @dataclass(frozen=True)
-class Matches:
-    """Putative affine correspondences between two images.
+class MatchTable:
+    """Putative affine correspondences between two images, as the matcher found them.
+
+    The matcher's full record (descriptor distances, views, keypoint
+    indices); the match stage keeps x1, x2, A, ratio and size1 of it in a
+    :class:`hafpipe.io.runfiles.MatchSet`, and a user's match file is read
+    as a :class:`hafpipe.io.matches.Matches` (points and labels only).
 
     Attributes
     ----------
@@ -49,7 +54,7 @@ class Matches:
         for repeats ≥ 3.
     idx1, idx2 : (N,) int64 — indices into the :class:`Features` matched.
 
-    Matches are sorted by ratio (best first).
+    Rows are sorted by ratio (best first).
     """
 
     x1: np.ndarray
@@ -71,7 +76,7 @@ class Matches:
         for name in ("x1", "x2", "A"):
             a = np.asarray(getattr(self, name), dtype=np.float64)
             if a.shape != shapes[name]:
-                raise InputError(f"Matches.{name} must have shape {shapes[name]}, "
+                raise InputError(f"MatchTable.{name} must have shape {shapes[name]}, "
                                  f"got {a.shape}")
             object.__setattr__(self, name, a)
         for name, dtype in (("ratio", np.float64), ("distance", np.float64),
@@ -80,22 +85,22 @@ class Matches:
                             ("repeats", np.int64), ("idx1", np.int64), ("idx2", np.int64)):
             a = np.asarray(getattr(self, name)).astype(dtype, copy=False)
             if a.shape != (n,):
-                raise InputError(f"Matches.{name} must have shape ({n},), got {a.shape}")
+                raise InputError(f"MatchTable.{name} must have shape ({n},), got {a.shape}")
             object.__setattr__(self, name, a)
 
     def __len__(self) -> int:
         return self.x1.shape[0]
 
     @classmethod
-    def empty(cls) -> "Matches":
+    def empty(cls) -> "MatchTable":
         """No matches (N = 0), with every field of the right shape and dtype."""
         z = np.zeros(0)
         return cls(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2, 2)),
                    z, z, z, z, z, z, z, z, z)
 
-    def subset(self, idx) -> "Matches":
+    def subset(self, idx) -> "MatchTable":
         """Matches selected by an index array or boolean mask."""
-        return Matches(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
+        return MatchTable(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
 
     def correspondences(self) -> AffineCorrespondences:
         """As the solvers' container (x1, x2, A)."""
@@ -202,7 +207,7 @@ def dedup_matches(x1: np.ndarray, x2: np.ndarray, rank: np.ndarray,
     return keep, repeats
 
 
-def match_features(features1: Features, features2: Features, config=None) -> Matches:
+def match_features(features1: Features, features2: Features, config=None) -> MatchTable:
     """Match two feature sets: FLANN + ratio test, optional mutual check, dedup.
 
     Parameters
@@ -212,13 +217,13 @@ def match_features(features1: Features, features2: Features, config=None) -> Mat
 
     Returns
     -------
-    Matches sorted by ratio; empty when image 1 has no keypoint, image 2
+    MatchTable sorted by ratio; empty when image 1 has no keypoint, image 2
     fewer than two (no ratio test), or nothing passes the tests.
     """
     cfg = _as_config(config)
     f1, f2 = features1, features2
     if len(f1) < 1 or len(f2) < 2:
-        return Matches.empty()
+        return MatchTable.empty()
     idx, d = _flann_knn(f2.descriptors, f1.descriptors, cfg.ratio_neighbours, cfg)
     ratio = _ratio_test(idx, d, f2.xy, cfg.same_point_radius)
     i1 = np.flatnonzero(ratio < cfg.ratio)
@@ -230,7 +235,7 @@ def match_features(features1: Features, features2: Features, config=None) -> Mat
         ok = np.linalg.norm(f1.xy[back[:, 0]] - f1.xy[i1], axis=1) <= cfg.same_point_radius
         i1, i2 = i1[ok], i2[ok]
     if i1.size == 0:
-        return Matches.empty()
+        return MatchTable.empty()
     r, dist = ratio[i1], d[i1, 0]
     keep, repeats = dedup_matches(f1.xy[i1], f2.xy[i2], np.lexsort((dist, r)).argsort(),
                                   cfg.dedup_radius)
@@ -240,7 +245,7 @@ def match_features(features1: Features, features2: Features, config=None) -> Mat
     # Both frames map the same canonical patch into their image: x1 = F1 u,
     # x2 = F2 u (locally), hence ∂x2/∂x1 = F2 F1⁻¹.
     A = f2.frames[i2] @ np.linalg.inv(f1.frames[i1])
-    return Matches(x1=f1.xy[i1], x2=f2.xy[i2], A=A, ratio=r, distance=dist,
-                   view1=f1.view[i1], view2=f2.view[i2],
-                   size1=f1.scale[i1], size2=f2.scale[i2],
-                   repeats=repeats, idx1=i1, idx2=i2)
+    return MatchTable(x1=f1.xy[i1], x2=f2.xy[i2], A=A, ratio=r, distance=dist,
+                      view1=f1.view[i1], view2=f2.view[i2],
+                      size1=f1.scale[i1], size2=f2.scale[i2],
+                      repeats=repeats, idx1=i1, idx2=i2)
