@@ -16,12 +16,15 @@ from ..geometry import homography_from_plane
 from ..io.cameras import projection_matrix
 from .model import intrinsics, look_at, plane_in_camera, two_view_pose
 
-__all__ = ["Camera", "Patch", "Scene", "corner_scene"]
+__all__ = ["SceneCamera", "Patch", "Scene", "corner_scene"]
 
 
 @dataclass(frozen=True)
-class Camera:
-    """A pinhole camera: ``x ≃ K (R X + t)`` for scene points X.
+class SceneCamera:
+    """A pinhole camera of the rendered scene: ``x ≃ K (R X + t)`` for scene points X.
+
+    Unlike :class:`hafpipe.geometry.cameras.Camera` (a validated K, R, t) it
+    carries the image size the renderer needs.
 
     Attributes
     ----------
@@ -47,7 +50,7 @@ class Camera:
         """(3, 4) projection matrix of scene points."""
         return projection_matrix(self.K, self.R, self.t)
 
-    def supersampled(self, factor: int) -> "Camera":
+    def supersampled(self, factor: int) -> "SceneCamera":
         """The same camera on a ``factor``× finer pixel grid.
 
         With pixel centres at integers, fine pixel ``x'`` relates to coarse
@@ -60,7 +63,7 @@ class Camera:
 
         Returns
         -------
-        Camera
+        SceneCamera
         """
         s, o = float(factor), (factor - 1) / 2.0
         S = np.array([[s, 0.0, o], [0.0, s, o], [0.0, 0.0, 1.0]])
@@ -123,7 +126,7 @@ class Patch:
         u, v = self.axis_u * Lu, self.axis_v * Lv
         return np.stack([self.origin, self.origin + u, self.origin + u + v, self.origin + v])
 
-    def texture_homography(self, camera: Camera) -> np.ndarray:
+    def texture_homography(self, camera: SceneCamera) -> np.ndarray:
         """3×3 map from plane coordinates (a, b, 1) in metres to pixels of ``camera``."""
         R, t = camera.R, camera.t
         return camera.K @ np.stack([R @ self.axis_u, R @ self.axis_v,
@@ -137,7 +140,7 @@ class Scene:
     Attributes
     ----------
     patches : tuple of Patch
-    camera1, camera2 : Camera
+    camera1, camera2 : SceneCamera
     wall_angle_deg : float
         Angle between the two walls (interior angle of the building corner).
     pixels_per_metre : float
@@ -153,8 +156,8 @@ class Scene:
     """
 
     patches: tuple[Patch, ...]
-    camera1: Camera
-    camera2: Camera
+    camera1: SceneCamera
+    camera2: SceneCamera
     wall_angle_deg: float
     pixels_per_metre: float = 100.0
     supersampling: int = 2
@@ -266,7 +269,7 @@ def corner_scene(wall_angle_deg: float = 90.0, distance: float = 12.0,
         centre = np.array([0.0, camera_height, 0.0]) + distance * h
         R = look_at(centre, target, 0.0)      # no roll; the scene's Y axis is up
         K = intrinsics(f, cx, cy)
-        cams.append(Camera(K=K, R=R, t=-R @ centre, width=image_size[0], height=image_size[1]))
+        cams.append(SceneCamera(K=K, R=R, t=-R @ centre, width=image_size[0], height=image_size[1]))
     return Scene(patches=(*walls, ground), camera1=cams[0], camera2=cams[1],
                  wall_angle_deg=float(wall_angle_deg), pixels_per_metre=pixels_per_metre,
                  supersampling=supersampling, noise_sigma=noise_sigma, seed=seed)

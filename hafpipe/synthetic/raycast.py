@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .corner import Camera, Scene
+from .corner import Scene, SceneCamera
 
 __all__ = ["BACKGROUND_LABEL", "ray_cast", "pixel_grid", "label_image"]
 
@@ -11,13 +11,13 @@ BACKGROUND_LABEL = 255
 """Label of pixels that see no plane (sky)."""
 
 
-def ray_cast(scene: Scene, camera: Camera, x: np.ndarray, y: np.ndarray):
+def ray_cast(scene: Scene, camera: SceneCamera, x: np.ndarray, y: np.ndarray):
     """Nearest patch hit by the rays through pixels (x, y).
 
     Parameters
     ----------
     scene : Scene
-    camera : Camera
+    camera : SceneCamera
     x, y : arrays of equal shape
         Pixel coordinates (centres at integers).
 
@@ -54,19 +54,19 @@ def ray_cast(scene: Scene, camera: Camera, x: np.ndarray, y: np.ndarray):
     return index, depth, ab
 
 
-def pixel_grid(camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+def pixel_grid(camera: SceneCamera) -> tuple[np.ndarray, np.ndarray]:
     """Pixel-centre coordinates (H, W) of the whole image."""
     return np.meshgrid(np.arange(camera.width, dtype=float),
                        np.arange(camera.height, dtype=float))
 
 
-def label_image(scene: Scene, camera: Camera) -> np.ndarray:
+def label_image(scene: Scene, camera: SceneCamera) -> np.ndarray:
     """Plane id seen through each pixel centre.
 
     Parameters
     ----------
     scene : Scene
-    camera : Camera
+    camera : SceneCamera
 
     Returns
     -------

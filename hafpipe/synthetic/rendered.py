@@ -47,22 +47,22 @@ import numpy as np
 
 from ..geometry import affine_from_homography, fundamental_from_pose
 from ..geometry.cameras import pair_projections
-from .corner import Camera, Patch, Scene, corner_scene
+from .corner import Patch, Scene, SceneCamera, corner_scene
 from .raycast import BACKGROUND_LABEL, label_image, pixel_grid, ray_cast
 from .textures import _sample_anisotropic, patch_textures, procedural_texture, texture_shape
 
-__all__ = ["Camera", "Patch", "Scene", "corner_scene", "BACKGROUND_LABEL", "ray_cast",
+__all__ = ["SceneCamera", "Patch", "Scene", "corner_scene", "BACKGROUND_LABEL", "ray_cast",
            "pixel_grid", "label_image", "procedural_texture", "texture_shape",
            "patch_textures", "render_view", "scene_truth", "write_scene"]
 
 
-def render_view(scene: Scene, camera: Camera, textures=None, view_seed: int = 0):
+def render_view(scene: Scene, camera: SceneCamera, textures=None, view_seed: int = 0):
     """Render one view of the scene.
 
     Parameters
     ----------
     scene : Scene
-    camera : Camera
+    camera : SceneCamera
     textures : list of mip pyramids, optional
         From :func:`patch_textures` (computed when None; pass them to render
         several views without regenerating).
