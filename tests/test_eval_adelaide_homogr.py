@@ -443,3 +443,60 @@ def test_homogr_real_pair(tmp_path):
     doc = json.loads(paths["json"].read_text())
     assert doc["per_pair"]["adam"]["opencv"] < 3.0          # measured 0.75 px
     assert doc["per_pair"]["adam"]["ha@refined"] < 3.0      # measured 0.7 px
+
+
+# --------------------------------------------------------------------------
+# the built-in method lists (derived from registry order) and registered AC methods
+# --------------------------------------------------------------------------
+def test_builtin_method_lists_are_the_tables():
+    """The lists the registry order yields are the evaluations' tables (the
+    pre-redesign METHODS tuples): a reordered registry would reorder the reports."""
+    from hafpipe.eval.adelaide_segment import methods
+
+    assert homogr.roles() == {
+        "peers": ["opencv", "magsac", "poselib", "gcransac"],
+        "hafpipe": ["dlt", "dlt@refined", "ha@asift", "ha@refined"],
+        "ablation": ["opencv@refined", "magsac@refined"],
+        "flagged": ["3pt", "haf@asift", "haf@refined"]}
+    assert homogr.method_names() == [
+        "opencv", "magsac", "poselib", "gcransac", "dlt", "dlt@refined", "ha@asift",
+        "ha@refined", "opencv@refined", "magsac@refined", "3pt", "haf@asift", "haf@refined"]
+    table = methods()
+    assert list(table) == ["ha", "dlt", "dlt-plain", "ha-plain", "ha-neighbour"]
+    assert [(m.solver, m.acs, m.post) for m in table.values()] == [
+        ("ha", "refined", True), ("dlt", None, True), ("dlt", None, False),
+        ("ha", "refined", False), ("ha", "neighbour", True)]
+
+
+@pytest.fixture
+def toy_ac_method():
+    """``toy-ha``: an AC method registered without ``sources=`` (HA under another name)."""
+    from hafpipe.methods import REGISTRY, Method, register, unregister
+
+    register(Method("toy-ha", "HA-RANSAC in disguise (test)",
+                    lambda inp, section: REGISTRY["ha"].estimate(inp, section),
+                    frozenset({"points", "acs"}), sample_size=2))
+    yield
+    unregister("toy-ha")
+
+
+def test_registered_ac_method_without_sources_runs_in_homogr(toy_ac_method):
+    """roles() offers NAME@asift and NAME@refined for an AC method; both must
+    run (the evaluation builds those sources itself), not fail as unknown sources."""
+    from hafpipe.config import load_config
+    from hafpipe.eval.pairs import PairMatches
+
+    assert homogr.roles()["hafpipe"][-2:] == ["toy-ha@asift", "toy-ha@refined"]
+    assert homogr.available_methods(["toy-ha@asift", "toy-ha@refined"])[0] == [
+        "toy-ha@asift", "toy-ha@refined"]
+    rng = np.random.default_rng(0)
+    x1 = rng.uniform(50, 500, (60, 2))
+    x2 = apply_homography(H_AB, x1)
+    A = affine_from_homography(H_AB, x1)
+    data = PairMatches(x1, x2, A, A_refined=A.copy(), x2_refined=x2.copy())
+    section = dict(load_config(None)["estimate"])
+    for m in ("toy-ha@asift", "toy-ha@refined"):
+        H = homogr.estimate(m, data, section, seed=0)
+        assert mean_transfer_error(H, x1, x2) < 1e-6, m
+    with pytest.raises(InputError, match="source 'delaunay'"):
+        homogr.spec_of("dlt@delaunay")

@@ -43,7 +43,6 @@ Matches and refined ACs are cached per pair in ``<out>/cache/homogr/``
 the match config), so a rerun only estimates.
 """
 from __future__ import annotations
-from __future__ import annotations
 
 import logging
 import math
@@ -58,7 +57,7 @@ from ..metrics import mean_transfer_error
 from .. import report
 from . import homogr_report
 from .homogr_methods import (available_methods, default_methods, estimate,  # noqa: F401
-                             method_names, roles)
+                             method_names, roles, spec_of)
 from .pairs import PairMatches, pair_matches
 
 log = logging.getLogger(__name__)
@@ -165,7 +164,7 @@ def evaluate(data, methods=None, config: HomogrConfig = HomogrConfig(), *, cache
     result = HomogrResult(command=command, methods=run_methods, skipped=skipped,
                           seeds=int(config.seeds), threshold=float(section["threshold"]),
                           sweep=sweep, roles=roles())
-    need_refined = any(m.endswith("@refined") for m in run_methods)
+    need_refined = any(getattr(spec_of(m), "source", None) == "refined" for m in run_methods)
     need_F = any(m in result.roles["flagged"] for m in run_methods)
     t_all = time.perf_counter()
     t_est = 0.0

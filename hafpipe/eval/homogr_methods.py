@@ -10,8 +10,8 @@ Roles (:func:`roles`), in the order of the tables:
   method (the estimate stage and the other evaluations cannot use them), they
   need what only this evaluation passes (GC-RANSAC the image sizes), and
   they are skipped when their package is not importable;
-* hafpipe — every other registered method that needs no more than points,
-  ACs and F, and no F: a point method as ``NAME`` and ``NAME@refined`` (on
+* hafpipe — every other registered method that needs only points, or points
+  and ACs (not F): a point method as ``NAME`` and ``NAME@refined`` (on
   the matches whose AC the refinement accepted, with their refined points),
   an AC method as ``NAME@asift`` and ``NAME@refined``;
 * ablation — ``PEER@refined`` of the registry's peers: the peers on the same
@@ -28,17 +28,23 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import HafpipeError
-from ..methods import REGISTRY, PlaneInput, parse_method
+from ..methods import REGISTRY, MethodSpec, PlaneInput, parse_method
 from .. import report
 from .pairs import PairMatches
 
-__all__ = ["REGISTRY_PEERS", "OPTIONAL_PEERS", "FLAG_NOTE", "roles", "method_names",
-           "default_methods", "available_methods", "estimate"]
+__all__ = ["REGISTRY_PEERS", "OPTIONAL_PEERS", "FLAG_NOTE", "AC_SOURCES", "POINT_SOURCES",
+           "roles", "method_names", "default_methods", "available_methods", "spec_of",
+           "estimate"]
 
 #: Registry entries that are other libraries' estimators: compared as peers.
 REGISTRY_PEERS = ("opencv", "magsac")
 #: Evaluation-local peers: name → the package that must be importable.
 OPTIONAL_PEERS = {"poselib": "poselib", "gcransac": "pygcransac"}
+
+#: The AC sources this evaluation builds: the ASIFT frames, the refined ACs.
+AC_SOURCES = ("asift", "refined")
+#: The point source it builds: the refined points (of the accepted refined ACs).
+POINT_SOURCES = ("refined",)
 
 #: Why the flagged methods are not comparable here.
 FLAG_NOTE = ("needs F; the homogr scenes are planar, so F is not determined by the matches "
@@ -55,12 +61,12 @@ def roles() -> dict[str, list[str]]:
         if m.name in REGISTRY_PEERS:
             continue
         if m.needs_acs:
-            variants = [f"{m.name}@asift", f"{m.name}@refined"]
+            sources = AC_SOURCES
         else:
-            variants = [m.name] if m.needs_F else [m.name, f"{m.name}@refined"]
-        (flagged if m.needs_F else ours).extend(variants)
+            sources = (None,) if m.needs_F else (None,) + POINT_SOURCES
+        (flagged if m.needs_F else ours).extend(str(MethodSpec(m.name, s)) for s in sources)
     return {"peers": peers + list(OPTIONAL_PEERS), "hafpipe": ours,
-            "ablation": [f"{p}@refined" for p in peers], "flagged": flagged}
+            "ablation": [str(MethodSpec(p, "refined")) for p in peers], "flagged": flagged}
 
 
 def method_names() -> list[str]:
@@ -98,6 +104,20 @@ def available_methods(methods=None) -> tuple[list[str], dict[str, str]]:
         else:
             run.append(m)
     return run, skipped
+
+
+def spec_of(method: str) -> MethodSpec | None:
+    """The parsed spec of a registered method name of :func:`method_names`
+    (sources :data:`AC_SOURCES` / :data:`POINT_SOURCES`), None for an optional peer.
+
+    Raises
+    ------
+    InputError
+        Unknown method or a source this evaluation does not build.
+    """
+    if method in _PEER_ESTIMATORS:
+        return None
+    return parse_method(method, ac_sources=AC_SOURCES, point_sources=POINT_SOURCES)
 
 
 def _poselib(x1, x2, section, seed):
@@ -163,9 +183,9 @@ def estimate(method: str, data: PairMatches, section: dict, seed: int = 0, F=Non
     import cv2
 
     section = dict(section, seed=int(seed))
-    if method in _PEER_ESTIMATORS:
+    spec = spec_of(method)
+    if spec is None:
         return _PEER_ESTIMATORS[method](data.x1, data.x2, data.shapes, section, seed)
-    spec = parse_method(method, point_sources=("refined",))
     m = spec.method
     if m.needs_F and F is None:
         raise HafpipeError(f"{method}: no fundamental matrix")
