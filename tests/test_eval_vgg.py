@@ -21,7 +21,7 @@ from hafpipe.datasets.vgg import read_sequence
 from hafpipe.errors import InputError
 from hafpipe import report
 from hafpipe.datasets import vgg_truth
-from hafpipe.eval import vgg
+from hafpipe.eval import vgg, vgg_methods
 from hafpipe.geometry import affine_from_homography, apply_homography
 from hafpipe.synthetic.rendered import corner_scene, patch_textures, ray_cast, render_view
 
@@ -352,7 +352,7 @@ def test_evaluate_exact_data_all_methods_reach_the_floor(synth, tmp_path):
     assert set(doc["relative_to_opencv"]) == {m for _, m in dense}
     sp = doc["sparse"]
     assert set(sp["ha@asift"]) == {"2", "4", "10"} and set(sp["dlt"]) == {"4", "10"}
-    real = {m: v for m, v in sp.items() if m.partition("@")[2] not in vgg.SIMULATED}
+    real = {m: v for m, v in sp.items() if vgg_methods.parse(m).source not in vgg.SIMULATED}
     assert max(v for m in real.values() for v in m.values()) < 1e-6
     # Simulated ACs on exact points: the error is the ACs' own, first order in σ
     # (one noise draw scaled to both σ), so 3 % errs about 3× as much as 1 %.
@@ -394,6 +394,58 @@ def test_expand_methods():
     assert vgg.expand_methods(["rhe-ncc", "rhe-min"]) == (["rhe-min", "rhe"], [])
     with pytest.raises(InputError, match="unknown method"):
         vgg.expand_methods(["sift"])
+
+
+def test_builtin_specs_are_the_tables():
+    """The specs and labels the registry order yields are the pre-redesign
+    tables (DENSE_LABELS / SPARSE_LABELS; RHE's NCC figure now keyed rhe)."""
+    dense = {s: vgg_methods.dense_label(s) for s in vgg_methods.dense_specs()}
+    assert dense == {
+        "opencv": "OpenCV RSC", "magsac": "OpenCV USAC_MAGSAC", "3pt": "3PT RSC",
+        **{f"{m}@{s}": f"{m.upper()} RSC ({s})" for m in ("ha", "haf") for s in vgg.SOURCES},
+        "rhe-avg": "RHE AVG", "rhe-min": "RHE MIN", "rhe": "RHE NCC"}
+    assert list(dense) == ["opencv", "magsac", "3pt", "ha@delaunay", "ha@delaunay-grid",
+                           "ha@asift", "ha@refined", "haf@delaunay", "haf@delaunay-grid",
+                           "haf@asift", "haf@refined", "rhe-avg", "rhe-min", "rhe"]
+    sparse = {s: (vgg_methods.sparse_label(s), vgg_methods.min_k(s))
+              for s in vgg_methods.sparse_specs()}
+    assert sparse == {
+        "dlt": ("DLT", 4), "dlt@refined": ("DLT (refined points)", 4),
+        "3pt": ("3PT", 3), "3pt@refined": ("3PT (refined points)", 3),
+        **{f"ha@{s}": (f"HA ({s})", 2) for s in vgg.SOURCES},
+        **{f"haf@{s}": (f"HAF ({s})", 1) for s in vgg.SOURCES},
+        **{f"{m}@{s}": (f"{m.upper()} (simulated ACs, {100 * sig:.0f} %)", k)
+           for m, k in (("ha", 2), ("haf", 1)) for s, sig in vgg.SIMULATED.items()}}
+    assert list(sparse) == ["dlt", "dlt@refined", "3pt", "3pt@refined"] + [
+        f"{m}@{s}" for m in ("ha", "haf") for s in vgg.SOURCES] + [
+        f"{m}@{s}" for m in ("ha", "haf") for s in vgg.SIMULATED]
+    assert vgg_methods.families() == ["opencv", "magsac", "dlt", "3pt", "ha", "haf", "rhe"]
+    assert vgg_methods.ratio_pairs() == [("ha", "dlt"), ("haf", "3pt")]
+
+
+def test_sparse_sample_size_falls_back_to_the_solver():
+    """A method registered with a solver but no sample_size: the solver's
+    minimal sample; with neither, it is left out of the sparse protocol."""
+    from hafpipe.methods import REGISTRY, Method, register, unregister
+    from hafpipe.solvers import SOLVERS
+
+    register(Method("toy-dlt", "DLT under another name (test)", REGISTRY["dlt"].estimate,
+                    frozenset({"points"}), solver="dlt"))
+    try:
+        assert vgg_methods.min_k("toy-dlt") == SOLVERS["dlt"].sample_size == 4
+        assert "toy-dlt@refined" in vgg_methods.sparse_specs()
+        assert vgg_methods.sparse_left_out() == []
+    finally:
+        unregister("toy-dlt")
+    register(Method("toy-none", "a solver hafpipe does not know (test)",
+                    REGISTRY["dlt"].estimate, frozenset({"points"}), solver="no-such-solver"))
+    try:
+        assert vgg_methods.sample_size(REGISTRY["toy-none"]) is None
+        assert vgg_methods.sparse_left_out() == ["toy-none"]
+        assert not any(s.startswith("toy-none") for s in vgg_methods.sparse_specs())
+        assert "toy-none" in vgg_methods.dense_specs()
+    finally:
+        unregister("toy-none")
 
 
 def test_report_helpers(tmp_path):

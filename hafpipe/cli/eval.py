@@ -88,8 +88,10 @@ def _vgg_families() -> str:
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seed of the 50 % split, the sparse draws and the 3D plane RANSAC.")
 @click.option("--methods", type=VGGMethodList(), default=None,
-              help=f"Comma-separated families ({_vgg_families()}) or specs "
-                   "(ha@refined, haf@sim3 for simulated 3 % ACs, rhe-min, …); default all.")
+              help=f"Comma-separated families ({_vgg_families()}; the family rhe is RHE's "
+                   "three figures rhe-avg, rhe-min and rhe, the NCC pick) or single specs "
+                   "(ha@refined, haf@sim3 for simulated 3 % ACs, rhe-avg, rhe-min, rhe-ncc "
+                   "for the NCC figure alone, reported as rhe, …); default all.")
 @click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path),
               default=None, help="Folder of the match caches [default: OUT/cache/vgg-NAME].")
 def vgg_command(directory, out_dir, json_path, config, pairs, draws, seed, methods, cache_dir):

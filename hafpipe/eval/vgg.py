@@ -79,7 +79,7 @@ from . import vgg_report
 from .pairs import PairMatches, pair_matches
 from .vgg_methods import (SIMULATED, SOURCES, affines, dense_estimate,  # noqa: F401
                           dense_label, expand_methods, families, is_rhe, min_k, needs_images, parse,
-                          rhe_errors, source_of, sparse_error, sparse_label)
+                          rhe_errors, source_of, sparse_error, sparse_label, sparse_left_out)
 
 log = logging.getLogger(__name__)
 
@@ -180,8 +180,8 @@ class VGGResult:
     ks: tuple = DEFAULT_KS
     draws: int = 20
     seconds: dict = field(default_factory=dict)
-    options: VGGConfig | None = None
-    config: str | None = None
+    config: VGGConfig | None = None     # the settings of the run
+    preset: str | None = None           # the --config preset (None: the default)
 
 
 def evaluate(data, methods=None, config: VGGConfig = VGGConfig(), *, cache_dir=None,
@@ -215,11 +215,15 @@ def evaluate(data, methods=None, config: VGGConfig = VGGConfig(), *, cache_dir=N
     max_edge_factor = cfg["affine"]["max_edge_factor"]
     dense_specs, sparse_specs = expand_methods(methods)
     gt = data if isinstance(data, SequenceTruth) else read_truth(data, config, config.pairs)
-    need_refined = any(s.endswith("@refined") for s in dense_specs + sparse_specs)
+    need_refined = any(not is_rhe(s) and parse(s).source == "refined"
+                       for s in dense_specs + sparse_specs)
+    for name in sparse_left_out():
+        log.warning("method %s: no minimal sample size (its own or its solver's): "
+                    "left out of the sparse protocol", name)
     result = VGGResult(sequence=gt.name, command=command, planes3d=gt.planes,
                        dense_methods=dense_specs, sparse_methods=sparse_specs,
-                       ks=tuple(config.ks), draws=config.draws, options=config,
-                       config=None if config.preset is None else str(config.preset))
+                       ks=tuple(config.ks), draws=config.draws, config=config,
+                       preset=None if config.preset is None else str(config.preset))
     rhe_specs = [s for s in dense_specs if is_rhe(s)]
     use_images = needs_images(dense_specs)
     timing = {"match": 0.0, "refine": 0.0, "dense": 0.0, "rhe": 0.0, "sparse": 0.0}

@@ -16,9 +16,10 @@ sample size points; a point method also ``@refined`` (on the refined
 points), an AC method once per real source and then once per simulated
 source (:data:`SIMULATED`).
 
-``--methods`` takes families (a registered name, all its specs; ``rhe``:
-the three RHE figures) or single specs (:func:`expand_methods`; the
-registry's aliases too: ``rhe-ncc`` is the NCC figure ``rhe`` alone).
+``--methods`` takes families (a registered name, all its specs; the family
+``rhe``: the three RHE figures ``rhe-avg``, ``rhe-min`` and ``rhe``) or single
+specs (:func:`expand_methods`; the registry's aliases too: ``rhe-ncc`` selects
+the NCC figure alone, whose key in the tables, CSV and JSON is ``rhe``).
 """
 from __future__ import annotations
 
@@ -28,11 +29,11 @@ import numpy as np
 
 from ..errors import HafpipeError, InputError
 from ..metrics import rms_transfer_error
-from ..methods import REGISTRY, Calibration, PlaneInput, parse_method
+from ..methods import REGISTRY, Calibration, MethodSpec, PlaneInput, parse_method
 
 __all__ = ["SOURCES", "DELAUNAY_GRID_PX", "SIMULATED", "RHE_PICKS", "DENSE_EXCLUDED",
            "dense_specs", "sparse_specs", "ratio_pairs", "needs_images", "dense_label",
-           "sparse_label", "min_k", "families", "expand_methods", "is_rhe", "parse", "source_of",
+           "sparse_label", "sample_size", "sparse_left_out", "min_k", "families", "expand_methods", "is_rhe", "parse", "source_of",
            "affines", "dense_estimate", "rhe_errors", "sparse_estimate", "sparse_error"]
 
 #: AC sources for AC methods: the pipeline's and the thinned-mesh Delaunay.
@@ -68,19 +69,47 @@ def dense_specs() -> list[str]:
         if _is_rhe_method(m):
             rhe = True
         elif m.needs_acs:
-            out += [f"{m.name}@{s}" for s in SOURCES]
+            out += _specs(m, SOURCES)
         else:
             out.append(m.name)
     return out + (list(RHE_PICKS) if rhe else [])
 
 
+def _specs(m, sources) -> list[str]:
+    """The spec texts ``NAME@SOURCE`` of a method (``NAME`` for a None source)."""
+    return [str(MethodSpec(m.name, s)) for s in sources]
+
+
+def sample_size(m) -> int | None:
+    """A method's minimal sample: its own :attr:`~hafpipe.methods.Method.sample_size`,
+    else its solver's (:data:`hafpipe.solvers.SOLVERS`); None when neither is known."""
+    from ..solvers import SOLVERS
+
+    if m.sample_size is not None:
+        return int(m.sample_size)
+    solver = SOLVERS.get(m.solver)
+    return None if solver is None else int(solver.sample_size)
+
+
+def _sparse_methods() -> list:
+    """The registered methods of the sparse protocol: a hafpipe solver and a
+    known minimal sample (:func:`sparse_left_out` names the others)."""
+    return [m for m in REGISTRY.values() if m.solver is not None and sample_size(m) is not None]
+
+
+def sparse_left_out() -> list[str]:
+    """Registered methods with a solver but no known minimal sample: the
+    sparse protocol cannot draw their samples and leaves them out."""
+    return [m.name for m in REGISTRY.values() if m.solver is not None and sample_size(m) is None]
+
+
 def sparse_specs() -> list[str]:
     """Every sparse spec, in table order (simulated AC sources last)."""
-    solvers = [m for m in REGISTRY.values() if m.solver is not None]
+    solvers = _sparse_methods()
     out = []
     for m in solvers:
-        out += [f"{m.name}@{s}" for s in SOURCES] if m.needs_acs else [m.name, f"{m.name}@refined"]
-    out += [f"{m.name}@{s}" for m in solvers if m.needs_acs for s in SIMULATED]
+        out += _specs(m, SOURCES) if m.needs_acs else _specs(m, (None, "refined"))
+    out += [s for m in solvers if m.needs_acs for s in _specs(m, SIMULATED)]
     return out
 
 
@@ -88,7 +117,7 @@ def ratio_pairs() -> list[tuple[str, str]]:
     """(AC method, point method) pairs whose sparse medians are compared: each
     AC solver with the first point solver of the same need for F (HA / DLT,
     HAF / 3PT)."""
-    solvers = [m for m in REGISTRY.values() if m.solver is not None]
+    solvers = _sparse_methods()
     out = []
     for m in solvers:
         if m.needs_acs:
@@ -124,8 +153,9 @@ def sparse_label(spec: str) -> str:
 
 
 def min_k(spec: str) -> int:
-    """Smallest sparse sample of a spec: its method's minimal sample."""
-    return int(parse(spec).method.sample_size)
+    """Smallest sparse sample of a spec: its method's minimal sample
+    (:func:`sample_size`; a sparse spec always has one)."""
+    return sample_size(parse(spec).method)
 
 
 def families() -> list[str]:
@@ -133,7 +163,7 @@ def families() -> list[str]:
     protocols run, and ``rhe`` (RHE's three figures)."""
     specs = dense_specs() + sparse_specs()
     names = [n for n, m in REGISTRY.items() if not _is_rhe_method(m)
-             and any(s == n or s.startswith(n + "@") for s in specs)]
+             and any(_family_of(s) == n for s in specs)]
     return names + (["rhe"] if any(is_rhe(s) for s in specs) and "rhe" not in names else [])
 
 

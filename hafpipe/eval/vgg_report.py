@@ -131,9 +131,9 @@ def markdown(result) -> str:
                  f"refinement {t.get('refine', 0):.0f} s, dense {t.get('dense', 0):.0f} s, "
                  f"RHE {t.get('rhe', 0):.0f} s, sparse {t.get('sparse', 0):.0f} s; "
                  "cached matches cost nothing).\n")
-    o = result.options
+    o = result.config
     if o is not None:
-        lines.append(f"Settings: config `{result.config or 'default'}`; 3D plane threshold "
+        lines.append(f"Settings: config `{result.preset or 'default'}`; 3D plane threshold "
                      f"{o.plane_threshold:g} × scene scale, ≥ {o.plane_min_points} points, "
                      f"≥ {o.plane_min_angle_deg:g}° apart; GT corners reprojected within "
                      f"{o.corner_max_reprojection_px:g} px, ≥ {o.min_corners} per plane and "
