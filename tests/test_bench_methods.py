@@ -49,11 +49,13 @@ def test_toy_method_runs_through_bench_robustness(tmp_path, toy):
     assert "| toy |" in (out / "robustness.md").read_text()
 
 
-def test_unknown_method_is_refused(tmp_path):
-    res = CliRunner().invoke(cli, ["bench", "robustness", "--out", str(tmp_path),
-                                   "--seeds", "1", "--points", "100", "--speed-trials", "1",
-                                   "--blas-threads", "0", "--methods", "nope"])
-    assert res.exit_code == 2 and "nope" in res.output
+def test_unknown_method_is_refused(tmp_path, capsys):
+    from hafpipe.cli import main
+
+    with pytest.raises(SystemExit) as ex:
+        main(["bench", "robustness", "--out", str(tmp_path), "--seeds", "1", "--points", "100",
+              "--speed-trials", "1", "--blas-threads", "0", "--methods", "nope"])
+    assert ex.value.code == 2 and "nope" in capsys.readouterr().err
     assert not (tmp_path / "robustness.csv").exists()
 
 
@@ -67,3 +69,48 @@ def test_toy_method_runs_through_bench_affine_rows(toy):
     assert specs == ["opencv", "toy@asift", "toy@delaunay"]
     specs = [str(s) for s in plane_methods(True, ["asift"], ("3pt", "toy"))]
     assert specs == ["3pt", "toy@asift"]
+
+
+@pytest.mark.parametrize("name, why", [("ha@refined", "no @SOURCE"),
+                                       ("rhe", "calibration and images"),
+                                       ("rhe-min", "calibration and images"),
+                                       ("nope", "unknown method")])
+def test_robustness_rows_refuse_what_the_trials_cannot_run(name, why, capsys):
+    """Sources and methods that need a calibration or images would fail (or
+    be ignored) on every trial: refused up front, naming --methods."""
+    from hafpipe.bench.robustness import method_rows
+    from hafpipe.cli import main
+    from hafpipe.errors import InputError
+
+    with pytest.raises(InputError, match=why) as exc:
+        method_rows(["HA-RSC", name])
+    assert str(exc.value).startswith("--methods: ")
+    with pytest.raises(SystemExit) as ex:
+        main(["bench", "robustness", "--seeds", "1", "--methods", name])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert ex.value.code == 2 and err == [f"hafpipe: error: {exc.value}"]
+
+
+def test_robustness_run_method_counts_failures_but_not_input_errors():
+    from hafpipe.bench.robustness import make_trial, run_method
+    from hafpipe.errors import EstimationError, InputError
+
+    trial = make_trial(0, 0.5, n=100)
+
+    def fails(inp, section):
+        raise EstimationError("no model")
+
+    def wrong(inp, section):
+        raise InputError("a bug of the caller")
+
+    register(Method("toy-fails", "always fails (test)", fails, frozenset({"points"}),
+                    sample_size=4, solver="dlt"))
+    register(Method("toy-wrong", "a wrong call (test)", wrong, frozenset({"points"})))
+    try:
+        H, its, nin, _, _ = run_method("toy-fails", trial, 3.0, 50, 0.99, 0)
+        assert H is None and nin == 0 and its == 50
+        with pytest.raises(InputError, match="a bug of the caller"):
+            run_method("toy-wrong", trial, 3.0, 50, 0.99, 0)
+    finally:
+        unregister("toy-fails")
+        unregister("toy-wrong")

@@ -146,13 +146,27 @@ def method_rows(names=None) -> dict:
     Raises
     ------
     InputError
-        A name that is neither a row nor a registered method.
+        A name that is neither a row nor a registered method, a spec with a
+        source (the trials have one set of synthetic ACs), or a method that
+        needs a calibration or images (the trials have neither); the message
+        names ``--methods``.
     """
     from ..methods import parse_method
 
     out = {}
     for name in (METHODS if names is None else names):
-        out[name] = ROWS[name] if name in ROWS else (parse_method(name).name, "magsac")
+        if name in ROWS:
+            out[name] = ROWS[name]
+            continue
+        spec = parse_method(name, what="--methods")
+        if spec.source is not None:
+            raise InputError(f"--methods: {name!r}: the robustness trials have one set of "
+                             f"synthetic ACs, no @SOURCE (use {spec.name!r})")
+        m = spec.method
+        if m.needs_calibration or m.needs_images:
+            raise InputError(f"--methods: {name!r} needs a calibration and images, which the "
+                             "synthetic robustness trials do not have")
+        out[name] = (m.name, "magsac")
     return out
 
 
@@ -184,7 +198,9 @@ def run_method(name: str, trial: Trial, threshold: float, max_iterations: int,
         its = getattr(r.details, "iterations", None)
         if method.name == "opencv":
             its = cv2_implied_iterations(nin, len(trial.x1), confidence, max_iterations)
-    except HafpipeError:
+    except InputError:
+        raise                  # a wrong call, not a failed estimate
+    except HafpipeError:       # no model: EstimationError, OpenCV's "no homography", degenerate
         H, nin = None, 0
         its = max_iterations if method.solver is not None and method.robust else None
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0

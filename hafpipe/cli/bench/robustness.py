@@ -6,7 +6,6 @@ from pathlib import Path
 import click
 
 from ...bench.robustness import METHODS, method_rows, run
-from ...errors import InputError
 from ..params import NameList, NumberList
 
 
@@ -46,10 +45,7 @@ def robustness_command(out_dir, seeds, max_iterations, ratios, points, sigma, af
     Writes robustness.csv, robustness.md and speed.md into --out.
     """
     if methods is not None:
-        try:
-            method_rows(methods)
-        except InputError as exc:
-            raise click.BadParameter(str(exc), param_hint="--methods") from None
+        method_rows(methods)    # InputError naming --methods, before any work
     md = run(out_dir, seeds=seeds, ratios=ratios, points=points, sigma=sigma,
              affine_noise=affine_noise, threshold=threshold, max_iterations=max_iterations,
              fail_px=fail_px, speed_trials=speed_trials, blas_threads=blas_threads,
