@@ -183,3 +183,68 @@ def test_absent_data_is_skipped_with_a_note(tmp_path):
     assert bench.load_pairs(["graf", "homogr", "model_house"], data_root=tmp_path,
                             notes=notes) == []
     assert len(notes) == 3 and all("skipped" in s for s in notes)
+
+
+def _write_homogr_pair(root, name, complete=True):
+    """A homogr pair folder (model, images A/B, points with labels); without
+    images and points when not ``complete``."""
+    import cv2
+
+    d = root / name
+    d.mkdir(parents=True)
+    H_ba = np.array([[1.0, 0.01, 3.0], [0.0, 1.0, -2.0], [0.0, 0.0, 1.0]])
+    np.savetxt(d / f"{name}_model.txt", H_ba)
+    if not complete:
+        return
+    for s in "AB":
+        cv2.imwrite(str(d / f"{name}{s}.png"), np.zeros((8, 8), np.uint8))
+    xa = np.array([[10.0, 10.0], [50.0, 20.0], [30.0, 60.0]])
+    xb = apply_homography(np.linalg.inv(H_ba), xa)
+    ones = np.ones((3, 1))
+    np.savetxt(d / f"{name}_pts.txt", np.hstack([xa, ones, xb, ones, ones]))
+
+
+def test_an_incomplete_homogr_pair_skips_that_pair_only(tmp_path):
+    root = tmp_path / "homogr"
+    _write_homogr_pair(root, "good")
+    _write_homogr_pair(root, "half", complete=False)
+    notes = []
+    pairs = bench.load_pairs(["homogr"], data_root=tmp_path, notes=notes)
+    assert [p.name for p in pairs] == ["good"]
+    assert len(notes) == 1 and "half" in notes[0] and "lacks" in notes[0]
+    tp = pairs[0].planes[0]
+    np.testing.assert_allclose(apply_homography(tp.H, tp.check[0]), tp.check[1], atol=1e-9)
+
+
+def test_an_unreadable_model_house_pair_skips_that_pair_only(tmp_path):
+    import cv2
+
+    from test_eval_vgg import write_sequence
+
+    root = tmp_path / "vgg" / "model_house"
+    write_sequence(root, images=False)
+    (root / "images").mkdir()
+    for v in range(3):
+        cv2.imwrite(str(root / "images" / f"synth.{v:03d}.png"), np.zeros((8, 8), np.uint8))
+    (root / "2D" / "synth.002.corners").write_text("not a table\n")
+    notes = []
+    pairs = bench.load_pairs(["model_house"], data_root=tmp_path, notes=notes)
+    assert [p.name for p in pairs] == ["000-001"]
+    assert len(notes) == 1 and notes[0].startswith("model_house/001-002: skipped")
+
+
+def test_cli_errors_are_one_line_exit_2(tmp_path, capsys):
+    """An unknown --methods name is a usage error; an input error of the run
+    (here a missing preset) reaches hafpipe's one-line error, exit 2."""
+    from hafpipe.cli import main
+
+    args = ["bench", "affine", "--out", str(tmp_path), "--datasets", "data_samples",
+            "--no-cache", "--ecc-n", "0"]
+    with pytest.raises(SystemExit) as ex:
+        main(args + ["--methods", "nope"])
+    assert ex.value.code == 2 and "--methods" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as ex:
+        main(args + ["--config", str(tmp_path / "missing.toml")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert ex.value.code == 2 and len(err) == 1 and err[0].startswith("hafpipe: error:")
+    assert not (tmp_path / "affine.md").exists()

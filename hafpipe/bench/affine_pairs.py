@@ -113,7 +113,7 @@ def default_data_root() -> Path:
     return DATA_ROOT.resolve()
 
 
-def _data_samples_pairs(folder: Path) -> list[Pair]:
+def _data_samples_pairs(folder: Path, notes: list) -> list[Pair]:
     """The rendered sample (:func:`hafpipe.datasets.sample.read_sample`): its
     planes' H, the true F, a match's plane from ``labels_1.png`` at x1."""
     sp = read_sample(folder)
@@ -133,28 +133,35 @@ def _data_samples_pairs(folder: Path) -> list[Pair]:
                  np.asarray(sp.truth.F, float), assign)]
 
 
-def _graf_pairs(folder: Path) -> list[Pair]:
+def _graf_pairs(folder: Path, notes: list) -> list[Pair]:
     """Oxford graf 1→2 and 1→3 (:func:`hafpipe.datasets.oxford.find_pairs`)."""
     return [Pair("graf", p.name, p.image1, p.image2,
                  (TruePlane("graf", normalize_homography(p.H)),), None, _single_plane)
             for p in oxford.find_pairs(folder, (2, 3))]
 
 
-def _homogr_pairs(folder: Path) -> list[Pair]:
+def _homogr_pairs(folder: Path, notes: list) -> list[Pair]:
     """The homogr pairs (:mod:`hafpipe.datasets.homogr`), image 1 = A, in name order.
 
-    The check points are the annotated validation points; the true H maps A to B.
+    The check points are the annotated validation points; the true H maps A
+    to B. An incomplete or unreadable pair is left out with a line in ``notes``.
     """
     pairs = []
-    for hp in sorted(homogr.find_pairs(folder), key=lambda p: p.name):
-        t = homogr.read_truth(hp)
+    found = homogr.find_pairs(folder, on_incomplete=lambda msg: notes.append(
+        f"homogr: a pair skipped, {msg}"))
+    for hp in sorted(found, key=lambda p: p.name):
+        try:
+            t = homogr.read_truth(hp)
+        except InputError as exc:
+            notes.append(f"homogr/{hp.name}: skipped, {exc}")
+            continue
         pairs.append(Pair("homogr", hp.name, hp.image_a, hp.image_b,
                           (TruePlane(hp.name, t.H_ab, (t.xa, t.xb), "mean"),), None,
                           _single_plane))
     return pairs
 
 
-def _house_pairs(folder: Path) -> list[Pair]:
+def _house_pairs(folder: Path, notes: list) -> list[Pair]:
     """Model House pairs with the ground truth of ``hafpipe eval vgg``.
 
     Planes, their H and their ground-truth corner matches come from
@@ -164,7 +171,8 @@ def _house_pairs(folder: Path) -> list[Pair]:
     whose corner matches' convex hull in image 1 contains x1 — the one with
     the lowest transfer error where hulls overlap (occlusion): the image
     region, not only a small transfer error, decides which Jacobian is the
-    true one.
+    true one. A view pair whose ground truth cannot be read (no P, no
+    corners, …) is left out with a line in ``notes``.
     """
     from scipy.spatial import Delaunay
 
@@ -175,7 +183,11 @@ def _house_pairs(folder: Path) -> list[Pair]:
     for v1, v2 in seq_truth.view_pairs:
         if v1.corners is None or v2.corners is None:
             continue
-        truth = seq_truth.pair(v1, v2)
+        try:
+            truth = seq_truth.pair(v1, v2)
+        except InputError as exc:
+            notes.append(f"model_house/{v1.id}-{v2.id}: skipped, {exc}")
+            continue
         planes, hulls = [], []
         for pt in truth.planes:
             try:
@@ -210,7 +222,8 @@ def load_pairs(datasets, data_root=None, data_samples=None, notes=None) -> list[
         (default :func:`default_data_root`).
     data_samples : the rendered sample's folder (default the project's
         ``data_samples/``).
-    notes : list, optional — a line is appended for each skipped data set.
+    notes : list, optional — a line is appended for each skipped data set
+        and for each skipped pair of a data set otherwise read.
     """
     root = Path(data_root) if data_root is not None else default_data_root()
     notes = [] if notes is None else notes
@@ -230,7 +243,7 @@ def load_pairs(datasets, data_root=None, data_samples=None, notes=None) -> list[
             notes.append(f"{name}: skipped, {folder} not found")
             continue
         try:
-            got = readers[name](folder)
+            got = readers[name](folder, notes)
         except InputError as exc:
             notes.append(f"{name}: skipped, {exc}")
             continue

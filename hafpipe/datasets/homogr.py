@@ -70,20 +70,32 @@ def _pair(root: Path) -> HomogrPair | None:
     return HomogrPair(name=name, root=root, image_a=a, image_b=b, model=model, points=points)
 
 
-def find_pairs(directory, names=None) -> list[HomogrPair]:
+def find_pairs(directory, names=None, on_incomplete=None) -> list[HomogrPair]:
     """The pairs of a homogr-layout folder (case-insensitive name order).
 
     Parameters
     ----------
     directory : a folder of pair folders, or one pair folder.
     names : optional subset of pair names (all must exist).
+    on_incomplete : None (an incomplete pair is an error), or a callable
+        taking the message: the incomplete pair is then reported to it and
+        left out (a benchmark skipping only that pair).
 
     Raises
     ------
     InputError
-        Missing folder, no pair in it, incomplete pair, unknown name.
+        Missing folder, no pair in it, incomplete pair (``on_incomplete``
+        None), unknown name.
     """
-    return discover(directory, _pair, "homogr", "pair",
+    probe = _pair
+    if on_incomplete is not None:
+        def probe(root):
+            try:
+                return _pair(root)
+            except InputError as exc:
+                on_incomplete(str(exc))
+                return None
+    return discover(directory, probe, "homogr", "pair",
                     "<pair>/<pair>_model.txt, <pair>A.*, <pair>B.*, <pair>_pts.txt", names,
                     sort_key=lambda d: d.name.lower())
 

@@ -65,9 +65,11 @@ def affine_command(ctx, out_dir, datasets, preset, overrides, data_root, cache_d
         args += ["--seed", str(seed)]
     try:
         plane_methods(True, SOURCES, methods)       # unknown names fail before any work
-        run_bench(datasets, out_dir, preset, overrides, None if no_cache else cache_dir,
-                  data_root, None, sparse_points, sparse_draws, seed, ecc_n,
-                  shlex.join(args), say, tuple(methods))
     except InputError as exc:
-        raise click.ClickException(str(exc)) from None
+        raise click.BadParameter(str(exc), param_hint="--methods") from None
+    # Any other input error (data, config) reaches hafpipe.cli.main: one line, exit 2.
+    run_bench(datasets, out_dir, preset=preset, overrides=overrides,
+              cache_dir=None if no_cache else cache_dir, data_root=data_root,
+              sparse_points=sparse_points, sparse_draws=sparse_draws, seed=seed, ecc_n=ecc_n,
+              command=shlex.join(args), log_fn=say, methods=tuple(methods))
     say(f"wrote {out_dir / 'affine.md'} and {out_dir / 'affine.csv'}")
