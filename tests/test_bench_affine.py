@@ -121,6 +121,19 @@ def test_homography_rows_cover_every_plane_and_method(tiny_run):
             assert r["n_points"] == "12" and r["n_draws"] == "2"
 
 
+def test_report_follows_the_run_methods(tiny_run):
+    """--methods gives the homography columns' order and the methods the prose names."""
+    _, cache = tiny_run
+    _, md, _ = bench.run_bench(["data_samples"], None, overrides=["match.method=sift"],
+                               cache_dir=cache, sparse_points=0, ecc_n=0,
+                               methods=("ha", "opencv"))
+    header = next(ln for ln in md.splitlines() if ln.startswith("| data set | pair | plane |"))
+    cols = [c.strip() for c in header.strip("|").split("|")][4:]
+    assert cols == [f"ha@{s}" for s in bench.SOURCES] + ["opencv"]   # no "true H" here
+    assert "(HA with refined ACs use the refined x2" in md
+    assert "; OpenCV the matches as detected)" in md and "MAGSAC" not in md
+
+
 def test_rerun_uses_the_match_cache(tiny_run):
     _, cache = tiny_run
     files = list(cache.glob("*.npz"))

@@ -76,7 +76,7 @@ from ..io.atomic import write_text_atomic
 from ..report import code_state, load_summary
 from .affine_measure import (ACCURACY_SOURCES, CORRECT_PX, DELAUNAY_GRID_PX, ECC_TIMING_ACS,
                              METHODS, MIN_PLANE_POINTS, SOURCES, SPARSE_DRAWS, SPARSE_POINTS,
-                             PairResult, SourceACs, evaluate_pair, method_label, plane_methods,
+                             PairResult, SourceACs, evaluate_pair, plane_methods,
                              triangle_affines)
 from .affine_pairs import DATASETS, Pair, TruePlane, cached_matches, default_data_root, load_pairs
 from .affine_report import CSV_FIELDS, render_csv, render_markdown, summary_accuracy
@@ -87,7 +87,7 @@ __all__ = [
     "DATASETS", "SOURCES", "ACCURACY_SOURCES", "CORRECT_PX", "DELAUNAY_GRID_PX",
     "ECC_TIMING_ACS", "MIN_PLANE_POINTS", "SPARSE_DRAWS", "SPARSE_POINTS", "CSV_FIELDS",
     "TruePlane", "Pair", "PairResult", "SourceACs", "relative_affine_error", "triangle_affines",
-    "METHODS", "plane_methods", "method_label", "default_data_root", "load_pairs", "cached_matches", "evaluate_pair",
+    "METHODS", "plane_methods", "default_data_root", "load_pairs", "cached_matches", "evaluate_pair",
     "summary_accuracy", "render_markdown", "render_csv", "AffineResult", "evaluate",
     "run_bench",
 ]
@@ -155,7 +155,7 @@ def run_bench(datasets=DATASETS, out_dir: Path | None = Path("docs/bench"), pres
     result = evaluate(pairs, cfg, cache_dir, sparse_points, sparse_draws, seed, ecc_n, log_fn,
                       notes, methods)
     md = render_markdown(result.pairs, command, result.notes, started, time.perf_counter() - t0,
-                         machine, sparse_points)
+                         machine, sparse_points, methods)
     text = render_csv(result.pairs)
     if out_dir is not None:
         out_dir = Path(out_dir)

@@ -25,7 +25,7 @@ from .affine_speed import relative_affine_error
 from .common import mean_transfer_vs_truth, timed
 
 __all__ = ["SOURCES", "ACCURACY_SOURCES", "CORRECT_PX", "SourceACs", "PairResult",
-           "METHODS", "triangle_affines", "plane_methods", "method_label", "evaluate_pair"]
+           "METHODS", "triangle_affines", "plane_methods", "evaluate_pair"]
 
 #: AC sources, in report order (``delaunay`` is ``delaunay/3pt`` with F,
 #: ``delaunay/affine`` without).
@@ -118,6 +118,7 @@ class SourceACs:
 
     @property
     def valid(self) -> np.ndarray:
+        """(N,) bool: the match has an AC of this source (a finite A)."""
         return np.all(np.isfinite(self.A), axis=(1, 2))
 
 
@@ -151,7 +152,7 @@ def plane_methods(has_F: bool, sources, methods=METHODS) -> list:
     source (``ha@asift``, …); methods that need F only where it is known,
     methods that need a calibration or images (RHE) never.
     """
-    from ..methods import get_method, parse_method
+    from ..methods import MethodSpec, get_method, parse_method
 
     out = []
     for name in methods:
@@ -159,15 +160,10 @@ def plane_methods(has_F: bool, sources, methods=METHODS) -> list:
         if (m.needs_F and not has_F) or m.needs_calibration or m.needs_images:
             continue
         if m.needs_acs:
-            out += [parse_method(f"{m.name}@{s}", ac_sources=SOURCES) for s in sources]
+            out += [parse_method(MethodSpec(m.name, s), ac_sources=SOURCES) for s in sources]
         else:
             out.append(parse_method(m.name))
     return out
-
-
-def method_label(method: str, source: str | None) -> str:
-    """The spec text ``METHOD`` or ``METHOD@SOURCE`` of a table column."""
-    return method if source is None else f"{method}@{source}"
 
 
 def _estimate(spec, acs: dict, idx, F, section):

@@ -53,10 +53,30 @@ def summary_accuracy(accuracy: list[dict]) -> list[dict]:
     return out
 
 
+#: How the prose names a registered method (others: the name in capitals).
+_DISPLAY = {"opencv": "OpenCV", "magsac": "MAGSAC"}
+
+
+def _method_prose(methods) -> tuple[str, str]:
+    """("HA/HAF", "OpenCV, MAGSAC, 3PT"): the run's AC methods and point
+    methods as the prose of part 2 names them (RHE-like methods, never run, left out)."""
+    from ..methods import get_method
+
+    ms = [get_method(n) for n in dict.fromkeys(methods)]
+    ms = [m for m in ms if not (m.needs_calibration or m.needs_images)]
+    name = lambda m: _DISPLAY.get(m.name, m.name.upper())  # noqa: E731
+    return ("/".join(name(m) for m in ms if m.needs_acs) or "AC methods",
+            ", ".join(name(m) for m in ms if not m.needs_acs) or "point methods")
+
+
 def render_markdown(results: list[PairResult], command: str, notes: list[str],
                     started: str, seconds: float, machine: str,
-                    sparse_points: int = SPARSE_POINTS) -> str:
-    """``affine.md``: the three parts (AC accuracy, homographies, refinement speed)."""
+                    sparse_points: int = SPARSE_POINTS, methods=METHODS) -> str:
+    """``affine.md``: the three parts (AC accuracy, homographies, refinement speed).
+
+    ``methods``: the run's registry methods (``--methods``), which give the
+    order of the homography columns and the methods the prose names.
+    """
     acc = [r for res in results for r in res.accuracy]
     hom = [r for res in results for r in res.homography]
     spd = [res.speed for res in results]
@@ -106,10 +126,12 @@ def render_markdown(results: list[PairResult], command: str, notes: list[str],
           str(r["n_acs"]), _pct(r["accepted_share"]), _pct(r["err_median"]), _pct(r["err_p90"])]
          for r in acc], align="lllrrrrrr"))
 
+    ac_names, point_names = _method_prose(methods)
     lines += ["## 2. Effect on the homographies", "",
               "Each plane's methods run on the same points: its correct matches that have an AC "
-              "from every source (HA/HAF with refined ACs use the refined x2, with `refined+epi` "
-              "the corrected x1, x2; OpenCV, MAGSAC, 3PT the matches as detected). Error in px: "
+              f"from every source ({ac_names} with refined ACs use the refined x2, with "
+              f"`refined+epi` the corrected x1, x2; {point_names} the matches as detected). "
+              "Error in px: "
               "homogr — mean transfer error on the annotated validation points (A → B); "
               "data_samples, graf — mean ‖H(x1) − H_true(x1)‖ over the plane's points used; "
               "Model House — RMS on the plane's ground-truth corner matches (`true H` = the "
@@ -122,7 +144,7 @@ def render_markdown(results: list[PairResult], command: str, notes: list[str],
         if r["method"] not in labels:
             labels.append(r["method"])
     # Columns: the floor, then the methods in the order of a pair with F.
-    order = ["true H"] + [str(spec) for spec in plane_methods(True, SOURCES, METHODS)]
+    order = ["true H"] + [str(spec) for spec in plane_methods(True, SOURCES, methods)]
     labels = [lb for lb in order if lb in labels] + [lb for lb in labels if lb not in order]
     for setting, title in (("all", "all common points"),
                            ("sparse", f"{sparse_points} random common points, median over draws")):
