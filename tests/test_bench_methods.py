@@ -7,7 +7,7 @@ import pytest
 from click.testing import CliRunner
 
 from hafpipe.cli import cli
-from hafpipe.methods import REGISTRY, Method, PlaneResult, register, unregister
+from hafpipe.methods import REGISTRY, Method, register, unregister
 
 
 @pytest.fixture

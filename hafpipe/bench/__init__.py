@@ -1,10 +1,29 @@
 """Benchmarks: synthetic accuracy (paper 4.1), robustness, AC sources, normals and speed.
 
-Each benchmark is a library function that measures and returns a result
-(``run_benchmark`` / ``evaluate``) and a ``run`` that writes its CSV and
-markdown through :mod:`hafpipe.report`; the ``hafpipe bench …`` commands in
+Unlike the evaluations (:mod:`hafpipe.eval`), the benchmarks have no common
+signature: each has a library function that measures and returns a result
+dataclass, and a function that also writes its CSV and markdown through
+:mod:`hafpipe.report`; the ``hafpipe bench …`` commands in
 :mod:`hafpipe.cli.bench` only parse options. Methods come from the method
 registry (:mod:`hafpipe.methods`), data sets from :mod:`hafpipe.datasets`.
+
+=============  ===============================================  ==========================
+benchmark      measures                                          writes
+=============  ===============================================  ==========================
+synthetic      ``run_benchmark(planes, sigmas, …, methods)``     ``run(out_dir, …) -> Path``
+               ``-> SyntheticResult``
+robustness     ``run_benchmark(seeds, ratios, …, methods)``      ``run(out_dir, …) -> Path``
+               ``-> RobustnessResult``
+affine         ``evaluate(pairs, cfg, cache_dir, …, methods)``   ``run_bench(datasets,
+               ``-> AffineResult`` (pairs from                   out_dir, …) -> (pairs, md,
+               :func:`.affine_pairs.load_pairs`)                 csv)``
+normals        ``evaluate(cfg, variant_cfg, work, data_root,     ``run(out_dir, preset, …)
+               pairs, …) -> NormalsResult`` (runs the            -> Path``
+               pipeline into ``work``)
+rhe_speed      —                                                 ``run(out_dir, **options)
+                                                                 -> (RHESpeed, md)``
+affine_speed   —                                                 ``run(out_dir, …) -> md``
+=============  ===============================================  ==========================
 
 * :mod:`.synthetic` — planes of random cameras, three affine regimes
   (Figs. 2–3); figures by :mod:`.plots`.

@@ -79,6 +79,7 @@ class PlaneMatch:
 
     @property
     def purity(self) -> float:
+        """``n_on_true / n_points`` (NaN for an empty found plane)."""
         return self.n_on_true / self.n_points if self.n_points else float("nan")
 
 

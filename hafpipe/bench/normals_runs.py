@@ -87,13 +87,6 @@ class RunData:
                 return p
         raise InputError(f"{self.root}: no plane {k}")
 
-    def normal_record(self, k: int) -> dict:
-        for p in self.normals:
-            if p["id"] == k:
-                return p
-        raise InputError(f"{self.root}: no normals for plane {k}")
-
-
 def bench_config(preset: str | None, overrides=()) -> dict:
     """Resolved configuration of a benchmark run.
 
@@ -316,6 +309,8 @@ class HouseRun:
         return tag if self.setting == "preset" else f"{tag}*"
 
     def plane_of(self, cls: str):
+        """The id of the found plane classed ``cls`` (e.g. ``"front wall"``,
+        ``"side wall"``), None if none."""
         for k, c in self.classes.items():
             if c == cls:
                 return k

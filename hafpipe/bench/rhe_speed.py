@@ -96,9 +96,11 @@ class RHESpeed:
 
     @property
     def cpu_ratio(self) -> float:
+        """CPU-time speed-up, brute force / fast (batched)."""
         return self.brute_cpu_ms / self.fast_cpu_ms
 
     def table(self) -> str:
+        """The markdown table of these figures (``rhe_speed.md``)."""
         per_angle_fast = 1e3 * self.fast_cpu_ms / self.fast_evaluations
         per_angle_brute = 1e3 * self.brute_cpu_ms / self.brute_evaluations
         rows = [

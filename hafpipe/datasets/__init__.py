@@ -6,6 +6,8 @@ layout (directories, not single files), with its ground truth.
   ground-truth planes, pair homographies and corner matches;
 * :mod:`~hafpipe.datasets.homogr` — the homogr pairs and their H;
 * :mod:`~hafpipe.datasets.adelaide` — AdelaideRMF labelled matches;
+* :mod:`~hafpipe.datasets.oxford` — the Oxford affine sequences (e.g. graf)
+  and their homographies 1 → k;
 * :mod:`~hafpipe.datasets.sample` — the bundled rendered sample
   (``data_samples/``) and its exact truth.
 

@@ -77,7 +77,7 @@ from ..metrics import misclassification
 from ..robust.merge import merge_interleaved, mixing_index, reassign_and_refit  # noqa: F401
 from .. import report
 from . import adelaide_report, adelaide_segment
-from .adelaide_report import PROGRESSIVE_X_MEAN, json_summary, markdown, summary  # noqa: F401
+from .adelaide_report import json_summary, markdown, summary  # noqa: F401
 from .adelaide_segment import (DEFAULT_METHOD, AdelaideOptions, Segmentation,  # noqa: F401
                                SegmentationMethod, SequenceACs, methods, segment,
                                sequence_affines)

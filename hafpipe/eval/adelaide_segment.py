@@ -243,6 +243,7 @@ class Segmentation:
 
     @property
     def n_planes(self) -> int:
+        """Number of planes found (rows of ``homographies``)."""
         return int(self.homographies.shape[0])
 
 
