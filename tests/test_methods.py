@@ -138,7 +138,8 @@ def test_rhe_entries_on_a_rendered_plane(name):
     assert shared["rhe"] is c                       # computed once per plane
     assert res.extra["rhe_avg_rms_px"] == c.avg_rms
     if name == "rhe-min":
-        assert np.sqrt(np.mean(transfer_error(res.H, scene.x1, scene.x2) ** 2)) == min(c.rms)
+        rms = np.sqrt(np.mean(transfer_error(res.H, scene.x1, scene.x2) ** 2))
+        assert rms == pytest.approx(min(c.rms), rel=1e-9, abs=1e-12)
 
 
 # --- a toy method, registered from a test ------------------------------------------
@@ -224,3 +225,49 @@ def test_stage_config_is_checked_against_the_registry(toy):
                        "haf": {"H": None}, "toy-dlt": {"H": [[1]]}}}
     assert best_method(rec) == "ha@refined"
     assert best_method(rec, prefer=("toy-dlt",)) == "toy-dlt"
+
+
+# --- the registry's rules ---------------------------------------------------------
+
+def test_specs_sort_by_name_then_source():
+    specs = [parse_method("ha@asift"), parse_method("ha"), parse_method("dlt"),
+             parse_method("ha@delaunay")]
+    assert [str(s) for s in sorted(specs)] == ["dlt", "ha", "ha@asift", "ha@delaunay"]
+    assert MethodSpec("ha") < MethodSpec("ha", "asift") <= MethodSpec("ha", "asift")
+
+
+def test_replace_keeps_the_entry_in_place():
+    order = method_names()
+    old = REGISTRY["dlt"]
+    new = register(Method("dlt", "replaced", old.estimate, sample_size=4, solver="dlt"),
+                   replace=True)
+    try:
+        assert method_names() == order and get_method("dlt") is new
+    finally:
+        register(old, replace=True)
+    assert method_names() == order and REGISTRY["dlt"] is old
+
+
+def test_a_name_that_was_an_alias_is_not_shadowed():
+    from hafpipe.methods import canonical_name
+
+    assert canonical_name("rhe-ncc") == "rhe"
+    with pytest.raises(InputError, match="already registered"):
+        register(Method("rhe-ncc", "x", toy_estimate))
+    m = register(Method("rhe-ncc", "takes the alias over", toy_estimate), replace=True)
+    try:
+        assert get_method("rhe-ncc") is m and parse_method("rhe-ncc").name == "rhe-ncc"
+        assert get_method("rhe").name == "rhe"
+    finally:
+        unregister("rhe-ncc")
+    # rhe's alias is gone with the take-over; the entry itself is untouched.
+    register(REGISTRY["rhe"], replace=True)
+    assert get_method("rhe-ncc") is REGISTRY["rhe"]
+
+
+@pytest.mark.parametrize("aliases", [("Bad",), ("a b",), ("x@y",), ("",), ("dlt",),
+                                     ("toy-2", "toy-2"), ("toy-a",)])
+def test_aliases_are_checked_like_names(aliases):
+    with pytest.raises(InputError):
+        register(Method("toy-a", "x", toy_estimate, aliases=aliases))
+    assert "toy-a" not in REGISTRY

@@ -71,7 +71,8 @@ fixed draw calls ``cv2.setRNGSeed`` first (the stage does not).
 Specs
 -----
 :func:`parse_method` (also ``MethodSpec.parse``) turns ``"NAME"`` or
-``"NAME@SOURCE"`` into a frozen, hashable, ordered :class:`MethodSpec`
+``"NAME@SOURCE"`` into a frozen, hashable :class:`MethodSpec`, ordered by
+(name, source)
 (``.name`` canonical, ``.source`` or None, ``str(spec)`` the text,
 ``.method`` the entry). Unknown names, and sources the method does not
 accept, raise :class:`hafpipe.InputError` naming the spec and the known
@@ -79,7 +80,10 @@ methods. A caller offering more sources widens the check:
 ``parse_method(s, ac_sources=("delaunay-grid", "sim1"),
 point_sources=("refined",))`` accepts ``ha@sim1`` and ``dlt@refined``;
 the caller then builds the arrays of that source itself. ``check=False``
-parses the syntax only (reading specs back from files).
+parses the syntax only (reading specs back from files);
+:func:`canonical_name` resolves an alias (``rhe-ncc`` → ``rhe``).
+:data:`AC_SOURCES` is the one list of the pipeline's AC sources,
+:data:`AC_SOURCE_PREFERENCE` the same best first (``affine_source = auto``).
 
 Adding a method
 ---------------
@@ -90,7 +94,8 @@ entry::
     register(Method("mine", "my solver in one line", my_estimate,
                     needs=frozenset({"points"}), sample_size=4))
 
-``unregister("mine")`` removes it (tests). The estimate stage validates
+``unregister("mine")`` removes it (tests); ``register(m, replace=True)``
+replaces an entry where it stands (same place in ``--help`` and reports). The estimate stage validates
 ``estimate.methods`` against the registry at run time, and eval/bench
 iterate :data:`REGISTRY` / :func:`method_names`, so a registered method is
 accepted everywhere with no other edit. Built-in entries: :mod:`.builtin`.
@@ -107,16 +112,16 @@ for eval vgg's AVG/MIN/NCC triple on given calibration, images and edges),
 """
 from __future__ import annotations
 
-from .registry import (AC_SOURCES, NEEDS, REGISTRY, Calibration, Method, MethodSpec,
-                       PlaneInput, PlaneResult, describe, get_method, method_names,
-                       parse_method, register, unregister)
-from .rhe import RHECandidates, RHEContext, rhe_candidates, rhe_edges, rhe_estimator
-from .robust import (DERIVED_AFFINE_SIGMA_SCALE, estimate_plane, opencv_estimator,
+from .registry import (AC_SOURCE_PREFERENCE, AC_SOURCES, NEEDS, REGISTRY, Calibration, Method,
+                       MethodSpec, PlaneInput, PlaneResult, canonical_name, describe,
+                       get_method, method_names, parse_method, register, unregister)
+from .rhe_entries import RHECandidates, RHEContext, rhe_candidates, rhe_edges, rhe_estimator
+from .ransac_entries import (DERIVED_AFFINE_SIGMA_SCALE, estimate_plane, opencv_estimator,
                      ransac_estimator, scoring_options)
 from . import builtin  # noqa: F401  (registers the built-in entries)
 
 __all__ = [
-    "AC_SOURCES", "NEEDS", "REGISTRY", "Calibration", "Method", "MethodSpec", "PlaneInput",
+    "AC_SOURCES", "AC_SOURCE_PREFERENCE", "canonical_name", "NEEDS", "REGISTRY", "Calibration", "Method", "MethodSpec", "PlaneInput",
     "PlaneResult", "describe", "get_method", "method_names", "parse_method", "register",
     "unregister", "RHECandidates", "RHEContext", "rhe_candidates", "rhe_edges",
     "rhe_estimator", "DERIVED_AFFINE_SIGMA_SCALE", "estimate_plane", "opencv_estimator",

@@ -5,8 +5,8 @@ The order here is the order of ``hafpipe estimate --help``.
 from __future__ import annotations
 
 from .registry import AC_SOURCES, Method, register
-from .rhe import rhe_estimator
-from .robust import opencv_estimator, opencv_fit, ransac_estimator
+from .rhe_entries import rhe_estimator
+from .ransac_entries import opencv_estimator, opencv_fit, ransac_estimator
 
 _POINTS = frozenset({"points"})
 

@@ -6,6 +6,7 @@ the table, the built-in entries are registered by :mod:`.builtin`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import total_ordering
 from typing import Callable, Iterable, Mapping
 
 import numpy as np
@@ -20,9 +21,16 @@ NEEDS = ("points", "acs", "F", "calibration", "images")
 #: :mod:`hafpipe.solvers.problem`. √(points per affine), about 3.
 DERIVED_AFFINE_SIGMA_SCALE = 3.0
 
-#: The pipeline's AC sources (those of :mod:`hafpipe.stages.affine`): what an
-#: AC method accepts as ``@SOURCE`` unless the caller offers more.
+#: The pipeline's AC sources, the one list of them: the sources of
+#: :mod:`hafpipe.stages.affine` (their index is what ``affines.npz`` stores),
+#: what an AC method accepts as ``@SOURCE`` unless the caller offers more,
+#: and the choices of ``hafpipe affine --source``.
 AC_SOURCES = ("delaunay", "asift", "refined")
+
+#: The AC sources best first: ``estimate.affine_source = auto`` takes the
+#: first one present, and :func:`hafpipe.stages.estimate.best_method` ranks
+#: a method's source variants by it.
+AC_SOURCE_PREFERENCE = ("refined", "asift", "delaunay")
 
 
 @dataclass(frozen=True, eq=False)
@@ -216,29 +224,49 @@ REGISTRY: dict[str, Method] = {}
 _ALIASES: dict[str, str] = {}
 
 
+def _check_name(name, what: str) -> None:
+    if (not isinstance(name, str) or not name or "@" in name or name != name.lower()
+            or any(c.isspace() for c in name)):
+        raise InputError(f"{what} {name!r}: lower case, no '@', no spaces")
+
+
 def register(method: Method, replace: bool = False) -> Method:
     """Add ``method`` to :data:`REGISTRY` (and its aliases); returns it.
+
+    With ``replace``, an entry of the same name is replaced where it stands
+    (the order of ``--help`` and of report columns is kept), and a name or
+    alias that was another entry's alias now resolves to ``method``. An alias
+    never hides another entry's name.
 
     Raises
     ------
     InputError
-        A bad name, unknown needs, or the name is taken (unless ``replace``).
+        A bad name or alias, unknown needs, or the name or an alias is taken
+        (unless ``replace``).
     """
     name = method.name
-    if not name or "@" in name or name != name.strip().lower():
-        raise InputError(f"method name {name!r}: lower case, no '@', no spaces")
+    _check_name(name, "method name")
+    for a in method.aliases:
+        _check_name(a, f"method {name!r}: alias")
+    if name in method.aliases or len(set(method.aliases)) != len(method.aliases):
+        raise InputError(f"method {name!r}: repeated name in aliases {method.aliases}")
     bad = set(method.needs) - set(NEEDS)
     if bad:
         raise InputError(f"method {name!r}: unknown needs {sorted(bad)} (known: {NEEDS})")
-    for n in (name, *method.aliases):
-        taken = REGISTRY.get(_ALIASES.get(n, n))
-        if taken is not None and taken.name != name and not replace:
-            raise InputError(f"method name {n!r} is already registered")
-        if n == name and name in REGISTRY and not replace:
-            raise InputError(f"method {name!r} is already registered")
-    if name in REGISTRY:
-        unregister(name)
-    REGISTRY[name] = method
+    for a in method.aliases:
+        if a in REGISTRY and a != name:
+            raise InputError(f"method {name!r}: alias {a!r} is a registered method")
+    if not replace:
+        for n in (name, *method.aliases):
+            if n in REGISTRY or _ALIASES.get(n, name) != name:
+                raise InputError(f"method name {n!r} is already registered")
+    old = REGISTRY.get(name)
+    if old is not None:
+        for a in old.aliases:
+            if _ALIASES.get(a) == name:
+                del _ALIASES[a]
+    REGISTRY[name] = method           # in place when replacing
+    _ALIASES.pop(name, None)          # the name is no longer another entry's alias
     for a in method.aliases:
         _ALIASES[a] = name
     return method
@@ -248,8 +276,15 @@ def unregister(name: str) -> Method:
     """Remove an entry (and its aliases); returns it. KeyError if absent."""
     method = REGISTRY.pop(name)
     for a in method.aliases:
-        _ALIASES.pop(a, None)
+        if _ALIASES.get(a) == name:
+            del _ALIASES[a]
     return method
+
+
+def canonical_name(name: str) -> str:
+    """The registered name ``name`` stands for (an alias resolved); ``name``
+    itself when it is a registered name or unknown."""
+    return name if name in REGISTRY else _ALIASES.get(name, name)
 
 
 def method_names() -> tuple[str, ...]:
@@ -265,23 +300,30 @@ def get_method(name: str) -> Method:
     InputError
         Unknown name; the message lists the known methods.
     """
-    key = _ALIASES.get(name, name)
+    key = canonical_name(name)
     try:
         return REGISTRY[key]
     except KeyError:
         raise InputError(f"unknown method {name!r} (known: {', '.join(REGISTRY)})") from None
 
 
-@dataclass(frozen=True, order=True)
+@total_ordering
+@dataclass(frozen=True)
 class MethodSpec:
     """A parsed method spec ``NAME`` or ``NAME@SOURCE`` (e.g. ``ha@refined``).
 
     ``str(spec)`` gives back the canonical text (aliases resolved). Build it
     with :func:`parse_method` (validated); the constructor does not check.
+    Specs sort by (name, source), the spec without a source first.
     """
 
     name: str
     source: str | None = None
+
+    def __lt__(self, other):
+        if not isinstance(other, MethodSpec):
+            return NotImplemented
+        return (self.name, self.source or "") < (other.name, other.source or "")
 
     def __str__(self) -> str:
         return self.name if self.source is None else f"{self.name}@{self.source}"
@@ -361,7 +403,8 @@ def describe(width: int = 10) -> str:
     return "\n".join(f"{m.name:<{width}} {m.summary}" for m in REGISTRY.values())
 
 
-__all__ = ["NEEDS", "AC_SOURCES", "DERIVED_AFFINE_SIGMA_SCALE", "Calibration", "PlaneInput", "PlaneResult", "Method",
-           "REGISTRY", "register", "unregister", "method_names", "get_method", "MethodSpec",
+__all__ = ["NEEDS", "AC_SOURCES", "AC_SOURCE_PREFERENCE", "DERIVED_AFFINE_SIGMA_SCALE",
+           "Calibration", "PlaneInput", "PlaneResult", "Method", "REGISTRY", "register",
+           "unregister", "canonical_name", "method_names", "get_method", "MethodSpec",
            "parse_method", "describe"]
 

@@ -99,7 +99,7 @@ class RHECandidates:
         practice, would win); ``np.nanargmax(self.scores)`` ignores NaN.
         """
         if by == "ncc":
-            return int(np.argmax([r.score for r in self.results]))
+            return int(np.argmax(self.scores))
         if by == "rms":
             return int(np.argmin(self.rms))
         raise InputError(f"RHE pick: 'ncc' or 'rms', got {by!r}")
@@ -188,13 +188,6 @@ class RHEContext:
         self.images = tuple(images)
         self.x1, self.x2 = x1, x2
         self.section = section
-
-    g1 = property(lambda self: self.images[0], doc="grey image 1")
-    g2 = property(lambda self: self.images[1], doc="grey image 2")
-    K1 = property(lambda self: self.calibration.K1, doc="intrinsics of view 1")
-    K2 = property(lambda self: self.calibration.K2, doc="intrinsics of view 2")
-    R = property(lambda self: self.calibration.R, doc="rotation view 1 → view 2")
-    t = property(lambda self: self.calibration.t, doc="translation view 1 → view 2")
 
     def edges(self, idx) -> np.ndarray:
         """The plane's RHE edges, indices into all the matches

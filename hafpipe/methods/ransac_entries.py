@@ -102,8 +102,7 @@ def ransac_estimator(solver: str, uses_affines: bool, uses_fundamental: bool):
     return estimate
 
 
-def estimate_plane(method, x1, x2, A, F, section, derived=False, quality=None,
-                   scoring=None):
+def estimate_plane(method, x1, x2, A, F, section, derived=False, quality=None):
     """One method on one plane's points; returns (H, inlier mask).
 
     A convenience over :meth:`hafpipe.methods.Method.run` for callers with
@@ -118,8 +117,6 @@ def estimate_plane(method, x1, x2, A, F, section, derived=False, quality=None,
     derived : the ACs were computed from the points (Delaunay/3PT): their
         estimated σ is inflated by :data:`DERIVED_AFFINE_SIGMA_SCALE`.
     quality : (N,) per-AC weights of the affine rows, or None.
-    scoring : ignored (kept for callers that precomputed
-        :func:`scoring_options`).
 
     Returns
     -------
