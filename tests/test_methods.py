@@ -207,7 +207,9 @@ def test_toy_method_through_the_estimate_stage(toy, tmp_path):
     # an unknown method is a one-line input error naming the known ones
     r = CliRunner().invoke(cli, ["estimate", "--out", str(out), "--set",
                                  'estimate.methods=["nope"]'])
-    assert r.exit_code != 0
+    assert isinstance(r.exception, InputError)
+    assert "estimate.methods" in str(r.exception) and "known: opencv" in str(r.exception)
+    assert "\n" not in str(r.exception)
 
 
 def test_stage_config_is_checked_against_the_registry(toy):
@@ -225,6 +227,36 @@ def test_stage_config_is_checked_against_the_registry(toy):
                        "haf": {"H": None}, "toy-dlt": {"H": [[1]]}}}
     assert best_method(rec) == "ha@refined"
     assert best_method(rec, prefer=("toy-dlt",)) == "toy-dlt"
+    # Aliases are resolved on both sides.
+    rec = {"methods": {"rhe-ncc": {"H": [[1]]}}}
+    assert best_method(rec, prefer=("rhe",)) == "rhe-ncc"
+    assert best_method({"methods": {"rhe": {"H": [[1]]}}}, prefer=("rhe-ncc",)) == "rhe"
+
+
+def test_stage_rejects_repeated_specs_after_canonicalisation():
+    from hafpipe.stages.estimate import parse_methods
+
+    for methods in (["rhe", "rhe-ncc"], ["ha", " ha"], ["ha@refined", "ha @refined"]):
+        with pytest.raises(InputError, match=r"^estimate\.methods: .* repeats") as exc:
+            parse_methods({"methods": methods})
+        assert "\n" not in str(exc.value)
+    assert [str(s) for s in parse_methods({"methods": [" ha", "ha@refined"]})] == \
+        ["ha", "ha@refined"]
+
+
+def test_stage_offers_its_ac_sources_to_a_registered_ac_method():
+    from hafpipe.stages.estimate import parse_methods
+
+    m = register(Method("toy-ac", "ACs, no sources of its own", toy_estimate,
+                        needs=frozenset({"points", "acs"})))
+    try:
+        assert m.sources == ()
+        assert [str(s) for s in parse_methods({"methods": ["toy-ac@refined"]})] == \
+            ["toy-ac@refined"]
+        with pytest.raises(InputError, match="not accepted"):
+            parse_method("toy-ac@refined")      # without the stage's sources
+    finally:
+        unregister("toy-ac")
 
 
 # --- the registry's rules ---------------------------------------------------------

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from hafpipe.config import load_config
+from hafpipe.errors import InputError
 from hafpipe.geometry import apply_homography
 from hafpipe.io.results import Estimates, Normals, PointNormals, RenderFiles, Summary
 from hafpipe.io.runfiles import AffineSet, Fundamental, MatchSet, Planes, RunInputs
@@ -233,3 +234,62 @@ def test_failing_stage_keeps_its_previous_file(run_dir, tmp_path):
         run_stage(stage("segment"), config("segment.method=nope"), Workspace(out),
                   overwrite=True)
     assert (out / "planes.npz").read_bytes() == before
+
+
+# -- the estimate stage: one PlaneInput with everything a method needs -------------
+
+@pytest.fixture
+def probe():
+    """A registered method that records what its PlaneInput held."""
+    from hafpipe.methods import Method, PlaneResult, register, unregister
+
+    seen = []
+
+    def estimate(inp, section):
+        seen.append(inp)
+        return PlaneResult(np.eye(3), np.ones(inp.n, bool))
+
+    def add(name, needs):
+        register(Method(name, "a probe", estimate, needs=frozenset(needs)))
+        names.append(name)
+
+    names = []
+    yield add, seen
+    for n in names:
+        unregister(n)
+
+
+def test_estimate_gives_acs_and_calibration_and_images(run_dir, tmp_path, probe):
+    add, seen = probe
+    add("probe-all", {"points", "acs", "calibration", "images"})
+    out = tmp_path / "est"
+    shutil.copytree(run_dir, out)
+    run_stage("estimate", config('estimate.methods=["probe-all@delaunay"]'), Workspace(out))
+    assert seen and all(i.A is not None and i.calibration is not None and i.images is not None
+                        for i in seen)
+    est = Estimates.load(out / "estimates.json")
+    assert all(p["methods"]["probe-all@delaunay"]["affine_source"] == "delaunay" for p in est.planes)
+
+
+def test_estimate_images_only_method_on_an_uncalibrated_run(matches_file, tmp_path, probe):
+    add, seen = probe
+    add("probe-img", {"points", "images"})
+    out = tmp_path / "uncal"
+    run_pipeline(SAMPLES / "corner_1.png", SAMPLES / "corner_2.png", out, config(),
+                 matches_file=matches_file, until="affine")
+    run_stage("estimate", config('estimate.methods=["probe-img"]'), Workspace(out))
+    assert seen and all(i.images is not None and i.calibration is None and i.A is None
+                        for i in seen)
+    grey = cv2.imread(str(SAMPLES / "corner_1.png"), cv2.IMREAD_GRAYSCALE)
+    assert seen[0].images[0].shape == grey.shape
+
+
+def test_estimate_keys_by_canonical_spec_and_rejects_repeats(run_dir, tmp_path):
+    out = tmp_path / "keys"
+    shutil.copytree(run_dir, out)
+    run_stage("estimate", config('estimate.methods=[" dlt", "ha @ delaunay"]'), Workspace(out))
+    est = Estimates.load(out / "estimates.json")
+    assert all(list(p["methods"]) == ["dlt", "ha@delaunay"] for p in est.planes)
+    with pytest.raises(InputError, match=r"estimate\.methods: 'rhe-ncc' repeats 'rhe'"):
+        run_stage("estimate", config('estimate.methods=["rhe", "rhe-ncc"]'), Workspace(out),
+                  overwrite=True)

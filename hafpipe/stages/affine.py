@@ -31,13 +31,15 @@ from ..features.delaunay import (delaunay_affines, delaunay_triangles, grid_dela
                                  mean_per_point)
 from ..io import images as img_io
 from ..io.runfiles import AffineSet
+from ..methods import AC_SOURCES
 from . import fundamental as fundamental_stage
 from . import match as match_stage
 from . import segment as segment_stage
 
 log = logging.getLogger(__name__)
-#: The AC sources, in the order of their ids in ``affines.npz``.
-SOURCES = ("delaunay", "asift", "refined")
+#: The AC sources, in the order of their ids in ``affines.npz``
+#: (:data:`hafpipe.methods.AC_SOURCES`, their one list).
+SOURCES = AC_SOURCES
 
 
 def run(job) -> AffineSet:

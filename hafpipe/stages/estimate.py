@@ -39,7 +39,9 @@ import numpy as np
 from ..errors import HafpipeError, InputError
 from ..geometry import transfer_error
 from ..io.results import Estimates
-from ..methods import Calibration, PlaneInput, RHEContext, parse_method, scoring_options
+from ..methods import (AC_SOURCE_PREFERENCE, Calibration, PlaneInput, RHEContext,
+                       canonical_name, parse_method, scoring_options)
+from ..metrics import rms_transfer_error
 from . import affine as affine_stage
 from . import fundamental as fundamental_stage
 from . import match as match_stage
@@ -51,13 +53,24 @@ log = logging.getLogger(__name__)
 def parse_methods(section) -> list:
     """The validated :class:`~hafpipe.methods.MethodSpec` of ``estimate.methods``.
 
+    An AC method accepts the affine stage's sources
+    (:data:`hafpipe.stages.affine.SOURCES`) as ``@SOURCE``.
+
     Raises
     ------
     InputError
-        A spec names no registered method, or a source its method does not
-        accept (the message lists the known methods).
+        A spec names no registered method, a source its method does not
+        accept (the message lists the known methods), or two specs name the
+        same method and source once spaces are stripped and aliases resolved
+        (``rhe`` and its alias ``rhe-ncc``).
     """
-    return [parse_method(s, what="estimate.methods") for s in section["methods"]]
+    specs = []
+    for text in section["methods"]:
+        spec = parse_method(text, ac_sources=affine_stage.SOURCES, what="estimate.methods")
+        if spec in specs:
+            raise InputError(f"estimate.methods: {text!r} repeats {str(spec)!r}")
+        specs.append(spec)
+    return specs
 
 
 def resolve_source(aff: dict, wanted: str | None, default: str) -> str | None:
@@ -78,10 +91,37 @@ def resolve_source(aff: dict, wanted: str | None, default: str) -> str | None:
     choice = wanted or default
     if choice != "auto":
         return choice if choice in present else None
-    for s in ("refined", "asift", "delaunay"):
+    for s in AC_SOURCE_PREFERENCE:
         if s in present:
             return s
     return None
+
+
+def calibration(f, who: str = "rhe") -> Calibration:
+    """The run's :class:`~hafpipe.methods.Calibration` from ``fundamental.npz``.
+
+    Parameters
+    ----------
+    f : the fundamental stage's container (:func:`hafpipe.stages.fundamental.load`).
+    who : the methods that need it, for the error message.
+
+    Raises
+    ------
+    InputError
+        The run is not calibrated.
+    """
+    if not bool(f["calibrated"]):
+        raise InputError(f"estimate: {who} needs calibrated cameras (--cameras P1 P2)")
+    return Calibration(f["K1"], f["K2"], f["R"], f["t"])
+
+
+def load_images(ws) -> tuple:
+    """The run's two grey images (the paths of ``inputs.json``)."""
+    from ..io import images as img_io
+
+    inputs = match_stage.load_inputs(ws)
+    return (img_io.read_image(inputs["image1"]["path"])[0],
+            img_io.read_image(inputs["image2"]["path"])[0])
 
 
 def rhe_context(ws, cfg: dict, f=None, m=None, who: str = "rhe") -> RHEContext:
@@ -99,19 +139,12 @@ def rhe_context(ws, cfg: dict, f=None, m=None, who: str = "rhe") -> RHEContext:
     InputError
         The run is not calibrated.
     """
-    from ..io import images as img_io
-
     if f is None:
         f = fundamental_stage.load(ws)
-    if not bool(f["calibrated"]):
-        raise InputError(f"estimate: {who} needs calibrated cameras (--cameras P1 P2)")
-    inputs = match_stage.load_inputs(ws)
-    g1 = img_io.read_image(inputs["image1"]["path"])[0]
-    g2 = img_io.read_image(inputs["image2"]["path"])[0]
+    cal = calibration(f, who)
     if m is None:
         m = match_stage.load(ws)
-    return RHEContext(Calibration(f["K1"], f["K2"], f["R"], f["t"]), (g1, g2),
-                      m["x1"], m["x2"], cfg["estimate"])
+    return RHEContext(cal, load_images(ws), m["x1"], m["x2"], cfg["estimate"])
 
 
 def run(job) -> Estimates:
@@ -131,7 +164,16 @@ def run(job) -> Estimates:
     Raises
     ------
     InputError
-        A bad method spec or scoring option; RHE on an uncalibrated run.
+        A bad or repeated method spec, a bad scoring option; a method that
+        needs calibration (RHE) on an uncalibrated run.
+
+    Notes
+    -----
+    Each method gets one :class:`~hafpipe.methods.PlaneInput` with all it
+    needs: the plane's points and F always; the ACs of its source (and their
+    points in image 2, their quality) when it needs ACs; the calibration and
+    the grey images when it needs them. ``estimates.json`` keys each method
+    by its canonical spec text (``str(spec)``).
     """
     cfg, ws = job.cfg, job.ws
     section = cfg["estimate"]
@@ -143,9 +185,9 @@ def run(job) -> Estimates:
     planes = segment_stage.load(ws)
     aff = affine_stage.load(ws)
     n = len(m.x1)
-    needing = [str(spec) for spec in specs
-               if spec.method.needs_calibration or spec.method.needs_images]
-    rhe_ctx = rhe_context(ws, cfg, f, m, who=", ".join(needing)) if needing else None
+    needing = [str(spec) for spec in specs if spec.method.needs_calibration]
+    cal = calibration(f, who=", ".join(needing)) if needing else None
+    images = load_images(ws) if any(spec.method.needs_images for spec in specs) else None
     by_source = {}
     records = []
     for k in range(len(planes["H"])):
@@ -153,11 +195,12 @@ def run(job) -> Estimates:
         x1, x2 = m["x1"][idx], m["x2"][idx]
         rec = {"id": k, "n_inliers": int(len(idx)), "inliers": idx.tolist(), "methods": {}}
         shared = {}       # work shared by the methods of this plane (RHE's edges)
-        for spec, text in zip(specs, section["methods"]):
-            method = spec.method
+        for spec in specs:
+            method, text = spec.method, str(spec)
             entry = {"affine_source": None}
             t0 = time.perf_counter()
             try:
+                fields = dict(x1=x1, x2=x2, F=F, shared=shared)
                 if method.needs_acs:
                     source = resolve_source(aff, spec.source, section["affine_source"])
                     if source is None:
@@ -172,19 +215,18 @@ def run(job) -> Estimates:
                         quality = np.where(np.isfinite(q), np.clip(q, 0.0, 1.0), 1.0)
                     entry["affine_source"] = source
                     # Refined ACs come with refined points in image 2.
-                    inp = PlaneInput(x1[sel], x2_src[sel], A[sel], F,
-                                     derived=source == "delaunay", quality=quality,
-                                     shared=shared)
-                elif rhe_ctx is not None and (method.needs_calibration or method.needs_images):
-                    inp = rhe_ctx.plane_input(idx, F=F, shared=shared)
-                else:
-                    inp = PlaneInput(x1, x2, None, F, shared=shared)
-                res = method.run(inp, section)
+                    fields.update(x1=x1[sel], x2=x2_src[sel], A=A[sel],
+                                  derived=source == "delaunay", quality=quality)
+                if method.needs_calibration:
+                    fields["calibration"] = cal
+                if method.needs_images:
+                    fields["images"] = images
+                res = method.run(PlaneInput(**fields), section)
                 H, inl = res.H, res.inliers
                 entry.update(res.extra)
                 err = transfer_error(H, x1, x2)
                 entry.update(H=H.tolist(), n_inliers=int(inl.sum()),
-                             rms_px=float(np.sqrt(np.mean(err ** 2))),
+                             rms_px=rms_transfer_error(H, x1, x2),
                              median_px=float(np.median(err)))
             except HafpipeError as exc:
                 entry.update(H=None, error=str(exc))
@@ -201,27 +243,31 @@ def load(ws) -> Estimates:
 
 
 def best_method(rec: dict, prefer=("haf", "ha", "3pt", "magsac", "opencv", "dlt", "rhe-min"),
-                sources=("refined", "asift", "delaunay")) -> str | None:
+                sources=AC_SOURCE_PREFERENCE) -> str | None:
     """The method whose H a downstream stage uses by default for a plane.
 
     Parameters
     ----------
     rec : one plane of ``estimates.json``.
-    prefer : method names, best first.
+    prefer : method names (or aliases), best first.
     sources : AC sources, best first.
 
     Returns
     -------
     The spec text (a key of ``rec["methods"]``) of the first method of
-    ``prefer`` that produced an H; among its AC-source variants the one
+    ``prefer`` that produced an H (names compared after resolving aliases:
+    a key ``rhe-ncc`` counts as ``rhe``); among its AC-source variants the one
     whose ACs were the best available (``sources`` order, judged by the
     source actually used). None when no preferred method produced an H.
     """
     rank = {s: i for i, s in enumerate(sources)}
+    names = {text: canonical_name(parse_method(text, check=False).name)
+             for text in rec["methods"]}
     for p in prefer:
+        p = canonical_name(p)
         cands = [(rank.get(e.get("affine_source"), len(rank)), text)
                  for text, e in rec["methods"].items()
-                 if parse_method(text, check=False).name == p and e.get("H") is not None]
+                 if names[text] == p and e.get("H") is not None]
         if cands:
             return min(cands)[1]
     return None
