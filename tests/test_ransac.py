@@ -241,6 +241,30 @@ class MeanEstimator:
         return np.array([i not in self.reject for i in idx[:, 0]])
 
 
+class NoSampleTest:
+    """An estimator without the optional ``sample_ok``."""
+
+    sample_size = 1
+    n = 3
+
+    def solve(self, idx):
+        return np.zeros(len(idx)), np.ones(len(idx), bool)
+
+    def residuals(self, models, out=None):
+        return np.zeros((len(models), self.n))
+
+    def refine(self, inliers, model=None, final=False, weights=None, repeat=False):
+        return 0.0
+
+
+def test_estimator_protocol_leaves_sample_ok_optional():
+    from hafpipe.robust.ransac import Estimator
+
+    assert isinstance(NoSampleTest(), Estimator)
+    assert isinstance(MeanEstimator([1.0, 2.0]), Estimator)
+    assert ransac(NoSampleTest(), 0.5, max_iterations=5, seed=0).success
+
+
 def test_generic_loop_adaptive_stop_and_counts():
     y = np.r_[np.full(80, 5.0), np.linspace(100, 200, 20)]
     est = MeanEstimator(y)

@@ -175,3 +175,15 @@ def test_problem_is_immutable_and_sigma_is_a_value(rng):
     Hi, _ = pb.solve()
     Hw, _ = pb.solve(weighting=est.weighting)
     assert not np.allclose(Hi, Hw, rtol=0, atol=1e-15)
+
+
+def test_weighting_leaves_the_callers_arrays_writable():
+    from hafpipe.solvers.weighting import AffineWeighting
+
+    gate, t = np.ones(4), np.full(4, 0.5)
+    wt = AffineWeighting(0.1, gate, t, None)
+    gate[0] = 0.0                       # the caller's array is still its own
+    assert gate.flags.writeable and t.flags.writeable
+    assert not wt.gate.flags.writeable and not wt.t_weight.flags.writeable
+    with pytest.raises(ValueError):
+        wt.t_weight[0] = 2.0

@@ -104,7 +104,8 @@ class Estimator(Protocol):
     def refine(self, inliers: np.ndarray, model: Any = None, final: bool = False,
                weights: np.ndarray | None = None, repeat: bool = False) -> Any | None: ...
 
-    def sample_ok(self, idx: np.ndarray) -> np.ndarray: ...
+    # sample_ok(idx) is optional (see above), so it is not a member of the
+    # Protocol: isinstance(est, Estimator) holds for estimators without it.
 
 
 @dataclass(frozen=True, eq=False)

@@ -2,8 +2,18 @@
 
 Every solver is a pure function of arrays, vectorised over leading batch
 dimensions, returning ``(H, ok)``; ``ok`` is False for samples that do not
-determine a homography. The registry :data:`SOLVERS` is what the API, RANSAC
-and the CLI dispatch on.
+determine a homography (``dlt``, ``three_point``, ``ha``, ``haf``; ``rhe/``,
+the rotation-axis search of RHE; ``refine``, Levenberg–Marquardt).
+:data:`SOLVERS` names the sampled solvers with what each needs: the one-shot
+API (:func:`hafpipe.solvers.problem.estimate_homography`) and hafpipe's
+RANSAC (:mod:`hafpipe.robust.homography`) dispatch on it; the stages, the
+evaluations and the CLI go through the method registry
+(:data:`hafpipe.methods.REGISTRY`), whose entries name a solver.
+
+``problem.py``: the immutable :class:`~hafpipe.solvers.problem.Problem` that
+prepares a correspondence set once (normalization, F basis, row weights);
+``weighting.py``: the affine σ and row weights as values
+(:class:`~hafpipe.solvers.weighting.AffineWeighting`).
 """
 from __future__ import annotations
 

@@ -10,11 +10,11 @@ def ha(x1, x2, A, point_weight=None, affine_weight=None):
     Each AC gives the four affine rows of eq. 5 — the Jacobian relations of
     eqs. 9–13 multiplied by the scale ``s = h31 u1 + h32 v1 + h33`` — and the
     two DLT rows of eq. 6; the stacked homogeneous system ``B h = 0`` (eq. 7)
-    is solved by SVD. The matrix printed as eq. 7 has two misprints that the
-    rows here (:func:`hafpipe.solvers._linear.affine_rows`, derived from eq. 5)
-    do not copy: in row 1 the h32 coefficient is −a11·v1, in row 4 the h31
-    coefficient is −a22·u1 (Barath & Hajder's paper; the misprints are listed
-    in the team's ``../shared/paper/NOTES.md``, outside this repository).
+    is solved by SVD. The matrix printed as eq. 7 in the paper (Barath &
+    Hajder) has two misprints that the rows here
+    (:func:`hafpipe.solvers._linear.affine_rows`, derived from eq. 5) do not
+    copy: in row 1 the h32 coefficient is −a11·v1, in row 4 the h31
+    coefficient is −a22·u1, as expanding eq. 5 gives.
 
     Parameters
     ----------

@@ -128,7 +128,7 @@ class Problem:
         put("affine_weights", None if affine_weights is None else _frozen(affine_weights))
         put("affine_sigma_auto", affine_sigma is None)
         put("affine_sigma_scale", float(affine_sigma_scale))
-        put("initial", self.weighting(
+        put("initial", self.make_weighting(
             DEFAULT_AFFINE_SIGMA if affine_sigma is None else affine_sigma,
             np.ones(self.n), np.ones(self.n)))
 
@@ -136,7 +136,7 @@ class Problem:
         raise AttributeError(f"Problem is immutable (cannot set {name!r})")
 
     # -- weights ---------------------------------------------------------
-    def weighting(self, sigma_rel: float, gate=None, t_weight=None) -> AffineWeighting:
+    def make_weighting(self, sigma_rel: float, gate=None, t_weight=None) -> AffineWeighting:
         """The :class:`AffineWeighting` of σ_rel, a gate and t weights (N,)
         (None: those of :attr:`initial`)."""
         gate = self.initial.gate if gate is None else gate
@@ -251,12 +251,12 @@ class Problem:
             return SigmaEstimate(wt, False)
         ref = self.reference_fit(idx, scale)
         if ref is not None:
-            wt = self.weighting(wt.sigma, self.gate_affine_outliers(ref, idx, wt.gate),
+            wt = self.make_weighting(wt.sigma, self.gate_affine_outliers(ref, idx, wt.gate),
                                 wt.t_weight)
         est = self.variance_component_sigma(idx, scale, start, weighting=wt)
         if est is None:
             return SigmaEstimate(wt, False)
-        wt = self.weighting(est.sigma * self.affine_sigma_scale, wt.gate, est.t_weight)
+        wt = self.make_weighting(est.sigma * self.affine_sigma_scale, wt.gate, est.t_weight)
         return SigmaEstimate(wt, True, est.H if self.affine_sigma_scale == 1.0 else None)
 
     def variance_component_sigma(self, idx=None, scale=None, start=None,

@@ -36,9 +36,14 @@ class AffineWeighting:
     row_w: np.ndarray | None
 
     def __post_init__(self):
-        for a in (self.gate, self.t_weight, self.row_w):
+        # Read-only views: the weighting cannot be changed through them, and
+        # the caller's own arrays stay writable.
+        for name in ("gate", "t_weight", "row_w"):
+            a = getattr(self, name)
             if a is not None:
-                a.setflags(write=False)
+                v = np.asarray(a).view()
+                v.setflags(write=False)
+                object.__setattr__(self, name, v)
 
 
 @dataclass(frozen=True, eq=False)
