@@ -805,3 +805,18 @@ def test_json_result_files_round_trip(tmp_path):
     assert list(Normals.load(n.save(tmp_path / "normals.json")).by_id()) == [0]
     r = RenderFiles(files=["a.png"], fingerprint="r" * 64, seconds=0.1)
     assert RenderFiles.load(r.save(tmp_path / "render.json")).files == ["a.png"]
+
+
+def test_containers_saved_outside_the_runner_have_no_seconds(tmp_path):
+    from hafpipe.io.results import Estimates, Normals, RenderFiles
+    from hafpipe.io.runfiles import Planes
+
+    for c, name in ((Estimates(planes=[], fingerprint="f"), "estimates.json"),
+                    (Normals(fingerprint="f"), "normals.json"),
+                    (RenderFiles(files=[], fingerprint="f"), "render.json")):
+        assert c.seconds is None
+        back = type(c).load(c.save(tmp_path / name))
+        assert back.seconds is None and back.fingerprint == "f"
+    p = Planes(labels=np.array([0, -1]), H=np.eye(3)[None], min_support=1, fingerprint="f")
+    back = Planes.load(p.save(tmp_path / "planes.npz"))
+    assert back.seconds is None and back.labels.tolist() == [0, -1]

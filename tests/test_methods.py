@@ -259,6 +259,16 @@ def test_stage_offers_its_ac_sources_to_a_registered_ac_method():
         unregister("toy-ac")
 
 
+def test_estimate_help_lists_a_method_registered_after_import(toy):
+    from click.testing import CliRunner
+
+    from hafpipe.cli.app import cli
+
+    r = CliRunner().invoke(cli, ["estimate", "--help"])
+    assert r.exit_code == 0, r.output
+    assert "toy-dlt" in r.output and "a test's DLT of all points" in r.output
+
+
 # --- the registry's rules ---------------------------------------------------------
 
 def test_specs_sort_by_name_then_source():

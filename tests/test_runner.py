@@ -91,7 +91,7 @@ def test_workspace_paths_come_from_the_list(tmp_path):
     ws = Workspace(tmp_path)
     assert ws.path("segment") == tmp_path / "planes.npz"
     assert ws.path("inputs") == tmp_path / "inputs.json"
-    with pytest.raises(Exception, match="hafpipe segment"):
+    with pytest.raises(InputError, match="hafpipe segment"):
         ws.require("segment")
 
 
@@ -222,7 +222,7 @@ def test_normals_only_for_calibrated_runs(matches_file, tmp_path, caplog):
     assert not (out / "normals.json").exists()
     assert any("normals: skipped (uncalibrated" in r.getMessage() for r in caplog.records)
     assert not Summary.load(out / "summary.json").calibrated
-    with pytest.raises(Exception, match="calibrated cameras"):
+    with pytest.raises(InputError, match="calibrated cameras"):
         run_stage("normals", config(), Workspace(out))
 
 
@@ -230,10 +230,93 @@ def test_failing_stage_keeps_its_previous_file(run_dir, tmp_path):
     out = tmp_path / "fail"
     shutil.copytree(run_dir, out)
     before = (out / "planes.npz").read_bytes()
-    with pytest.raises(Exception):
+    with pytest.raises(InputError, match="unknown method 'nope'"):
         run_stage(stage("segment"), config("segment.method=nope"), Workspace(out),
                   overwrite=True)
     assert (out / "planes.npz").read_bytes() == before
+
+
+# -- the commands ------------------------------------------------------------------
+
+def test_stage_commands_come_from_the_list():
+    from hafpipe.cli import stages as cli_stages
+
+    assert list(cli_stages.STAGE_COMMANDS) == [s.name for s in STAGES]
+    for s in STAGES:
+        assert getattr(cli_stages, f"{s.name}_cmd") is cli_stages.STAGE_COMMANDS[s.name]
+
+
+def test_a_stage_without_an_example_still_has_a_help(monkeypatch):
+    from click.testing import CliRunner
+
+    from hafpipe.cli import stages as cli_stages
+    from hafpipe.cli.app import cli
+
+    monkeypatch.delitem(cli_stages.EXAMPLES, "render")
+    r = CliRunner().invoke(cli, ["render", "--help"])
+    assert r.exit_code == 0, r.output
+    assert "Example" not in r.output and "Overlay PNGs" in r.output
+
+
+def test_summary_command_help_and_options():
+    from click.testing import CliRunner
+
+    from hafpipe.cli.app import cli
+
+    r = CliRunner().invoke(cli, ["summary", "--help"])
+    assert r.exit_code == 0, r.output
+    text = " ".join(r.output.split())
+    assert "--force" not in text
+    assert "Reads the earlier stages' files in the run folder DIR" in text
+    assert "hafpipe summary --out out/corner" in text
+
+
+def test_summary_command_keeps_the_run_config(run_dir, tmp_path):
+    out = tmp_path / "sum"
+    shutil.copytree(run_dir, out)
+    before = (out / "config.resolved.json").read_bytes()
+    run_command("summary", load_config(None), out)     # not the run's config
+    assert (out / "config.resolved.json").read_bytes() == before
+    assert Summary.load(out / "summary.json").n_planes == 3
+
+
+def test_summary_command_on_a_folder_that_is_no_run(tmp_path):
+    from hafpipe.cli.app import main
+
+    missing = tmp_path / "nope"
+    with pytest.raises(InputError, match="not a run folder"):
+        run_command("summary", config(), missing)
+    assert not missing.exists()
+    with pytest.raises(SystemExit) as exc:
+        main(["summary", "--out", str(missing)])
+    assert exc.value.code == 2 and not missing.exists()
+
+
+def test_progress_of_long_stages_unless_quiet(run_dir, tmp_path):
+    from click.testing import CliRunner
+
+    from hafpipe.cli.app import cli
+
+    out = tmp_path / "prog"
+    shutil.copytree(run_dir, out)
+    args = ["segment", "--out", str(out), "--config", "fast", "--force"]
+    r = CliRunner().invoke(cli, args)
+    assert r.exit_code == 0, r.output
+    assert "[segment] " in r.stderr
+    r = CliRunner().invoke(cli, ["-q", *args])
+    assert r.exit_code == 0 and "[segment]" not in r.stderr
+
+
+def test_format_version_comes_from_the_containers():
+    import hafpipe.io
+
+    for s in STAGES:
+        assert len(s.containers) == len(s.outputs), s.name
+        assert s.format_version == max(getattr(hafpipe.io, c).FORMAT_VERSION
+                                       for c in s.containers)
+        for c, o in zip(s.containers, s.outputs):
+            kind = getattr(hafpipe.io, c).KIND
+            assert kind.startswith("hafpipe."), (s.name, c)
 
 
 # -- the estimate stage: one PlaneInput with everything a method needs -------------

@@ -13,22 +13,26 @@ from pathlib import Path
 import click
 
 from ..config import load_config
-from ..pipeline.chain import NAMES, STAGES, stage
+from ..methods.registry import AC_SOURCES
+from ..pipeline.chain import INPUTS, NAMES, STAGES, stage
 
 STAGE_NAMES = [s.name for s in STAGES]
 
 IMAGE = click.Path(exists=False, dir_okay=False, path_type=Path)
 
 
-def common(f):
-    """--out, --config, --set, --force: shared by every stage command."""
-    f = click.option("--force", is_flag=True, help="Redo even if the output is up to date.")(f)
+def common(f, force: bool = True):
+    """--out, --config, --set and --force: the options of the stage commands
+    (``force`` False: no --force, and --out must be an existing run folder)."""
+    if force:
+        f = click.option("--force", is_flag=True, help="Redo even if the output is up to date.")(f)
     f = click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
                      help="Override one config option (repeatable), e.g. --set segment.threshold=2.5")(f)
     f = click.option("--config", "preset", default=None, metavar="NAME|FILE",
                      help="Preset in configs/ (e.g. default, fast, accurate) or a TOML file.")(f)
     f = click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
-                     help="Run folder (created if needed).")(f)
+                     help="Run folder (created if needed)." if force
+                     else "Run folder of an earlier run.")(f)
     return f
 
 
@@ -56,54 +60,86 @@ def _progress(ctx, label):
 
 
 EXAMPLES = {
+    "match": "hafpipe match data_samples/corner_1.png data_samples/corner_2.png --out out/corner",
     "fundamental": "hafpipe fundamental --out out/corner --set fundamental.method=ransac8",
     "segment": "hafpipe segment --out out/corner --set segment.threshold=2.5 --set segment.max_planes=4",
     "affine": "hafpipe affine --out out/corner --source delaunay --source refined",
     "estimate": "hafpipe estimate --out out/corner --set 'estimate.methods=[\"opencv\",\"ha@refined\",\"rhe-min\"]'",
     "normals": "hafpipe normals --out out/corner",
     "render": "hafpipe render --out out/corner --set render.render_3d=false",
+    "summary": "hafpipe summary --out out/corner",
 }
+"""An example command line per stage, for ``--help`` (a stage without one shows none)."""
 
 
-def _stage_command(name: str, summary: str | None = None, extra_options=()):
-    help_text = (f"{summary or stage(name).summary}\n\nReads the earlier stages' files in the run "
-                 f"folder DIR (--out) and writes its own; skipped when up to date.\n\n\b\nExample:\n  "
-                 f"{EXAMPLES[name]}")
+def _estimate_summary() -> str:
+    from ..methods import describe
 
-    @click.command(name=name, help=help_text)
-    @common
+    return (stage("estimate").summary +
+            "\n\n\b\nMethods (estimate.methods: NAME or NAME@SOURCE,\n"
+            f"SOURCE = {' | '.join(AC_SOURCES)} for the AC methods):\n" + describe())
+
+
+#: A stage's first help paragraph when it is not its summary line: a
+#: function, called each time the help is shown (the method registry can
+#: grow after import).
+SUMMARIES = {"estimate": _estimate_summary}
+
+
+class StageCommand(click.Command):
+    """A stage command whose help text is built when it is shown
+    (``help_text()``), so that it lists what is registered by then."""
+
+    def __init__(self, *args, help_text=None, **kwargs):
+        self._help_text = help_text
+        super().__init__(*args, **kwargs)
+
+    @property
+    def help(self):
+        return self._help_text() if self._help_text is not None else None
+
+    @help.setter
+    def help(self, value):   # click.Command.__init__ assigns it: the text is help_text()
+        pass
+
+
+def _help_text(name: str) -> str:
+    st = stage(name)
+    summary = SUMMARIES[name]() if name in SUMMARIES else st.summary
+    text = summary
+    if set(st.reads) - {INPUTS}:
+        text += ("\n\nReads the earlier stages' files in the run folder DIR (--out) and writes "
+                 "its own; " + ("skipped when up to date." if st.fingerprinted
+                                else "rewritten every time."))
+    if EXAMPLES.get(name):
+        text += f"\n\n\b\nExample:\n  {EXAMPLES[name]}"
+    return text
+
+
+def _stage_command(name: str, extra_options=()):
+    """The click command of stage ``name``: the common options (no --force for
+    an unfingerprinted stage), ``extra_options``, progress reports for
+    stages with :attr:`~hafpipe.pipeline.chain.Stage.progress` (not with -q)."""
+    st = stage(name)
+
     @click.pass_context
-    def cmd(ctx, out_dir, preset, overrides, force, **extra):
+    def cmd(ctx, out_dir, preset, overrides, force=False, **extra):
         from ..pipeline.runner import run_command
 
         overrides = list(overrides)
         if extra.get("sources"):  # affine --source …: shorthand for affine.sources
             overrides.append("affine.sources=[" + ",".join(f'"{s}"' for s in extra["sources"]) + "]")
+        inputs = None
+        if "image1" in extra:     # match: the run's inputs
+            inputs = {k: extra[k] for k in ("image1", "image2", "cameras", "matches_file")}
         cfg = load_config(preset, overrides)
-        path = run_command(name, cfg, out_dir, overwrite=force)
+        path = run_command(name, cfg, out_dir, overwrite=force,
+                           progress=_progress(ctx, name) if st.progress else None, inputs=inputs)
         click.echo(str(path))
-    for opt in extra_options:
+    cmd = common(cmd, force=st.fingerprinted)
+    for opt in extra_options:     # before the common options in --help
         cmd = opt(cmd)
-    return cmd
-
-
-@click.command("match")
-@pair_inputs
-@common
-@click.pass_context
-def match_cmd(ctx, image1, image2, cameras, matches_file, out_dir, preset, overrides, force):
-    """ASIFT matching: matches.npz, each match with its local affine frame.
-
-    \b
-    Example:
-      hafpipe match data_samples/corner_1.png data_samples/corner_2.png --out out/corner
-    """
-    from ..pipeline.runner import run_command
-
-    cfg = load_config(preset, list(overrides))
-    inputs = dict(image1=image1, image2=image2, cameras=cameras, matches_file=matches_file)
-    click.echo(str(run_command("match", cfg, out_dir, overwrite=force,
-                               progress=_progress(ctx, "match"), inputs=inputs)))
+    return click.command(name=name, cls=StageCommand, help_text=lambda: _help_text(name))(cmd)
 
 
 RUN_HELP = f"""All stages: {' → '.join(STAGE_NAMES)}.
@@ -136,32 +172,13 @@ def run_cmd(ctx, image1, image2, cameras, matches_file, until, out_dir, preset, 
     click.echo(str(path))
 
 
-fundamental_cmd = _stage_command("fundamental")
-segment_cmd = _stage_command("segment")
-affine_cmd = _stage_command(
-    "affine", extra_options=(click.option("--source", "sources", multiple=True,
-                                          type=click.Choice(["delaunay", "asift", "refined"]),
-                                          help="AC source (repeatable); default: affine.sources."),))
+#: Options of a stage command besides the common ones.
+EXTRA_OPTIONS = {
+    "match": (pair_inputs,),
+    "affine": (click.option("--source", "sources", multiple=True, type=click.Choice(AC_SOURCES),
+                            help="AC source (repeatable); default: affine.sources."),),
+}
 
-
-def _estimate_summary() -> str:
-    from ..methods import AC_SOURCES, describe
-
-    return (stage("estimate").summary +
-            "\n\n\b\nMethods (estimate.methods: NAME or NAME@SOURCE,\n"
-            f"SOURCE = {' | '.join(AC_SOURCES)} for the AC methods):\n" + describe())
-
-
-estimate_cmd = _stage_command("estimate", _estimate_summary())
-normals_cmd = _stage_command("normals")
-render_cmd = _stage_command("render")
-
-
-@click.command("summary")
-@common
-def summary_cmd(out_dir, preset, overrides, force):
-    """Collect the run folder's results into DIR/summary.json."""
-    from ..pipeline.runner import run_command
-
-    cfg = load_config(preset, list(overrides))
-    click.echo(str(run_command("summary", cfg, out_dir, overwrite=force)))
+#: One command per stage of the stage list, ``hafpipe.cli.stages.<name>_cmd``.
+STAGE_COMMANDS = {s.name: _stage_command(s.name, EXTRA_OPTIONS.get(s.name, ())) for s in STAGES}
+globals().update({f"{n}_cmd": c for n, c in STAGE_COMMANDS.items()})

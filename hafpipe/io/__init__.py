@@ -12,10 +12,13 @@
 * :mod:`~hafpipe.io.matches` — external correspondences (plain text,
   ``_pts.txt``, AdelaideRMF ``.mat``);
 * :mod:`~hafpipe.io.truth` — ground truth of synthetic scenes (``truth.json``);
-* :mod:`~hafpipe.io.runfiles` — the run folder's stage files as typed
-  containers (:class:`MatchSet`, :class:`Fundamental`, :class:`Planes`,
-  :class:`AffineSet`, :class:`Estimates`, :class:`Normals`, …), each with
-  ``save``/``load``.
+* :mod:`~hafpipe.io.runfiles` — the run folder's input and array files as
+  typed containers (:class:`RunInputs`, :class:`MatchSet`,
+  :class:`Fundamental`, :class:`Planes`, :class:`AffineSet`), each with
+  ``save``/``load``;
+* :mod:`~hafpipe.io.results` — the result files' containers
+  (:class:`Estimates`, :class:`Normals`, :class:`PointNormals`,
+  :class:`RenderFiles`, :class:`Summary`).
 
 Every problem a user can cause raises :class:`hafpipe.errors.InputError`
 with a one-line message naming the file (and line, for text files).

@@ -102,10 +102,17 @@ def _set(obj, **values):
 
 
 def _meta(doc) -> dict:
+    """The ``fingerprint``/``seconds`` of a loaded file; ``seconds`` None when
+    it is absent or null (a container saved outside the runner)."""
     out = {"fingerprint": str(doc["fingerprint"])}
-    if "seconds" in doc:
+    if "seconds" in doc and doc["seconds"] is not None:
         out["seconds"] = float(doc["seconds"])
     return out
+
+
+def _seconds(seconds) -> dict:
+    """The ``seconds`` entry of an ``.npz`` (none when unset: npz stores no null)."""
+    return {} if seconds is None else {"seconds": seconds}
 
 
 # -- inputs.json --------------------------------------------------------------
@@ -208,7 +215,7 @@ class MatchSet(FieldAccess):
         """Write ``matches.npz``."""
         return save_npz(path, self.KIND, self.FORMAT_VERSION,
                         fingerprint=_require_fingerprint(self, path), source=self.source,
-                        seconds=self.seconds, x1=self.x1, x2=self.x2, A=self.A,
+                        **_seconds(self.seconds), x1=self.x1, x2=self.x2, A=self.A,
                         ratio=self.ratio, size1=self.size1, labels=self.labels)
 
     @classmethod
@@ -278,7 +285,7 @@ class Fundamental(FieldAccess):
 
     def save(self, path) -> Path:
         """Write ``fundamental.npz``."""
-        arrays = dict(F=self.F, inliers=self.inliers, source=self.source, seconds=self.seconds,
+        arrays = dict(F=self.F, inliers=self.inliers, source=self.source, **_seconds(self.seconds),
                       calibrated=self.calibrated)
         if self.calibrated:
             arrays.update(K1=self.K1, K2=self.K2, R=self.R, t=self.t)
@@ -343,7 +350,7 @@ class Planes(FieldAccess):
         """Write ``planes.npz``."""
         return save_npz(path, self.KIND, self.FORMAT_VERSION,
                         fingerprint=_require_fingerprint(self, path), labels=self.labels,
-                        H=self.H, seconds=self.seconds, min_support=self.min_support)
+                        H=self.H, **_seconds(self.seconds), min_support=self.min_support)
 
     @classmethod
     def load(cls, path) -> "Planes":
@@ -423,7 +430,7 @@ class AffineSet(FieldAccess):
         return save_npz(path, self.KIND, self.FORMAT_VERSION,
                         fingerprint=_require_fingerprint(self, path),
                         source_names=np.array(self.source_names), triangles=self.triangles,
-                        triangle_plane=self.triangle_plane, seconds=self.seconds,
+                        triangle_plane=self.triangle_plane, **_seconds(self.seconds),
                         point=self.point, A=self.A, source=self.source, quality=self.quality,
                         x2=self.x2)
 

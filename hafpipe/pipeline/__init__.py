@@ -11,6 +11,7 @@ far the data has come::
     affines.npz        affine        affine correspondences per source
     estimates.json     estimate      H of every plane by every method
     normals.json       normals       plane normals (calibrated runs)
+    point_normals.npz  normals       per-point normals from the ACs
     render/            render        overlays, 3D export and rendering
     summary.json       summary       everything a user looks at first
 
@@ -27,7 +28,8 @@ far the data has come::
 A stage is skipped when its output's stored *fingerprint* — a hash of the
 stage's config section, the format version and the fingerprints of the
 files it read — is unchanged. The stages' code is in :mod:`hafpipe.stages`,
-their files' containers in :mod:`hafpipe.io.runfiles`; formats are in
+their files' containers in :mod:`hafpipe.io.runfiles` and
+:mod:`hafpipe.io.results`; formats are in
 ``docs/formats.md``.
 """
 from .chain import NAMES, STAGES, Stage, stage

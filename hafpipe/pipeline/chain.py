@@ -13,8 +13,12 @@ the stage modules may import the pipeline package without a cycle.
 
 Adding a stage: write ``hafpipe/stages/<name>.py`` with
 ``run(job) -> container`` (see :class:`~hafpipe.pipeline.runner.StageJob`),
-a container class in :mod:`hafpipe.io.runfiles` for its file, and one
-:class:`Stage` entry here, in pipeline order.
+a container class for its file in :mod:`hafpipe.io.runfiles` or
+:mod:`hafpipe.io.results` (exported by :mod:`hafpipe.io`, named in
+:attr:`Stage.containers`), and one :class:`Stage` entry here, in pipeline
+order. Its command ``hafpipe <name>`` (help from :attr:`Stage.summary`;
+an example line in ``hafpipe.cli.stages.EXAMPLES`` if you like), ``--until``,
+the runner and the batch makefile follow from the entry.
 """
 from __future__ import annotations
 
@@ -44,8 +48,11 @@ class Stage:
     reads : tuple of str
         Stages (or :data:`INPUTS`) whose files it reads: their stored
         fingerprints enter this stage's fingerprint.
+    containers : tuple of str
+        The :mod:`hafpipe.io` container class of each output (``"MatchSet"``).
     format_version : int
-        Layout version of its files (enters the fingerprint).
+        Layout version of its files, the highest ``FORMAT_VERSION`` of its
+        :attr:`containers` (enters the fingerprint).
     reads_if_present : tuple of str
         Stages read only when their file exists (render: the normals).
     only_if : str or None
@@ -69,7 +76,7 @@ class Stage:
     name: str
     outputs: tuple[str, ...]
     reads: tuple[str, ...]
-    format_version: int = 1
+    containers: tuple[str, ...] = ()
     reads_if_present: tuple[str, ...] = ()
     only_if: str | None = None
     config_extra: tuple[str, ...] = ()
@@ -84,6 +91,13 @@ class Stage:
         return self.outputs[0]
 
     @property
+    def format_version(self) -> int:
+        """The highest ``FORMAT_VERSION`` of :attr:`containers` (imported on use)."""
+        import hafpipe.io
+
+        return max(getattr(hafpipe.io, c).FORMAT_VERSION for c in self.containers)
+
+    @property
     def module(self):
         """The stage's code, ``hafpipe.stages.<name>`` (imported on first use)."""
         return importlib.import_module(f"hafpipe.stages.{self.name}")
@@ -95,29 +109,33 @@ class Stage:
 
 
 STAGES: tuple[Stage, ...] = (
-    Stage("match", ("matches.npz",), (INPUTS,), progress=True,
+    Stage("match", ("matches.npz",), (INPUTS,), ("MatchSet",), progress=True,
           summary="ASIFT matching: matches.npz, each match with its local affine frame."),
-    Stage("fundamental", ("fundamental.npz",), (INPUTS, "match"), config_extra=("cameras",),
+    Stage("fundamental", ("fundamental.npz",), (INPUTS, "match"), ("Fundamental",),
+          config_extra=("cameras",),
           summary="Fundamental matrix: exact from the cameras, else USAC_MAGSAC "
                   "(fundamental.npz)."),
-    Stage("segment", ("planes.npz",), ("match", "fundamental"), progress=True,
+    Stage("segment", ("planes.npz",), ("match", "fundamental"), ("Planes",), progress=True,
           summary="Sequential-RANSAC plane segmentation with the HA 2-AC solver (planes.npz)."),
-    Stage("affine", ("affines.npz",), (INPUTS, "match", "fundamental", "segment"),
+    Stage("affine", ("affines.npz",), (INPUTS, "match", "fundamental", "segment"), ("AffineSet",),
           summary="Affine correspondences per plane: Delaunay/3PT, ASIFT, refined "
                   "(affines.npz)."),
     Stage("estimate", ("estimates.json",), ("match", "fundamental", "segment", "affine"),
+          ("Estimates",),
           updates_summary=True,
           summary="H of every plane by every method of estimate.methods (estimates.json). "
                   "hafpipe's own RANSAC scores with MAGSAC++ "
                   "(estimate.scoring = magsac | msac)."),
     Stage("normals", ("normals.json", "point_normals.npz"),
-          ("match", "fundamental", "affine", "estimate"), only_if="calibrated",
+          ("match", "fundamental", "affine", "estimate"), ("Normals", "PointNormals"),
+          only_if="calibrated",
           updates_summary=True,
           summary="Plane and per-point surface normals, calibrated runs only (normals.json)."),
     Stage("render", ("render/render.json",), (INPUTS, "match", "fundamental", "segment", "affine"),
+          ("RenderFiles",),
           reads_if_present=("normals",),
           summary="Overlay PNGs, PLY/GLB export and an off-screen 3D rendering (render/)."),
-    Stage("summary", ("summary.json",), (INPUTS, "match", "fundamental", "segment"),
+    Stage("summary", ("summary.json",), (INPUTS, "match", "fundamental", "segment"), ("Summary",),
           reads_if_present=("affine", "estimate", "normals"), fingerprinted=False,
           summary="Collect the run folder's results into DIR/summary.json."),
 )

@@ -203,7 +203,9 @@ def run_command(name: str, cfg: dict, out_dir, overwrite: bool = False,
 
     Saves the configuration, runs the stage (:func:`run_stage`) and, for
     stages with :attr:`~Stage.updates_summary`, rewrites ``summary.json``
-    once the estimates exist.
+    once the estimates exist. An unfingerprinted stage (the summary) only
+    reads the folder: it neither creates it nor rewrites
+    ``config.resolved.json`` (which must stay the config the run used).
 
     Parameters
     ----------
@@ -224,9 +226,20 @@ def run_command(name: str, cfg: dict, out_dir, overwrite: bool = False,
     -------
     Path
         The stage's output file.
+
+    Raises
+    ------
+    InputError
+        An unfingerprinted stage on a folder that is no run folder (no
+        ``inputs.json``).
     """
     stage = chain.stage(name)
     ws = Workspace(Path(out_dir))
+    if not stage.fingerprinted:
+        if not ws.exists(chain.INPUTS):
+            raise InputError(f"{out_dir}: not a run folder (no {chain.INPUTS_FILE}; "
+                             f"run {chain.INPUTS_PRODUCER} first)")
+        return run_stage(stage, cfg, ws, overwrite=overwrite, progress=progress)
     ws.ensure()
     if inputs is not None:
         record_inputs(ws, **inputs)

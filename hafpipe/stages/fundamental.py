@@ -21,8 +21,6 @@ from ..io.runfiles import Fundamental
 from . import match as match_stage
 
 log = logging.getLogger(__name__)
-FORMAT_VERSION = 1
-KIND = "hafpipe.fundamental"
 METHODS = {"magsac": cv2.USAC_MAGSAC, "ransac8": cv2.FM_RANSAC}
 
 

@@ -53,7 +53,7 @@ def run(job) -> Summary:
         inputs=inputs.as_dict(), n_matches=len(m), match_source=m.source,
         fundamental={"F": f.F.tolist(), "source": f.source, "n_inliers": int(f.inliers.sum())},
         calibrated=f.calibrated, n_planes=len(planes), planes=planes,
-        stage_seconds={k: float(v) for k, v in stage_seconds.items()},
+        stage_seconds={k: None if v is None else float(v) for k, v in stage_seconds.items()},
         wall_seconds=dict(job.wall), config=job.cfg)
 
 
