@@ -130,6 +130,24 @@ def test_read_sequence_layout(synth):
     assert seq.projection(seq.views[0]).shape == (3, 4)
 
 
+def test_read_sequence_3d_line_segments(tmp_path):
+    """``3D/*.l3d``: the segments' endpoints as written; absent → InputError."""
+    root = tmp_path / "lines"
+    write_sequence(root, images=False)
+    (root / "images").mkdir()
+    cv2.imwrite(str(root / "images" / "synth.000.png"), np.zeros((8, 8), np.uint8))
+    with pytest.raises(InputError, match="no .l3d"):
+        read_sequence(root).segments3d()
+    L = np.array([[0.0, 0.0, 0.0, 0.0, 1.5, 0.0], [1.0, -2.0, 3.0, 4.0, 5.0, -6.25]])
+    np.savetxt(root / "3D" / "synth.l3d", L)
+    seq = read_sequence(root)
+    assert seq.l3d == root / "3D" / "synth.l3d"
+    np.testing.assert_array_equal(seq.segments3d(), L)
+    (root / "3D" / "synth.l3d").write_text("1 2 3\n")
+    with pytest.raises(InputError, match="6 finite numbers"):
+        read_sequence(root).segments3d()
+
+
 def test_read_sequence_variants(tmp_path):
     """``NNN.P`` beside the images, ``-1`` markers, only the ``~`` nview file."""
     root = tmp_path / "flat"

@@ -134,16 +134,18 @@ def evaluate(cfg: dict, variant_cfg: dict, work, data_root=None, pairs=MODEL_HOU
         notes.append(f"Skipped: `{seq}` is absent (the shared data folder is not on this "
                      "machine).")
     else:
-        from ..io.cameras import read_camera
+        from ..datasets.vgg import read_sequence
 
+        sequence = read_sequence(seq)
+        views = {v.id: v for v in sequence.views}
         by_pair = {}
         for a, b in pairs:
-            img1, img2 = (seq / "images" / f"house.{v}.pgm" for v in (a, b))
-            cams = tuple(seq / "3D" / f"house.{v}.P" for v in (a, b))
-            if not all(p.exists() for p in (img1, img2, *cams)):
+            v1, v2 = views.get(a), views.get(b)
+            if v1 is None or v2 is None or None in (v1.image, v2.image, v1.P, v2.P):
                 notes.append(f"Pair {a}→{b}: files missing, skipped.")
                 continue
-            vertical, long_dir, how = house_references(seq, read_camera(cams[0]))
+            img1, img2, cams = v1.image, v2.image, (v1.P, v2.P)
+            vertical, long_dir, how = house_references(sequence, sequence.projection(v1))
             base = ensure_run(img1, img2, cams, work / f"model_house_{a}-{b}", cfg, force=force)
             hr = measure_house(load_run(base), (a, b), "preset", vertical, long_dir, how)
             house_runs.append(hr)

@@ -321,13 +321,19 @@ class HouseRun:
 PERPENDICULAR = (("front wall", "side wall"), ("front wall", "ground"), ("side wall", "ground"))
 
 
-def house_references(seq_root: Path, P1) -> tuple:
+def house_references(seq, P1) -> tuple:
     """Vertical (and long-edge direction) of the Model House in camera-1 coordinates.
 
-    From the 3D line segments ``3D/house.l3d`` (world frame of the P
-    matrices): :func:`vertical_from_lines` with camera 1's image-up as the
-    hint, :func:`long_horizontal_from_lines`. Without the file: camera 1's
+    From the 3D line segments of the sequence (``3D/house.l3d``, world frame
+    of the P matrices; :meth:`hafpipe.datasets.vgg.Sequence.segments3d`):
+    :func:`vertical_from_lines` with camera 1's image-up as the hint,
+    :func:`long_horizontal_from_lines`. Without the file: camera 1's
     image-up direction (no roll assumed; off by the camera's pitch).
+
+    Parameters
+    ----------
+    seq : :class:`hafpipe.datasets.vgg.Sequence` (or its folder).
+    P1 : (3, 4) camera 1's projection matrix.
 
     Returns
     -------
@@ -337,10 +343,13 @@ def house_references(seq_root: Path, P1) -> tuple:
 
     cam = camera_from_P(np.asarray(P1, float))
     up_cam = np.array([0.0, -1.0, 0.0])
-    lines_file = next(iter(sorted(Path(seq_root).glob("3D/*.l3d"))), None)
-    if lines_file is None:
+    from ..datasets.vgg import Sequence, read_sequence
+
+    seq = seq if isinstance(seq, Sequence) else read_sequence(seq)
+    if seq.l3d is None:
         return up_cam, None, "camera 1's image-up direction (no 3D lines found)"
-    L = np.loadtxt(lines_file, ndmin=2)
+    lines_file = seq.l3d
+    L = seq.segments3d()
     up_world = cam.R.T @ up_cam
     v_w = vertical_from_lines(L, up_world)
     d_w = long_horizontal_from_lines(L, v_w)

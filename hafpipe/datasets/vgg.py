@@ -11,8 +11,10 @@ A sequence directory holds, per view ``NNN``:
 
 and, optionally, ``*.nview-corners`` (one row per 3D point, one column per
 view: a corner index, or ``*`` / ``-1`` where unseen; the original
-distribution's ``*.nview-corners~`` is used when it is the only one) and
-``*.p3d`` (one ``X Y Z`` per line, row k is the k-th row of nview-corners).
+distribution's ``*.nview-corners~`` is used when it is the only one),
+``*.p3d`` (one ``X Y Z`` per line, row k is the k-th row of nview-corners)
+and ``*.l3d`` (3D line segments, ``X1 Y1 Z1 X2 Y2 Z2`` per line, world frame
+of the P matrices; :meth:`Sequence.segments3d`).
 """
 from __future__ import annotations
 
@@ -48,6 +50,7 @@ class Sequence:
     views: list[View] = field(default_factory=list)
     nview: Path | None = None
     p3d: Path | None = None
+    l3d: Path | None = None
 
     def pairs(self):
         """Consecutive view pairs that both have an image (and P if any view has one)."""
@@ -71,6 +74,19 @@ class Sequence:
         if self.p3d is None:
             raise InputError(f"{self.root}: no .p3d file")
         return _read_table(self.p3d, 3)
+
+    def segments3d(self) -> np.ndarray:
+        """(M, 6) the 3D line segments of the ``.l3d`` file: endpoints
+        ``X1 Y1 Z1 X2 Y2 Z2`` in the world frame of the P matrices.
+
+        Raises
+        ------
+        InputError
+            No ``.l3d`` file, or a malformed one.
+        """
+        if self.l3d is None:
+            raise InputError(f"{self.root}: no .l3d file")
+        return _read_table(self.l3d, 6)
 
     def track_table(self) -> np.ndarray:
         """(n_points, n_views_in_file) corner indices, −1 where unseen."""
@@ -131,7 +147,7 @@ def read_sequence(root) -> Sequence:
         raise InputError(f"sequence directory not found: {root}")
     search = [root, root / "3D", root / "2D", root / "images"]
     images, Ps, corners = {}, {}, {}
-    nview = nview_backup = p3d = None
+    nview = nview_backup = p3d = l3d = None
     for d in search:
         if not d.is_dir():
             continue
@@ -149,12 +165,14 @@ def read_sequence(root) -> Sequence:
                 nview_backup = nview_backup or p
             elif p.suffix == ".p3d":
                 p3d = p3d or p
+            elif p.suffix == ".l3d":
+                l3d = l3d or p
     if not images:
         raise InputError(f"{root}: no images ({', '.join(IMAGE_EXTENSIONS)}) found")
     nview = nview or nview_backup
     ids = sorted(set(images) | set(Ps), key=int)
     views = [View(i, images.get(i), Ps.get(i), corners.get(i)) for i in ids]
-    seq = Sequence(root, root.name, views, nview, p3d)
+    seq = Sequence(root, root.name, views, nview, p3d, l3d)
     for v in views:  # validate the cameras once, with a clear error
         if v.P is not None and v.image is not None:
             read_P(v.P)
