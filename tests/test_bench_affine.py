@@ -15,6 +15,7 @@ from hafpipe.cli import cli
 from hafpipe.config import load_config
 from hafpipe.features.delaunay import mean_per_point
 from hafpipe.geometry import apply_homography
+from hafpipe.metrics import relative_affine_error
 
 H_TEST = np.array([[0.9, 0.15, 30.0], [-0.1, 1.05, 10.0], [2e-4, -1e-4, 1.0]])
 
@@ -24,12 +25,12 @@ H_TEST = np.array([[0.9, 0.15, 30.0], [-0.1, 1.05, 10.0], [2e-4, -1e-4, 1.0]])
 def test_error_metric_is_zero_for_the_true_jacobian(rng):
     x1 = rng.uniform(0, 800, (50, 2))
     J = affine_from_homography(H_TEST, x1)
-    assert np.all(bench.relative_affine_error(J, J) == 0.0)
+    assert np.all(relative_affine_error(J, J) == 0.0)
     # A known perturbation: 1.1 J is 10 % off, J + E is ‖E‖/‖J‖ off.
-    np.testing.assert_allclose(bench.relative_affine_error(1.1 * J, J), 0.1, rtol=1e-12)
+    np.testing.assert_allclose(relative_affine_error(1.1 * J, J), 0.1, rtol=1e-12)
     E = np.zeros_like(J)
     E[:, 0, 1] = 0.01
-    np.testing.assert_allclose(bench.relative_affine_error(J + E, J),
+    np.testing.assert_allclose(relative_affine_error(J + E, J),
                                0.01 / np.linalg.norm(J, axis=(1, 2)), rtol=1e-12)
 
 
@@ -48,7 +49,7 @@ def test_triangle_affines_approach_the_jacobian_on_a_dense_homography(rng):
     point, A, _ = bench.triangle_affines(x1, apply_homography(H_TEST, x1))
     mean, count = mean_per_point(len(x1), point, A)
     ok = count > 0
-    e = bench.relative_affine_error(mean[ok], affine_from_homography(H_TEST, x1[ok]))
+    e = relative_affine_error(mean[ok], affine_from_homography(H_TEST, x1[ok]))
     assert np.median(e) < 1e-3      # second-order term over triangles of ~10 px
 
 

@@ -11,6 +11,7 @@ from click.testing import CliRunner
 
 from hafpipe.bench import normals as bench
 from hafpipe.cli import cli
+from hafpipe.metrics import mean_transfer_vs_truth
 from hafpipe.report import markdown_table
 
 
@@ -88,11 +89,11 @@ def test_transfer_errors_against_truth_and_matches():
     x1 = np.array([[0.0, 0.0], [10.0, 5.0], [3.0, -2.0]])
     H_true = np.eye(3)
     H = np.array([[1, 0, 3.0], [0, 1, 4.0], [0, 0, 1]])         # 5 px shift
-    assert bench.mean_transfer_vs_truth(H, H_true, x1) == pytest.approx(5.0)
-    assert bench.mean_transfer_vs_truth(H_true, H_true, x1) == 0.0
-    assert np.isnan(bench.mean_transfer_vs_truth(None, H_true, x1))
+    assert mean_transfer_vs_truth(H, H_true, x1) == pytest.approx(5.0)
+    assert mean_transfer_vs_truth(H_true, H_true, x1) == 0.0
+    assert np.isnan(mean_transfer_vs_truth(None, H_true, x1))
     # the same H at any scale gives the same errors
-    assert bench.mean_transfer_vs_truth(7 * H, H_true, x1) == pytest.approx(5.0)
+    assert mean_transfer_vs_truth(7 * H, H_true, x1) == pytest.approx(5.0)
     x2 = x1 + [3.0, 4.0]
     assert bench.rms_transfer(H, x1, x2) == pytest.approx(0.0, abs=1e-12)
     assert bench.rms_transfer(H_true, x1, x2) == pytest.approx(5.0)

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from hafpipe.errors import InputError
-from hafpipe.metrics import mean_transfer_error, misclassification, rms_transfer_error
+from hafpipe.metrics import (mean_transfer_error, mean_transfer_error_or_nan, mean_transfer_vs_truth,
+                             misclassification, relative_affine_error, rms_transfer_error)
 
 # 3 points on plane 1, 2 on plane 2, 3 gross outliers (AdelaideRMF labels).
 TRUE = np.array([1, 1, 1, 2, 2, 0, 0, 0])
@@ -81,3 +82,26 @@ def test_transfer_error_projective_and_direction():
     assert mean_transfer_error(np.linalg.inv(H), x1, np.array([[50.0, 25.0]])) > 10
     # Scale of H is irrelevant.
     assert mean_transfer_error(3.0 * H, x1, np.array([[53.0, 29.0]])) == pytest.approx(5.0)
+
+
+def test_mean_transfer_error_or_nan_scores_failures_as_nan():
+    H = np.array([[2.0, 0, 1], [0, 2, -1], [0, 0, 1]])
+    x1 = np.array([[1.0, 1.0], [1.0, 1.0]])
+    x2 = np.array([[3.0, 1.0], [6.0, 5.0]])
+    assert mean_transfer_error_or_nan(H, x1, x2) == pytest.approx(2.5)
+    assert np.isnan(mean_transfer_error_or_nan(None, x1, x2))
+    # (100, 0) is mapped to infinity (w = 0): NaN, where the plain mean is not finite.
+    Hp = np.array([[1.0, 0, 0], [0, 1, 0], [-0.01, 0, 1]])
+    far = np.array([[100.0, 0.0], [1.0, 1.0]])
+    assert np.isnan(mean_transfer_error_or_nan(Hp, far, far))
+
+
+def test_mean_transfer_vs_truth_and_relative_affine_error():
+    H_true = np.eye(3)
+    H = np.array([[1.0, 0, 3], [0, 1, 4], [0, 0, 1]])        # a 5 px shift
+    x1 = np.array([[0.0, 0.0], [10.0, 7.0]])
+    assert mean_transfer_vs_truth(H, H_true, x1) == pytest.approx(5.0)
+    assert np.isnan(mean_transfer_vs_truth(None, H_true, x1))
+    assert np.isnan(mean_transfer_vs_truth(H, H_true, np.zeros((0, 2))))
+    J = np.stack([np.eye(2), 2 * np.eye(2)])
+    np.testing.assert_allclose(relative_affine_error(1.1 * J, J), [0.1, 0.1], rtol=1e-12)

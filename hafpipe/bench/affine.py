@@ -6,8 +6,8 @@ homography:
 1. **How accurate is each source of affine correspondences (ACs)?** The
    relative error ``‖A − J‖_F / ‖J‖_F`` against the true Jacobian
    ``J = affine_from_homography(H, x1)`` of the match's true plane
-   (:func:`relative_affine_error`), median and 90th percentile over the
-   *correct* matches: those whose transfer error under the true H is below
+   (:func:`hafpipe.metrics.relative_affine_error`), median and 90th
+   percentile over the *correct* matches: those whose transfer error under the true H is below
    :data:`CORRECT_PX`. Sources (:data:`SOURCES`):
 
    * ``asift`` — ASIFT's local affine frames (:mod:`hafpipe.features.asift`);
@@ -80,13 +80,12 @@ from .affine_measure import (ACCURACY_SOURCES, CORRECT_PX, DELAUNAY_GRID_PX, ECC
                              triangle_affines)
 from .affine_pairs import DATASETS, Pair, TruePlane, cached_matches, default_data_root, load_pairs
 from .affine_report import CSV_FIELDS, render_csv, render_markdown, summary_accuracy
-from .affine_speed import relative_affine_error
 from .common import PROJECT_ROOT
 
 __all__ = [
     "DATASETS", "SOURCES", "ACCURACY_SOURCES", "CORRECT_PX", "DELAUNAY_GRID_PX",
     "ECC_TIMING_ACS", "MIN_PLANE_POINTS", "SPARSE_DRAWS", "SPARSE_POINTS", "CSV_FIELDS",
-    "TruePlane", "Pair", "PairResult", "SourceACs", "relative_affine_error", "triangle_affines",
+    "TruePlane", "Pair", "PairResult", "SourceACs", "triangle_affines",
     "METHODS", "plane_methods", "default_data_root", "load_pairs", "cached_matches", "evaluate_pair",
     "summary_accuracy", "render_markdown", "render_csv", "AffineResult", "evaluate",
     "run_bench",

@@ -19,10 +19,10 @@ from ..features.epipolar import correct_affines
 from ..features.refine_affine import refine_affines
 from ..geometry import affine_from_homography, apply_homography
 from ..io.images import read_image
-from ..metrics import mean_transfer_error, rms_transfer_error
+from ..metrics import (mean_transfer_error, mean_transfer_vs_truth, relative_affine_error,
+                       rms_transfer_error)
 from .affine_pairs import Pair, TruePlane, cached_matches
-from .affine_speed import relative_affine_error
-from .common import mean_transfer_vs_truth, timed
+from .common import timed
 
 __all__ = ["SOURCES", "ACCURACY_SOURCES", "CORRECT_PX", "SourceACs", "PairResult",
            "METHODS", "triangle_affines", "plane_methods", "evaluate_pair"]

@@ -38,6 +38,7 @@ from ..features.epipolar import affine_epipolar_residual, correct_affines
 from ..features.refine_affine import RefineOptions, as_grey_float32, refine_affines
 from ..geometry import affine_from_homography, apply_homography
 from ..io.atomic import write_text_atomic
+from ..metrics import relative_affine_error
 from ..report import records_table
 from ..synthetic import project, random_plane_scene
 from .common import DATA_ROOT, best_timed, procedural_texture
@@ -66,11 +67,6 @@ def synthetic_warp_pair(rng: np.random.Generator, size=(800, 600), H=None):
     img1 = procedural_texture(rng, (w, h), sigmas=(1.5, 4.0, 12.0), slope=0.0)
     img2 = cv2.warpPerspective(img1, H, (w, h), flags=cv2.INTER_CUBIC)
     return img1, img2, np.asarray(H, float)
-
-
-def relative_affine_error(A: np.ndarray, A_true: np.ndarray) -> np.ndarray:
-    """``‖A − A_true‖_F / ‖A_true‖_F`` per AC, shape (N,)."""
-    return np.linalg.norm(A - A_true, axis=(1, 2)) / np.linalg.norm(A_true, axis=(1, 2))
 
 
 def perturbed_acs(rng, H, x1, affine_noise=0.15, point_noise=1.0):

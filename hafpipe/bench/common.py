@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry import apply_homography
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 """The project folder (holding ``hafpipe/`` and ``data_samples/``)."""
@@ -55,15 +54,3 @@ def procedural_texture(rng: np.random.Generator, size=(800, 600), octaves: int =
         img += blurred / (blurred.std() + 1e-12) * sigma ** slope
     img -= img.min()
     return img / img.max()
-
-
-def mean_transfer_vs_truth(H, H_true, x1) -> float:
-    """Mean distance (px) between the points mapped by H and by the true H.
-
-    ``mean ‖H(x1) − H_true(x1)‖``; NaN when there is no H or no point.
-    """
-    if H is None or len(x1) == 0:
-        return float("nan")
-    d = np.linalg.norm(apply_homography(np.asarray(H, float), x1)
-                       - apply_homography(np.asarray(H_true, float), x1), axis=1)
-    return float(np.mean(d))

@@ -47,7 +47,6 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..report import host_summary
-from .common import mean_transfer_vs_truth
 from .normals_geometry import (CLASS_TOL_DEG, PlaneMatch, angle_deg, axis_angle_deg,
                                classify_planes, labels_at, long_horizontal_from_lines,
                                match_planes, rms_transfer, vertical_from_lines)
@@ -62,7 +61,7 @@ __all__ = [
     "METHODS", "SOURCES", "BENCH_OVERRIDES", "SIDE_WALL_VARIANT", "MODEL_HOUSE_PAIRS",
     "CLASS_TOL_DEG", "CSV_HEADER", "DEFAULT_DATA", "InputError", "PlaneMatch", "RunData",
     "SamplePlane", "HouseRun", "angle_deg", "axis_angle_deg", "labels_at", "match_planes",
-    "rms_transfer", "mean_transfer_vs_truth", "vertical_from_lines",
+    "rms_transfer", "vertical_from_lines",
     "long_horizontal_from_lines", "classify_planes", "bench_config", "ensure_run", "load_run",
     "measure_samples", "measure_house", "house_references", "rhe_speed_on_run", "csv_text",
     "fmt", "command_line", "NormalsResult", "evaluate", "run",

@@ -19,7 +19,8 @@ import numpy as np
 from ..errors import HafpipeError, InputError
 from ..geometry.normals import (angle_between, normal_from_homography, normals_from_affines,
                                 robust_mean_normal)
-from .common import DATA_ROOT, PROJECT_ROOT, mean_transfer_vs_truth
+from ..metrics import mean_transfer_vs_truth
+from .common import DATA_ROOT, PROJECT_ROOT
 from .normals_geometry import (angle_deg, axis_angle_deg, classify_planes, deg, labels_at,
                                long_horizontal_from_lines, match_planes, PlaneMatch,
                                rms_transfer, vertical_from_lines)

@@ -44,8 +44,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import HafpipeError, InputError
+from ..metrics import mean_transfer_error_or_nan
 from ..report import markdown_table
-from ..geometry import apply_homography
 from ..synthetic import random_plane_scene
 
 log = logging.getLogger(__name__)
@@ -157,14 +157,6 @@ def local_affines(x1: np.ndarray, x2: np.ndarray, k: int = K_NEIGHBOURS) -> np.n
     return np.swapaxes(coef[:, :2, :], 1, 2)
 
 
-def mean_transfer_error(H, x1, x2) -> float:
-    """Mean ‖H(x1) − x2‖ over the (noise-free) points; NaN when H is None."""
-    if H is None:
-        return float("nan")
-    e = np.linalg.norm(apply_homography(H, x1) - x2, axis=-1)
-    return float(e.mean()) if np.all(np.isfinite(e)) else float("nan")
-
-
 def plane_inputs(scene, z1, z2, za, sigma, affine_noise):
     """The estimator inputs of one plane at one σ, per regime.
 
@@ -231,7 +223,7 @@ def run_benchmark(planes=100, sigmas=DEFAULT_SIGMAS, points=50, affine_noise=0.0
                 for label, spec in methods.items():
                     if regime in spec.regimes:
                         H = spec.estimate(x1, x2, A, F)
-                        rows[regime, sigma, p, label] = mean_transfer_error(H, scene.x1,
+                        rows[regime, sigma, p, label] = mean_transfer_error_or_nan(H, scene.x1,
                                                                             scene.x2)
     order = {label: i for i, label in enumerate(methods)}
     keys = sorted(rows, key=lambda k: (k[0], k[1], k[2], order[k[3]]))
