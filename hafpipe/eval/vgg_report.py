@@ -8,6 +8,7 @@ import math
 import numpy as np
 
 from .. import report
+from ..methods import MethodSpec
 from .vgg_methods import SIMULATED, SOURCES, dense_label, ratio_pairs, sparse_label
 
 __all__ = ["dense_timing", "relative_to", "floors", "sparse_medians", "sparse_ratios",
@@ -76,8 +77,8 @@ def sparse_ratios(med: dict) -> list[tuple[str, str, dict]]:
     out = []
     for num_family, den in ratio_pairs():
         for s in (*SOURCES, *SIMULATED):
-            num = f"{num_family}@{s}"
-            for d in ([den, f"{den}@refined"] if s == "refined" else [den]):
+            num = str(MethodSpec(num_family, s))
+            for d in ([den, str(MethodSpec(den, "refined"))] if s == "refined" else [den]):
                 if num in med and d in med:
                     r = {k: med[num][k] / med[d][k] for k in med[num] if k in med[d]
                          and med[d][k] > 0}
