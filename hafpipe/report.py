@@ -26,15 +26,29 @@ __all__ = ["write_report", "csv_text", "markdown_table", "fmt", "json_safe", "ru
            "host_summary", "load_summary", "code_state"]
 
 
-def fmt(value, digits: int = 3) -> str:
-    """A number for a table: fixed ``digits`` decimals, "—" for None/NaN, "∞" for inf."""
+def fmt(value, digits: int = 3, *, inf: str = "∞", text: bool = False) -> str:
+    """A number for a table: fixed ``digits`` decimals, "—" for None/NaN.
+
+    Parameters
+    ----------
+    value : number, or None.
+    digits : decimals.
+    inf : the text of ±inf (the benchmarks use "—", as for NaN).
+    text : if True, a value that is not a number is written with ``str``
+        (else it raises, as ``float`` does).
+    """
     if value is None:
         return "—"
-    value = float(value)
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        if not text:
+            raise
+        return str(value)
     if math.isnan(value):
         return "—"
     if math.isinf(value):
-        return "∞"
+        return inf
     return f"{value:.{digits}f}"
 
 
@@ -56,25 +70,69 @@ def markdown_table(header, rows, align=None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def csv_text(rows) -> str:
-    """Long-format CSV of a list of dicts (columns in first-seen order; None/NaN → empty)."""
-    columns: list[str] = []
+def csv_text(rows, columns=None, *, float_format=repr, formats=None, nan: str | None = "",
+             inf: str | None = None, float_types=(float,), quote: bool = True,
+             comma: str = ",", lineterminator: str = "\n") -> str:
+    """Long-format CSV of rows (the defaults are the evaluations' CSV files).
+
+    Parameters
+    ----------
+    rows : list of dicts, or of sequences of cells in the order of ``columns``.
+    columns : the column names; default: the dicts' keys in first-seen order.
+        With ``columns``, a dict's missing keys give empty cells and extra
+        keys raise ``ValueError``.
+    float_format : how a float is written: a format string such as
+        ``"{:.6g}"`` or a function (default ``repr``).
+    formats : column name → format string or function, applied to every
+        value of that column but None, instead of ``float_format``/``str``.
+    nan, inf : the text of a NaN, of ±inf; None: write it like any float.
+    float_types : the types written as floats (default ``float``, which
+        includes ``np.float64``; e.g. ``(float, np.floating)`` for all NumPy floats).
+    quote : True: quote cells as the ``csv`` module does; False: write
+        cells as they are (their commas replaced by ``comma``).
+    comma : with ``quote=False``, what a comma inside a cell becomes.
+    lineterminator : the end of each line.
+
+    None is always an empty cell; other values are written with ``str``.
+    """
+    formats = formats or {}
+    if columns is None:
+        columns = []
+        for r in rows:
+            columns += [k for k in r if k not in columns]
+    columns = list(columns)
+    cell_rows = []
     for r in rows:
-        columns += [k for k in r if k not in columns]
+        if hasattr(r, "keys"):
+            extra = [k for k in r if k not in columns]
+            if extra:
+                raise ValueError(f"dict contains fields not in columns: {extra}")
+            r = [r.get(k) for k in columns]
+        cell_rows.append([_csv_cell(v, formats.get(k, float_format), k in formats, nan, inf,
+                                    float_types) for k, v in zip(columns, r)])
+    if not quote:
+        lines = [",".join(columns)]
+        lines += [",".join(c.replace(",", comma) for c in r) for r in cell_rows]
+        return "".join(line + lineterminator for line in lines)
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: _csv_cell(r.get(k)) for k in columns})
+    w = csv.writer(buf, lineterminator=lineterminator)
+    w.writerow(columns)
+    w.writerows(cell_rows)
     return buf.getvalue()
 
 
-def _csv_cell(v):
-    if v is None or (isinstance(v, float) and math.isnan(v)):
+def _csv_cell(v, form, every: bool, nan, inf, float_types) -> str:
+    """One CSV cell; ``form`` applies to floats, or to any value when ``every``."""
+    if v is None:
         return ""
-    if isinstance(v, float):
-        return repr(v)
-    return v
+    if isinstance(v, float_types):
+        if nan is not None and math.isnan(v):
+            return nan
+        if inf is not None and math.isinf(v):
+            return inf
+    elif not every:
+        return str(v)
+    return form.format(v) if isinstance(form, str) else str(form(v))
 
 
 def json_safe(obj):

@@ -1,13 +1,11 @@
 """The report of ``hafpipe bench affine``: ``affine.md`` and ``affine.csv``."""
 from __future__ import annotations
 
-import csv
-import io
 import math
 
 import numpy as np
 
-from ..report import markdown_table
+from ..report import csv_text, fmt, markdown_table
 from .affine_measure import (ACCURACY_SOURCES, CORRECT_PX, DELAUNAY_GRID_PX, ECC_TIMING_ACS,
                              METHODS, SOURCES, SPARSE_POINTS, PairResult, plane_methods)
 from .affine_pairs import DATASETS
@@ -19,14 +17,10 @@ def _pct(v) -> str:
     return "—" if v is None or not np.isfinite(v) else f"{100 * v:.1f} %"
 
 
-def _num(v, fmt="{:.3f}") -> str:
-    return "—" if v is None or not np.isfinite(v) else fmt.format(v)
-
-
 def _cell(row: dict) -> str:
     """A homography error cell: the median, and how many draws failed."""
     v = row["error_px"]
-    text = "∞" if v == math.inf else _num(v)
+    text = "∞" if v == math.inf else fmt(v, inf="—")
     return text + (f" ({row['n_failed']} failed)" if row["n_failed"] else "")
 
 
@@ -169,7 +163,7 @@ def render_markdown(results: list[PairResult], command: str, notes: list[str],
             cells = []
             for lb in labels:
                 v = [r["error_px"] for r in drows if r["method"] == lb]
-                cells.append(_num(float(np.median(v))) if v else "—")
+                cells.append(fmt(float(np.median(v)), inf="—") if v else "—")
             table.append([f"**{ds} median**", "", "", ""] + cells)
         lines += [f"### Setting `{setting}`: {title}", ""]
         header = ["data set", "pair", "plane", "points"] + labels
@@ -184,9 +178,9 @@ def render_markdown(results: list[PairResult], command: str, notes: list[str],
         ["data set", "pair", "ACs", "accepted", "LK ms/AC wall", "LK ms/AC CPU",
          "ECC ms/AC wall", "ECC ms/AC CPU", "ASIFT s"],
         [[r["dataset"], r["pair"], str(r["n_acs"]), _pct(r["accepted_share"]),
-          _num(r["lk_ms_per_ac_wall"]), _num(r["lk_ms_per_ac_cpu"]),
-          _num(r["ecc_ms_per_ac_wall"]), _num(r["ecc_ms_per_ac_cpu"]),
-          _num(r["match_seconds"], "{:.1f}")] for r in spd], align="llrrrrrrr"))
+          fmt(r["lk_ms_per_ac_wall"], inf="—"), fmt(r["lk_ms_per_ac_cpu"], inf="—"),
+          fmt(r["ecc_ms_per_ac_wall"], inf="—"), fmt(r["ecc_ms_per_ac_cpu"], inf="—"),
+          fmt(r["match_seconds"], 1, inf="—")] for r in spd], align="llrrrrrrr"))
     return "\n".join(lines)
 
 
@@ -199,12 +193,5 @@ CSV_FIELDS = ("section", "dataset", "pair", "plane", "source", "setting", "metho
 
 def render_csv(results: list[PairResult]) -> str:
     """One CSV for all three parts (``section`` column), blank where not applicable."""
-    buf = io.StringIO()
-    wr = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
-    wr.writeheader()
-    for res in results:
-        for row in res.accuracy + res.homography + [res.speed]:
-            wr.writerow({k: ("" if isinstance(v, float) and not np.isfinite(v)
-                             else f"{v:.6g}" if isinstance(v, float) else v)
-                         for k, v in row.items()})
-    return buf.getvalue()
+    rows = [row for res in results for row in res.accuracy + res.homography + [res.speed]]
+    return csv_text(rows, CSV_FIELDS, float_format="{:.6g}", nan="", inf="")

@@ -24,15 +24,14 @@ and on refined ACs of the synthetic warp with image noise.
 """
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
 import math
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from .. import report
 from ..datasets import oxford
 from ..features.epipolar import affine_epipolar_residual, correct_affines
 from ..features.refine_affine import RefineOptions, as_grey_float32, refine_affines
@@ -330,12 +329,9 @@ def epipolar_gain_refined(n=1000, image_noise=0.02, radius=15.0, seed=0):
 # --------------------------------------------------------------------------- output
 
 def _csv(rows: list[dict]) -> str:
-    buf = io.StringIO()
-    if rows:
-        wr = csv.DictWriter(buf, fieldnames=list(rows[0]))
-        wr.writeheader()
-        wr.writerows(rows)
-    return buf.getvalue()
+    """CSV of uniform dict rows as the ``csv`` module writes them (CRLF); no rows: ""."""
+    return report.csv_text(rows, list(rows[0]), float_format=str, nan=None,
+                           lineterminator="\r\n") if rows else ""
 
 
 def run(out_dir=None, n=2000, radius=15.0, ecc_n=200, repeats=3, seed=0, graf_dir=None,

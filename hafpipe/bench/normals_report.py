@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import report
 from ..report import markdown_table
 from .normals_geometry import CLASS_TOL_DEG, angle_deg
 from .normals_runs import METHODS, MODEL_HOUSE_PAIRS, PERPENDICULAR, SOURCES, label
@@ -26,29 +27,16 @@ CSV_HEADER = ("dataset", "run", "plane", "quantity", "method", "value")
 
 def fmt(x, digits: int = 2) -> str:
     """A table cell: ``digits`` decimals; "—" for None, NaN and inf; non-numbers as text."""
-    if x is None:
-        return "—"
-    try:
-        x = float(x)
-    except (TypeError, ValueError):
-        return str(x)
-    return "—" if not np.isfinite(x) else f"{x:.{digits}f}"
-
-
-def _csv_value(v) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, (float, np.floating)):
-        return "" if not np.isfinite(v) else f"{float(v):.9g}"
-    return str(v)
+    return report.fmt(x, digits, inf="—", text=True)
 
 
 def csv_text(rows) -> str:
-    """``normals.csv`` from (dataset, run, plane, quantity, method, value) rows."""
-    out = [",".join(CSV_HEADER)]
-    for r in rows:
-        out.append(",".join(_csv_value(c).replace(",", ";") for c in r))
-    return "\n".join(out) + "\n"
+    """``normals.csv`` from (dataset, run, plane, quantity, method, value) rows.
+
+    Floats to 9 digits, NaN/inf empty; cells unquoted, their commas written ";".
+    """
+    return report.csv_text(rows, CSV_HEADER, float_format="{:.9g}", nan="", inf="",
+                           float_types=(float, np.floating), quote=False, comma=";")
 
 
 def _ordered_methods(dicts) -> list:

@@ -54,6 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import report
 from ..errors import HafpipeError, InputError
 from ..report import markdown_table
 from ..geometry import affine_from_homography, transfer_error
@@ -69,7 +70,8 @@ ROWS = {"HA-RSC": ("ha", "magsac"), "HA-RSC (MSAC)": ("ha", "msac"),
         "cv2 MAGSAC": ("magsac", "magsac")}
 #: The default rows.
 METHODS = tuple(ROWS)
-CSV_HEADER = "outlier_ratio,seed,method,found,error_px,failed,iterations,n_inliers,ms\n"
+CSV_COLUMNS = ("outlier_ratio", "seed", "method", "found", "error_px", "failed", "iterations",
+               "n_inliers", "ms")
 
 
 @dataclass(frozen=True)
@@ -329,13 +331,12 @@ def _summary(records, ratios):
 
 def csv_text(records) -> str:
     """``robustness.csv``: one row per record (:class:`RobustnessResult`)."""
-    rows = [CSV_HEADER]
-    for r in records:
-        rows.append(f"{r['ratio']:g},{r['seed']},{r['method']},{int(r['found'])},"
-                    f"{r['error']:.6g},{int(r['failed'])},"
-                    f"{'' if r['iterations'] is None else r['iterations']},"
-                    f"{r['n_inliers']},{r['ms']:.3f}\n")
-    return "".join(rows)
+    rows = [(r["ratio"], r["seed"], r["method"], int(r["found"]), r["error"], int(r["failed"]),
+             r["iterations"], r["n_inliers"], r["ms"]) for r in records]
+    return report.csv_text(rows, CSV_COLUMNS, float_format="{}", nan=None, quote=False,
+                           float_types=(float, np.floating),
+                           formats={"outlier_ratio": "{:g}", "error_px": "{:.6g}",
+                                    "ms": "{:.3f}"})
 
 
 def markdown_text(summary, ratios, params) -> str:

@@ -35,7 +35,6 @@ regime, σ, plane and method), ``synthetic.md`` (tables), and the plots of
 """
 from __future__ import annotations
 
-import io
 import logging
 import time
 from dataclasses import dataclass
@@ -43,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import report
 from ..errors import HafpipeError, InputError
 from ..metrics import mean_transfer_error_or_nan
 from ..report import markdown_table
@@ -74,7 +74,7 @@ REGIMES = {
     3: "affines fitted to the noisy points",
 }
 
-CSV_HEADER = "regime,sigma,plane,method,error_px\n"
+CSV_COLUMNS = ("regime", "sigma", "plane", "method", "error_px")
 
 
 @dataclass(frozen=True)
@@ -254,17 +254,16 @@ def summarize(records):
 
 # -- outputs ---------------------------------------------------------------------
 
-def _fmt(x: float) -> str:
-    return "nan" if not np.isfinite(x) else f"{x:.9g}"
-
-
 def csv_text(records) -> str:
-    """``synthetic.csv``: one row per (regime, σ, plane, method), errors to 9 digits."""
-    buf = io.StringIO()
-    buf.write(CSV_HEADER)
-    for regime, sigma, plane, label, err in records:
-        buf.write(f"{regime},{sigma:g},{plane},{label},{_fmt(err)}\n")
-    return buf.getvalue()
+    """``synthetic.csv``: one row per (regime, σ, plane, method), errors to 9 digits.
+
+    A NaN or infinite error is written "nan"; cells are not quoted.
+    """
+    rows = [(regime, sigma, plane, label, err if np.isfinite(err) else np.nan)
+            for regime, sigma, plane, label, err in records]
+    return report.csv_text(rows, CSV_COLUMNS, float_format="{}",
+                           formats={"sigma": "{:g}", "error_px": "{:.9g}"}, nan=None,
+                           float_types=(float, np.floating), quote=False)
 
 
 def markdown_text(summary, params: dict, methods=None) -> str:
