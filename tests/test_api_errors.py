@@ -103,10 +103,10 @@ def test_unknown_method(data):
 
 
 @pytest.mark.parametrize("kw, match", [
-    (dict(point_sigma=0.0), "point_sigma must be positive"),
-    (dict(point_sigma=np.nan), "point_sigma must be positive"),
-    (dict(affine_sigma=-0.1), "affine_sigma must be positive"),
-    (dict(affine_sigma=np.inf), "affine_sigma must be positive"),
+    (dict(point_sigma=0.0), "point_sigma must be a positive number"),
+    (dict(point_sigma=np.nan), "point_sigma must be a positive number"),
+    (dict(affine_sigma=-0.1), "affine_sigma must be a positive number"),
+    (dict(affine_sigma=np.inf), "affine_sigma must be a positive number"),
     (dict(affine_weights=np.ones(9)), r"affine_weights must be a finite \(10,\) array"),
     (dict(affine_weights=np.full(10, np.nan)), r"affine_weights must be a finite"),
 ])
@@ -147,3 +147,114 @@ def test_collinear_acs_are_not_degenerate(scene, homography_error):
     for method in ("ha", "haf"):
         H = estimate_homography(x1, x2, A, scene.F, method=method)
         assert homography_error(H, scene.H) < 1e-9
+
+
+# -- argument types and ranges of the public API ---------------------------------
+
+def _is_input_error(exc_info, arg):
+    """The error is hafpipe's InputError (a ValueError) and names the argument."""
+    assert isinstance(exc_info.value, hafpipe.HafpipeError)
+    assert isinstance(exc_info.value, ValueError)
+    assert arg in str(exc_info.value)
+
+
+@pytest.mark.parametrize("kw, arg", [
+    (dict(seed="x"), "seed"),
+    (dict(seed=-1), "seed"),
+    (dict(seed=1.5), "seed"),
+    (dict(seed=True), "seed"),
+    (dict(threshold="2"), "threshold"),
+    (dict(threshold=1e308), "threshold"),
+    (dict(threshold=-1.0), "threshold"),
+    (dict(threshold=np.nan), "threshold"),
+    (dict(confidence="x"), "confidence"),
+    (dict(confidence=1.5), "confidence"),
+    (dict(max_iterations="x"), "max_iterations"),
+    (dict(max_iterations=np.inf), "max_iterations"),
+    (dict(max_iterations=2.5), "max_iterations"),
+    (dict(batch_size=0), "batch_size"),
+    (dict(batch_size=-3), "batch_size"),
+    (dict(batch_size="64"), "batch_size"),
+    (dict(min_inliers=0), "min_inliers"),
+    (dict(min_inliers="x"), "min_inliers"),
+    (dict(max_threshold=1e308), "max_threshold"),
+    (dict(point_sigma="1"), "point_sigma"),
+    (dict(scoring=["msac"]), "scoring"),
+    (dict(method=["ha"]), "method"),
+    (dict(affine_weights=-np.ones(10)), "affine_weights"),
+])
+def test_bad_ransac_arguments(data, kw, arg):
+    with pytest.raises(InputError) as exc_info:
+        hafpipe.ransac_homography(*data, **{"method": "ha", **kw})
+    _is_input_error(exc_info, arg)
+
+
+def test_valid_seeds_are_accepted(data):
+    """Integers ≥ 0 (also NumPy's), SeedSequence and Generator stay valid and
+    give the result of the same integer seed."""
+    ref = hafpipe.ransac_homography(*data, method="ha", seed=7)
+    for seed in (np.int64(7), np.random.SeedSequence(7), np.random.default_rng(7)):
+        res = hafpipe.ransac_homography(*data, method="ha", seed=seed)
+        assert np.array_equal(res.H, ref.H) and np.array_equal(res.inliers, ref.inliers)
+
+
+@pytest.mark.parametrize("arg", ["x1", "x2", "affines"])
+@pytest.mark.parametrize("kind, match", [("complex", "must be real numbers"),
+                                         ("bool", "must be numbers, got a boolean array")])
+def test_complex_and_boolean_arrays(data, arg, kind, match):
+    kw = dict(zip(("x1", "x2", "affines", "F"), data))
+    kw[arg] = kw[arg] + 0j if kind == "complex" else kw[arg] > kw[arg].mean()
+    for fit in (estimate_homography, hafpipe.ransac_homography):
+        with pytest.raises(InputError, match=f"{arg} {match}"):
+            fit(**kw, method="haf")
+
+
+@pytest.mark.parametrize("kind", ["complex", "bool"])
+def test_complex_and_boolean_fundamental_matrix(data, kind):
+    x1, x2, A, F = data
+    F = F + 0j if kind == "complex" else F > 0
+    with pytest.raises(InputError, match="F must be"):
+        estimate_homography(x1, x2, A, F, method="haf")
+
+
+@pytest.mark.parametrize("arg", ["x1", "x2", "affines"])
+def test_huge_coordinates(data, arg):
+    """Coordinates × 1e200 would overflow the solvers: refused, naming the array."""
+    kw = dict(zip(("x1", "x2", "affines", "F"), data))
+    kw[arg] = kw[arg] * 1e200
+    for fit in (estimate_homography, hafpipe.ransac_homography):
+        with pytest.raises(InputError, match=f"{arg} has entries of magnitude"):
+            fit(**kw, method="haf")
+
+
+def test_large_exact_coordinates_still_work(scene, homography_error):
+    """Exact data far from the origin (1e6 px offsets) is valid and recovered."""
+    shift = np.array([[1, 0, 1e6], [0, 1, -2e6], [0, 0, 1]])
+    H = shift @ scene.H @ np.linalg.inv(shift)
+    x1 = scene.x1 + [1e6, -2e6]
+    x2 = apply_homography(H, x1)
+    assert homography_error(estimate_homography(x1, x2, method="dlt"), H) < 1e-6
+
+
+@pytest.mark.parametrize("H, x1, arg", [
+    (np.eye(2), np.zeros((4, 2)), "H"),
+    (np.eye(3)[:, :2], np.zeros((4, 2)), "H"),
+    ("eye", np.zeros((4, 2)), "H"),
+    (np.eye(3) + 0j, np.zeros((4, 2)), "H"),
+    (np.eye(3) > 0, np.zeros((4, 2)), "H"),
+    (np.eye(3), np.zeros((4, 3)), "x1"),
+    (np.eye(3), np.zeros(2), "x1"),
+    (np.stack([np.eye(3)] * 3), np.zeros((2, 5, 2)), "batch axes"),
+])
+def test_affine_from_homography_bad_input(H, x1, arg):
+    with pytest.raises(InputError) as exc_info:
+        hafpipe.affine_from_homography(H, x1)
+    _is_input_error(exc_info, arg)
+
+
+def test_affine_from_homography_batches_still_work(scene):
+    """Batched H (K, 3, 3) with points (K, 1, 2), as the feature code calls it."""
+    Hs = np.stack([scene.H, 2 * scene.H])
+    A = affine_from_homography(Hs, scene.x1[:2, None, :])
+    assert A.shape == (2, 1, 2, 2)
+    assert np.allclose(A[:, 0], affine_from_homography(scene.H, scene.x1[:2]))

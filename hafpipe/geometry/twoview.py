@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import DegenerateConfigurationError
+from ..errors import DegenerateConfigurationError, InputError
+from ..types import as_stack
 
 
 def homogeneous(x: np.ndarray) -> np.ndarray:
@@ -109,9 +110,22 @@ def affine_from_homography(H: np.ndarray, x1: np.ndarray) -> np.ndarray:
     Returns
     -------
     A : (..., N, 2, 2) with ``A[..., i, r, c] = ∂x2_r/∂x1_c`` at ``x1[i]``.
+
+    Raises
+    ------
+    InputError
+        H or x1 not a real numeric array of the shapes above, or H's batch
+        axes not broadcastable with x1's.
     """
-    H = np.asarray(H, dtype=np.float64)
-    x1 = np.asarray(x1, dtype=np.float64)
+    H = as_stack(H, "H", (3, 3), "(3, 3) or (..., 3, 3)")
+    x1 = as_stack(x1, "x1", (2,), "(N, 2) or (..., N, 2)")
+    if x1.ndim < 2:
+        raise InputError(f"x1 must have shape (N, 2) or (..., N, 2), got {x1.shape}")
+    try:
+        np.broadcast_shapes(H.shape[:-2], x1.shape[:-2])
+    except ValueError:
+        raise InputError(f"the batch axes of H {H.shape} and x1 {x1.shape} do not "
+                         "broadcast") from None
     y = homogeneous(x1) @ np.swapaxes(H, -1, -2)  # (..., N, 3)
     s = y[..., 2]
     x2 = y[..., :2] / s[..., None]

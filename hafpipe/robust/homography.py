@@ -15,6 +15,7 @@ from ..errors import EstimationError
 from ..scratch import scratch
 from ..solvers.problem import AffineWeighting, Problem, prepare
 from ..solvers.refine import lm_refine
+from ..types import check_count
 from .ransac import RansacResult, check_parameters, ransac
 
 __all__ = ["HomographyEstimator", "ransac_homography", "default_min_inliers"]
@@ -286,12 +287,16 @@ def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
     Raises
     ------
     InputError
-        Bad shapes or values, missing affines/F, too few correspondences,
-        bad threshold/confidence/max_iterations/scoring.
+        Bad shapes or values (complex, boolean, NaN/inf or beyond
+        :data:`hafpipe.types.MAX_MAGNITUDE`), missing affines/F, too few
+        correspondences, negative ``affine_weights``, a bad threshold,
+        confidence, max_iterations, seed, batch_size, min_inliers or
+        scoring; the message names the argument.
     EstimationError
         No model with at least ``min_inliers`` inliers was found.
     """
     check_parameters(threshold, confidence, max_iterations)
+    check_count(min_inliers, "min_inliers", optional=True)
     if point_sigma is None:
         point_sigma = threshold / 2.0
     problem = prepare(x1, x2, affines, F, method, normalize, point_sigma, affine_sigma,

@@ -38,12 +38,12 @@ models a few vectorised operations on the points below the cut-off.
 """
 from __future__ import annotations
 
-import math
 from functools import cached_property, lru_cache
 
 import numpy as np
 
 from ..errors import InputError
+from ..types import MAX_MAGNITUDE, check_name, check_positive
 
 __all__ = ["LOSSES", "Loss", "MsacLoss", "MagsacLoss", "make_loss",
            "DEFAULT_MAX_THRESHOLD_RATIO"]
@@ -174,13 +174,7 @@ LOSSES = {"msac": MsacLoss, "magsac": MagsacLoss}
 
 def make_loss(scoring: str, threshold: float, max_threshold: float | None = None) -> Loss:
     """The loss named ``scoring`` (:data:`LOSSES`) for the given thresholds."""
-    try:
-        cls = LOSSES[scoring]
-    except KeyError:
-        raise InputError(f"unknown scoring {scoring!r}; choose one of "
-                         f"{', '.join(LOSSES)}") from None
-    if not (math.isfinite(threshold) and threshold > 0):
-        raise InputError(f"threshold must be a positive number, got {threshold}")
-    if max_threshold is not None and not (math.isfinite(max_threshold) and max_threshold > 0):
-        raise InputError(f"max_threshold must be a positive number, got {max_threshold}")
+    cls = LOSSES[check_name(scoring, "scoring", LOSSES)]
+    check_positive(threshold, "threshold", MAX_MAGNITUDE)
+    check_positive(max_threshold, "max_threshold", MAX_MAGNITUDE, optional=True)
     return cls(threshold, max_threshold)

@@ -33,6 +33,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..scratch import MAX_BATCH_ELEMENTS, scratch
+from ..types import MAX_MAGNITUDE, check_count, check_positive, check_probability, check_seed
 from .loss import Loss, make_loss
 
 __all__ = ["Estimator", "RansacResult", "ransac", "required_iterations", "check_parameters",
@@ -197,15 +198,14 @@ def check_parameters(threshold, confidence, max_iterations):
     Raises
     ------
     InputError
-        ``threshold`` not positive, ``confidence`` outside (0, 1],
-        ``max_iterations`` not a positive integer.
+        ``threshold`` not a positive number of pixels (at most
+        :data:`hafpipe.types.MAX_MAGNITUDE`), ``confidence`` outside (0, 1],
+        ``max_iterations`` not a positive integer; the message names the
+        argument.
     """
-    if not (np.isfinite(threshold) and threshold > 0):
-        raise InputError(f"threshold must be a positive number, got {threshold}")
-    if not (0.0 < confidence <= 1.0):
-        raise InputError(f"confidence must be in (0, 1], got {confidence}")
-    if int(max_iterations) != max_iterations or max_iterations < 1:
-        raise InputError(f"max_iterations must be a positive integer, got {max_iterations}")
+    check_positive(threshold, "threshold", MAX_MAGNITUDE)
+    check_probability(confidence, "confidence")
+    check_count(max_iterations, "max_iterations")
 
 
 def _draw(rng, n, k, b):
@@ -298,6 +298,9 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
     best, so LO timing is the only way the batch size affects the result.
     """
     check_parameters(threshold, confidence, max_iterations)
+    check_seed(seed)
+    check_count(batch_size, "batch_size")
+    check_count(min_support, "min_support", minimum=0, optional=True)
     loss = make_loss(scoring, threshold, max_threshold)
     max_iterations = int(max_iterations)
     n, k = int(estimator.n), int(estimator.sample_size)

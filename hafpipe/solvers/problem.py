@@ -38,7 +38,8 @@ from ..errors import DegenerateConfigurationError, InputError
 from ..geometry import (Normalization, affine_from_homography, normalize_homography,
                         plane_compatible_basis, rank2)
 from . import SOLVERS, Solver, refine_homography
-from ..types import as_affines, as_matrix3, as_points
+from ..types import (MAX_MAGNITUDE, as_affines, as_matrix3, as_points, as_weights,
+                     check_positive)
 from .weighting import AffineWeighting, SigmaEstimate, VarianceComponents
 
 __all__ = ["Problem", "prepare", "estimate_homography", "get_solver", "rank2",
@@ -75,11 +76,11 @@ def _spread_subset(x, m):
 
 
 def get_solver(method: str) -> Solver:
-    try:
-        return SOLVERS[method]
-    except KeyError:
+    """The :class:`Solver` named ``method``; InputError for an unknown name."""
+    if not isinstance(method, str) or method not in SOLVERS:
         raise InputError(
-            f"unknown method {method!r}; choose one of {', '.join(SOLVERS)}") from None
+            f"unknown method {method!r}; choose one of {', '.join(SOLVERS)}")
+    return SOLVERS[method]
 
 
 class Problem:
@@ -411,16 +412,11 @@ def prepare(x1, x2, affines=None, F=None, method="ha", normalize=True,
     if n < solver.sample_size:
         raise InputError(
             f"method {method!r} needs at least {solver.sample_size} correspondences, got {n}")
-    if not (np.isfinite(point_sigma) and point_sigma > 0):
-        raise InputError(f"point_sigma must be positive, got {point_sigma}")
-    if affine_sigma is not None and not (np.isfinite(affine_sigma) and affine_sigma > 0):
-        raise InputError(f"affine_sigma must be positive, got {affine_sigma}")
-    if not (np.isfinite(affine_sigma_scale) and affine_sigma_scale > 0):
-        raise InputError(f"affine_sigma_scale must be positive, got {affine_sigma_scale}")
+    check_positive(point_sigma, "point_sigma", MAX_MAGNITUDE)
+    check_positive(affine_sigma, "affine_sigma", optional=True)
+    check_positive(affine_sigma_scale, "affine_sigma_scale")
     if affine_weights is not None:
-        affine_weights = np.asarray(affine_weights, dtype=np.float64)
-        if affine_weights.shape != (n,) or not np.all(np.isfinite(affine_weights)):
-            raise InputError(f"affine_weights must be a finite ({n},) array")
+        affine_weights = as_weights(affine_weights, n, "affine_weights")
     normalization = _normalization(x1, x2) if normalize else None
     return Problem(solver, x1, x2, A, F, normalization, point_sigma, affine_sigma,
                    affine_weights, affine_sigma_scale)
