@@ -2,18 +2,29 @@
 
 Configuration flows one way: :data:`DEFAULTS` holds every threshold and
 option of every stage; a preset file from ``configs/`` (or any TOML path) is
-merged over them; explicit overrides (``section.key=value``) are merged last;
-the result is validated (unknown sections/keys and wrong types are errors)
-and saved beside the outputs as ``config.resolved.json``. Nothing is read
-from the environment; seeds have fixed defaults.
+merged over them; explicit overrides (``section.key=value``) are merged last.
+Every value is checked as it is merged, and the whole as it is loaded —
+before any stage runs or writes: unknown sections and options, wrong types
+(a string or a bool where a number is meant, a float where an integer is),
+NaN/inf, and values out of the range :data:`OPTIONS` declares beside
+:data:`DEFAULTS` are :class:`~hafpipe.errors.InputError` s whose one-line
+message names the key (``estimate.confidence = 1.0: must be in (0, 1)``).
+The result is saved beside the outputs as ``config.resolved.json``. Nothing
+is read from the environment; seeds have fixed defaults.
 """
 from __future__ import annotations
 
 import copy
+import math
 import tomllib
 from pathlib import Path
 
+import numpy as np
+
+from .config_checks import (INT32_MAX, Choice, Flag, Integer, Matrix, MethodList, Names,
+                            Number, Size, Text, show)
 from .errors import InputError
+
 
 def _match_defaults() -> dict:
     from dataclasses import asdict
@@ -96,33 +107,236 @@ DEFAULTS: dict[str, dict] = {
 }
 
 
-def _check_type(section, key, value, default):
-    if isinstance(default, bool):
-        ok = isinstance(value, bool)
-    elif isinstance(default, (int, float)):
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-    elif isinstance(default, list):
-        ok = isinstance(value, list)
-    else:
-        ok = isinstance(value, type(default))
-    if not ok:
-        raise InputError(
-            f"config {section}.{key}: expected {type(default).__name__}, got {value!r}")
+# --------------------------------------------------------------------------- #
+# What each option accepts
+# --------------------------------------------------------------------------- #
+_POSITIVE = Number(0.0, low_open=True)
+_NON_NEGATIVE = Number(0.0)
+_UNIT = Number(0.0, 1.0)
+_AUTO_SOURCE = Choice(("delaunay", "asift", "refined", "auto"))
+
+#: What every option accepts (the same keys as :data:`DEFAULTS`); checked
+#: when the configuration is loaded, before anything is written. The
+#: ``[match]`` entries mirror :class:`hafpipe.features.asift.MatchConfig`'s
+#: own checks (which also run, as a backstop). docs/config.md states them.
+OPTIONS: dict[str, dict] = {
+    "cameras": {"K1": Matrix((3, 3)), "K2": Matrix((3, 3)), "R": Matrix((3, 3)),
+                "t": Matrix((3,))},
+    "match": {
+        "method": Choice(("asift", "sift")),
+        "max_tilt": Number(1.0, 16.0),
+        "tilt_step": Number(1.0, low_open=True),
+        "roll_step": _POSITIVE,
+        "n_features": Integer(0),
+        "contrast_threshold": _NON_NEGATIVE,
+        "ratio": Number(0.0, 1.0, low_open=True),
+        "ratio_neighbours": Integer(2),
+        "same_point_radius": _NON_NEGATIVE,
+        "mutual": Flag(),
+        "dedup_radius": _NON_NEGATIVE,
+        "flann_trees": Integer(1),
+        "flann_checks": Integer(1),
+        "seed": Integer(0, INT32_MAX),
+        "max_image_side": Integer(16, or_zero=True),
+    },
+    "fundamental": {
+        "method": Choice(("magsac", "ransac8")),
+        "threshold": _POSITIVE,
+        "confidence": Number(0.0, 1.0, low_open=True, high_open=True),
+        "max_iterations": Integer(1, INT32_MAX),
+    },
+    "segment": {
+        "method": Choice(("ha", "dlt", "haf", "3pt")),
+        "threshold": _POSITIVE,
+        "min_support": Integer(1),
+        "min_support_fraction": _UNIT,
+        "max_planes": Integer(1),
+        "max_iterations": Integer(1),
+        "confidence": Number(0.0, 1.0, low_open=True),
+        "use_fundamental_inliers": Flag(),
+        "merge": Flag(),
+        "assign_threshold": _NON_NEGATIVE,
+        "merge_min_mixing": _UNIT,
+        "seed": Integer(0),
+    },
+    "affine": {
+        "sources": Names(("delaunay", "asift", "refined")),
+        "max_edge_factor": _POSITIVE,
+        "delaunay_grid_px": _NON_NEGATIVE,
+        "refine_patch_radius": Number(2.0),
+        "refine_radius_scale": _NON_NEGATIVE,
+        "refine_radius_min": Number(2.0),
+        "refine_radius_max": Number(2.0),
+        "refine_min_ncc": Number(-1.0, 1.0),
+        "epipolar": Flag(),
+    },
+    "estimate": {
+        "methods": MethodList(),
+        "affine_source": _AUTO_SOURCE,
+        "threshold": _POSITIVE,
+        "scoring": Choice(("magsac", "msac")),
+        "magsac_cutoff": Number(1.0),
+        "confidence": Number(0.0, 1.0, low_open=True, high_open=True),
+        "max_iterations": Integer(1, INT32_MAX),
+        "normalize": Flag(),
+        "refine": Flag(),
+        "quality_weights": Flag(),
+        "rhe_patch_size": Integer(3),
+        "rhe_max_edges": Integer(1),
+        "rhe_min_edge_px": _NON_NEGATIVE,
+        "seed": Integer(0),
+    },
+    "normals": {
+        "from_method": Text(),   # auto or an entry of estimate.methods: _cross_check
+        "affine_source": _AUTO_SOURCE,
+    },
+    "render": {"overlays": Flag(), "export_3d": Flag(), "render_3d": Flag(),
+               "image_size": Size()},
+}
+
+#: Range texts that say more than the validator's own ``text``.
+_TEXTS = {
+    ("normals", "from_method"): "auto | an entry of estimate.methods",
+    ("affine", "refine_radius_max"): "≥ refine_radius_min",
+    ("estimate", "magsac_cutoff"): "≥ 1 (× threshold, finite)",
+    ("cameras", "K1"): "[] or invertible 3×3 nested list",
+    ("cameras", "K2"): "[] or invertible 3×3 nested list (needs K1)",
+    ("cameras", "R"): "[] or rotation 3×3 nested list (with t, needs K1)",
+    ("cameras", "t"): "[] or 3 numbers, not all 0 (with R)",
+}
 
 
-def merge(base: dict, override: dict, origin: str) -> dict:
-    """Merge ``override`` over ``base`` (both section → key → value), validating."""
+def option_range(section: str, key: str) -> str:
+    """What ``section.key`` accepts, in words (as docs/config.md states it)."""
+    return _TEXTS.get((section, key), OPTIONS[section][key].text)
+
+
+def _fail(section, key, value, reason, origin=None):
+    where = f"{origin}: " if origin else ""
+    raise InputError(f"{where}{section}.{key} = {show(value)}: {reason}")
+
+
+def check_option(section: str, key: str, value, origin: str | None = None) -> None:
+    """Check one option's value on its own (:data:`OPTIONS`).
+
+    Raises
+    ------
+    InputError
+        An unknown section or option, or a value of the wrong type or out of
+        range; the one-line message names the key (``estimate.confidence =
+        1.0: must be in (0, 1)``), after ``origin`` (a file) when given.
+    """
+    where = f"{origin}: " if origin else ""
+    if section not in DEFAULTS:
+        raise InputError(f"{where}unknown config section [{section}] "
+                         f"(known: {', '.join(DEFAULTS)})")
+    if key not in DEFAULTS[section]:
+        raise InputError(f"{where}unknown option {section}.{key} "
+                         f"(known: {', '.join(DEFAULTS[section])})")
+    reason = OPTIONS[section][key].check(value)
+    if reason:
+        _fail(section, key, value, reason, origin)
+
+
+def _cross_check(cfg: dict) -> None:
+    """The checks that read several options (or the method registry)."""
+    cam = cfg["cameras"]
+    for key in ("K1", "K2"):
+        if cam[key] and abs(np.linalg.det(np.asarray(cam[key], dtype=np.float64))) < 1e-12:
+            _fail("cameras", key, cam[key], "must be invertible")
+    for key in ("K2", "R", "t"):
+        if cam[key] and not cam["K1"]:
+            _fail("cameras", key, cam[key], "needs cameras.K1")
+    if bool(cam["R"]) != bool(cam["t"]):
+        key = "R" if cam["R"] else "t"
+        _fail("cameras", key, cam[key], f"needs cameras.{'t' if key == 'R' else 'R'} too")
+    if cam["R"]:
+        R = np.asarray(cam["R"], dtype=np.float64)
+        if np.abs(R @ R.T - np.eye(3)).max() > 1e-3 or np.linalg.det(R) < 0:
+            _fail("cameras", "R", cam["R"], "must be a rotation (R Rᵀ = I, det R = +1)")
+        if not np.any(np.asarray(cam["t"], dtype=np.float64)):
+            _fail("cameras", "t", cam["t"], "must not be 0 (the cameras' centres coincide)")
+    aff = cfg["affine"]
+    if aff["refine_radius_max"] < aff["refine_radius_min"]:
+        _fail("affine", "refine_radius_max", aff["refine_radius_max"],
+              f"must be ≥ affine.refine_radius_min ({show(aff['refine_radius_min'])})")
+    est = cfg["estimate"]
+    if not math.isfinite(est["magsac_cutoff"] * est["threshold"]):
+        _fail("estimate", "threshold", est["threshold"],
+              f"× estimate.magsac_cutoff ({show(est['magsac_cutoff'])}) must be finite")
+    from .features.asift import MatchConfig
+    from .stages.estimate import parse_methods
+
+    specs = [str(s) for s in parse_methods(est)]   # InputError names estimate.methods
+    want = cfg["normals"]["from_method"]
+    if want != "auto":
+        from .methods import parse_method
+
+        try:
+            ok = isinstance(want, str) and str(parse_method(want)) in specs
+        except InputError:
+            ok = False
+        if not ok:
+            _fail("normals", "from_method", want,
+                  f"must be auto or one of estimate.methods ({', '.join(specs)})")
+    MatchConfig.from_dict(cfg["match"])     # backstop: the matcher's own checks
+
+
+def validate_config(cfg: dict) -> dict:
+    """Check a whole configuration: every section and option present and
+    known, each value of its type and in its range (:data:`OPTIONS`), and the
+    checks across options. :func:`load_config` calls it; a caller that builds
+    or edits a configuration dict can call it before running.
+
+    Parameters
+    ----------
+    cfg : section → option → value, as :func:`load_config` returns.
+
+    Returns
+    -------
+    ``cfg`` itself.
+
+    Raises
+    ------
+    InputError
+        The first problem, in one line naming the key.
+    """
+    if not isinstance(cfg, dict):
+        raise InputError(f"config must be a mapping of sections, got {type(cfg).__name__}")
+    for section, values in cfg.items():
+        if section not in DEFAULTS:
+            check_option(section, "", None)
+        if not isinstance(values, dict):
+            raise InputError(f"config [{section}] must be a table")
+    for section, options in DEFAULTS.items():
+        values = cfg.get(section)
+        if values is None:
+            raise InputError(f"config section [{section}] is missing")
+        missing = [k for k in options if k not in values]
+        if missing:
+            raise InputError(f"config option {section}.{missing[0]} is missing")
+        for key, value in values.items():
+            check_option(section, key, value)
+    _cross_check(cfg)
+    return cfg
+
+
+def merge(base: dict, override: dict, origin: str | None = None) -> dict:
+    """Merge ``override`` over ``base`` (both section → key → value).
+
+    Each value is checked on its own (:func:`check_option`; the message
+    starts with ``origin`` when given, e.g. the preset's path); the checks
+    across options are :func:`validate_config`'s.
+    """
     out = copy.deepcopy(base)
+    where = f"{origin}: " if origin else ""
     for section, values in override.items():
         if section not in DEFAULTS:
-            raise InputError(f"{origin}: unknown config section [{section}] "
-                             f"(known: {', '.join(DEFAULTS)})")
+            check_option(section, "", None, origin)
         if not isinstance(values, dict):
-            raise InputError(f"{origin}: [{section}] must be a table")
+            raise InputError(f"{where}[{section}] must be a table")
         for key, value in values.items():
-            if key not in DEFAULTS[section]:
-                raise InputError(f"{origin}: unknown option {section}.{key}")
-            _check_type(section, key, value, DEFAULTS[section][key])
+            check_option(section, key, value, origin)
             out[section][key] = value
     return out
 
@@ -143,6 +357,18 @@ def load_config(preset: str | Path | None = None, overrides: list[str] | None = 
     preset : preset name (``configs/<name>.toml``) or a TOML file path.
     overrides : strings ``section.key=value`` (value parsed as TOML, falling
         back to a plain string).
+
+    Returns
+    -------
+    dict
+        Section → option → value, checked by :func:`validate_config`.
+
+    Raises
+    ------
+    InputError
+        A missing or invalid preset file, a malformed override, or an
+        invalid option (the message names the key; for a preset, after its
+        path).
     """
     cfg = copy.deepcopy(DEFAULTS)
     if preset is not None:
@@ -156,12 +382,12 @@ def load_config(preset: str | Path | None = None, overrides: list[str] | None = 
         cfg = merge(cfg, data, str(path))
     for item in overrides or []:
         if "=" not in item or "." not in item.split("=", 1)[0]:
-            raise InputError(f"override {item!r} must look like section.key=value")
+            raise InputError(f"--set {item!r} must look like section.key=value")
         lhs, rhs = item.split("=", 1)
         section, key = lhs.strip().split(".", 1)
         try:
             value = tomllib.loads(f"v = {rhs}")["v"]
         except tomllib.TOMLDecodeError:
             value = rhs
-        cfg = merge(cfg, {section: {key: value}}, f"override {item!r}")
-    return cfg
+        cfg = merge(cfg, {section: {key: value}})
+    return validate_config(cfg)

@@ -230,9 +230,10 @@ def test_failing_stage_keeps_its_previous_file(run_dir, tmp_path):
     out = tmp_path / "fail"
     shutil.copytree(run_dir, out)
     before = (out / "planes.npz").read_bytes()
+    cfg = config()
+    cfg["segment"]["method"] = "nope"    # past load_config's checks: the stage's own error
     with pytest.raises(InputError, match="unknown method 'nope'"):
-        run_stage(stage("segment"), config("segment.method=nope"), Workspace(out),
-                  overwrite=True)
+        run_stage(stage("segment"), cfg, Workspace(out), overwrite=True)
     assert (out / "planes.npz").read_bytes() == before
 
 
