@@ -196,7 +196,7 @@ OPTIONS: dict[str, dict] = {
 
 #: Range texts that say more than the validator's own ``text``.
 _TEXTS = {
-    ("normals", "from_method"): "auto | an entry of estimate.methods",
+    ("normals", "from_method"): "auto, or an entry of estimate.methods",
     ("affine", "refine_radius_max"): "≥ refine_radius_min",
     ("estimate", "magsac_cutoff"): "≥ 1 (× threshold, finite)",
     ("cameras", "K1"): "[] or invertible 3×3 nested list",

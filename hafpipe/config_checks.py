@@ -107,7 +107,7 @@ class Integer:
 class Flag:
     """``true`` or ``false``."""
 
-    text: str = "true | false"
+    text: str = "true, false"
 
     def check(self, v) -> str | None:
         """None when ``v`` is accepted, else why not."""
@@ -123,7 +123,7 @@ class Choice:
     @property
     def text(self) -> str:
         """The accepted values, as docs/config.md states them."""
-        return " | ".join(self.names)
+        return ", ".join(self.names)
 
     def check(self, v) -> str | None:
         """None when ``v`` is accepted, else why not."""
@@ -141,7 +141,7 @@ class Names:
     @property
     def text(self) -> str:
         """The accepted values, as docs/config.md states them."""
-        return "non-empty list of distinct " + " | ".join(self.names)
+        return "non-empty list, no repeats, of: " + ", ".join(self.names)
 
     def check(self, v) -> str | None:
         """None when ``v`` is accepted, else why not."""
