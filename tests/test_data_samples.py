@@ -2,8 +2,10 @@
 
 Every check recomputes from first principles (x ≃ P X, H = K2 (R + t nᵀ/d) K1⁻¹,
 an independent ray caster on the saved rectangles) and compares with what the
-files say. ``make_data_samples.py --check`` (slow test) proves the files are
-exactly what the renderer produces.
+files say. A slow test regenerates them with the renderer of
+``scripts/make_data_samples.py``: the images must be byte-identical, the
+numbers of the cameras and truth.json equal to the last digits (which differ
+across CPUs), their structure and strings exactly.
 """
 from __future__ import annotations
 
@@ -288,13 +290,49 @@ def test_supersampled_camera_is_consistent():
     np.testing.assert_allclose(xf, 2 * x + 0.5, atol=1e-9)
 
 
-@pytest.mark.slow
-def test_make_data_samples_reproduces_files():
-    """Regenerating gives byte-identical files (~10 s)."""
-    import subprocess
-    import sys
+def assert_same_json(a, b, where="truth.json", rtol=1e-9, atol=1e-12):
+    """Same structure, keys, strings, bools and ints; floats within a tolerance
+    (their last digits differ across CPUs: 16.00000000000004 vs 16.000000000000043)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and list(a) == list(b), (where, a, b)
+        for k in a:
+            assert_same_json(a[k], b[k], f"{where}.{k}", rtol, atol)
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), (where, a, b)
+        for i, (x, y) in enumerate(zip(a, b)):
+            assert_same_json(x, y, f"{where}[{i}]", rtol, atol)
+    elif isinstance(a, float) and not isinstance(b, bool) and isinstance(b, (int, float)):
+        assert b == pytest.approx(a, rel=rtol, abs=atol, nan_ok=True), (where, a, b)
+    else:
+        assert type(a) is type(b) and a == b, (where, a, b)
 
-    script = DATA.parent / "scripts" / "make_data_samples.py"
-    run = subprocess.run([sys.executable, str(script), "--check", "--out", str(DATA)],
-                         capture_output=True, text=True)
-    assert run.returncode == 0, run.stderr + run.stdout
+
+def test_same_json_tolerates_the_last_digits_only():
+    assert_same_json({"d": [16.00000000000004, 1, "x"]}, {"d": [16.000000000000043, 1, "x"]})
+    for other in ({"d": [16.1, 1, "x"]}, {"d": [16.00000000000004, 1, "y"]},
+                  {"d": [16.00000000000004, 2, "x"]}, {"e": [16.00000000000004, 1, "x"]},
+                  {"d": [16.00000000000004, 1]}, {"d": [16.00000000000004, True, "x"]}):
+        with pytest.raises(AssertionError):
+            assert_same_json({"d": [16.00000000000004, 1, "x"]}, other)
+
+
+@pytest.mark.slow
+def test_make_data_samples_reproduces_files(tmp_path):
+    """Regenerating (``scripts/make_data_samples.py``'s renderer, ~10 s) gives
+    the same files: images byte for byte, cameras and truth.json to the
+    last digits (floats differ there across CPUs), their structure and
+    strings exactly."""
+    import json
+
+    written = S.write_scene(tmp_path)
+    assert sorted(p.name for p in written) == sorted(FILES)
+    for p in written:
+        kept = DATA / p.name
+        if p.suffix == ".png":
+            assert p.read_bytes() == kept.read_bytes(), p.name
+        elif p.suffix == ".P":
+            new, old = np.loadtxt(p), np.loadtxt(kept)
+            assert new.shape == old.shape == (3, 4)
+            np.testing.assert_allclose(new, old, rtol=1e-9, atol=1e-12, err_msg=p.name)
+        else:
+            assert_same_json(json.loads(kept.read_text()), json.loads(p.read_text()))
