@@ -56,7 +56,7 @@ BATCH_OUT = out/$(notdir $(patsubst %/,%,$(SEQ)))
 batch: $(STAMP)
 	@test -n "$(SEQ)" || { echo "usage: make batch SEQ=<sequence dir> [CONFIG=<preset>]"; exit 2; }
 	$(HAFPIPE) batch-makefile $(SEQ) --out $(BATCH_OUT) --hafpipe $(abspath $(HAFPIPE)) $(if $(CONFIG),--config $(CONFIG))
-	$(MAKE) -f $(BATCH_OUT)/batch.mk all
+	$(MAKE) -f $(BATCH_OUT)/batch.mk batch
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

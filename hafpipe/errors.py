@@ -1,9 +1,16 @@
 """Exceptions. Every error a user can cause is a :class:`HafpipeError`.
 
-The CLI prints ``hafpipe: error: <message>`` for these (one line, exit code 2)
-and never a traceback. They also derive from :class:`ValueError` so library
-callers can catch the usual type.
+The CLI prints ``hafpipe: error: <message>`` for these (one line) and never
+a traceback; the exit code is :data:`EXIT_NO_PLANE` (3) for a
+:class:`NoPlaneError` — valid inputs whose images share no plane — and
+:data:`EXIT_USER_ERROR` (2) for every other error. They also derive from
+:class:`ValueError` so library callers can catch the usual type.
 """
+
+#: Exit code of the CLI for a user error (bad option, file, or camera).
+EXIT_USER_ERROR = 2
+#: Exit code of the CLI for a pair without a common plane (:class:`NoPlaneError`).
+EXIT_NO_PLANE = 3
 
 
 class HafpipeError(ValueError):
@@ -20,3 +27,9 @@ class DegenerateConfigurationError(HafpipeError):
 
 class EstimationError(HafpipeError):
     """A robust estimation found no model with enough support."""
+
+
+class NoPlaneError(EstimationError):
+    """The image pair yields no plane: too few matches, no consistent epipolar
+    geometry, or no plane with the minimum support (unrelated or flipped
+    images, random correspondences). The CLI exits with :data:`EXIT_NO_PLANE`."""

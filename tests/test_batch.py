@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -86,3 +87,100 @@ def test_make_runs_pairs_and_only_redoes_what_changed(tmp_path):
     # Nothing to do the second time.
     r = subprocess.run(["make", "-q", "-f", mk, "all"])
     assert r.returncode == 0
+
+
+
+#: A stand-in for `hafpipe -q STAGE … --out DIR` in batch.mk: writes the
+#: stage's output file; `match` fails as hafpipe does (exit 3, one line)
+#: when an image is textureless.
+FAKE_HAFPIPE = r'''
+import sys
+from pathlib import Path
+
+import cv2
+
+from hafpipe.pipeline.chain import stage
+
+args = sys.argv[1:]
+name = args[1]
+out = Path(args[args.index("--out") + 1])
+if name == "match" and any(cv2.imread(a, cv2.IMREAD_GRAYSCALE).std() == 0 for a in args[2:4]):
+    print("hafpipe: error: only 0 matches between the images: too few to find a plane",
+          file=sys.stderr)
+    sys.exit(3)
+target = out / stage(name).output
+target.parent.mkdir(parents=True, exist_ok=True)
+target.write_text(name)
+'''
+
+
+def grey_sequence(tmp_path):
+    """Four views (corner_1, 2, 1, 2 with their .P files) with view 001 replaced
+    by a textureless grey image: pairs 000-001 and 001-002 have no common plane."""
+    import cv2
+    import numpy as np
+
+    seq = sequence(tmp_path, n=4)
+    cv2.imwrite(str(seq / "images" / "seq.001.png"), np.full((480, 640), 128, np.uint8))
+    return seq
+
+
+def make(mk, *args):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run(["make", "-f", mk, *args], capture_output=True, text=True,
+                          timeout=300, env=env)
+
+
+def test_batch_goes_on_past_failed_pairs_and_lists_them(tmp_path):
+    """batch.mk's default goal: a failed pair does not stop the others, the
+    report lists it with its one-line error and make fails; once the input is
+    fixed, the next make redoes only the failed pairs and reports success."""
+    from hafpipe.pipeline.makefile import write_makefile
+
+    seq = grey_sequence(tmp_path)
+    fake = tmp_path / "fake_hafpipe.py"
+    fake.write_text(FAKE_HAFPIPE)
+    out = tmp_path / "out"
+    mk = write_makefile(seq, out, f"{sys.executable} {fake}")
+    r = make(mk, "-j2")
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+    assert (out / "002-003" / "summary.json").is_file()
+    for pair in ("000-001", "001-002"):
+        assert not (out / pair / "matches.npz").exists()
+        line = "hafpipe: error: only 0 matches between the images: too few to find a plane"
+        assert f"failed: {out / pair}: {line}" in r.stderr
+        assert (out / pair / "failed.txt").read_text() == line + "\n"
+    assert "failed: " + str(out / "002-003") not in r.stderr
+    assert "batch: 2 of 3 pairs failed" in r.stderr
+    assert make(mk, "-q", "all").returncode != 0   # `all` still answers on the files alone
+    # Fix the image: only the failed pairs are redone; the report is clean.
+    before = (out / "002-003" / "summary.json").stat().st_mtime_ns
+    shutil.copy(SAMPLES / "corner_2.png", seq / "images" / "seq.001.png")
+    r = make(mk)
+    assert r.returncode == 0, r.stderr
+    assert "batch: all 3 pairs done" in r.stdout
+    assert (out / "002-003" / "summary.json").stat().st_mtime_ns == before
+    for pair in ("000-001", "001-002"):
+        assert (out / pair / "summary.json").is_file()
+        assert not (out / pair / "failed.txt").exists()
+    assert make(mk, "-q", "all").returncode == 0
+
+
+@pytest.mark.slow
+def test_real_batch_with_a_pair_without_common_plane(tmp_path):
+    """The real hafpipe on a grey view: its pairs fail with exit 3 (no plane) and
+    are listed; the good pair is made."""
+    seq = grey_sequence(tmp_path)
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "hafpipe", "batch-makefile", seq, "--out", out,
+                        "--config", "fast", "--hafpipe", f"{sys.executable} -m hafpipe"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    r = make(out / "batch.mk", "-j2")
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+    assert "batch: 2 of 3 pairs failed" in r.stderr
+    assert "Error 3" in r.stderr
+    for pair in ("000-001", "001-002"):
+        assert f"failed: {out / pair}: hafpipe: error: only 0 matches" in r.stderr
+    s = json.loads((out / "002-003" / "summary.json").read_text())
+    assert s["n_planes"] >= 3 and s["calibrated"]

@@ -158,7 +158,9 @@ def test_malformed_matches_and_too_few_matches(samples, tmp_path):
     few.write_text("1 2 3 4\n5 6 7 8\n")
     r = hafpipe("run", samples / "corner_1.png", samples / "corner_2.png", "--matches", few,
                 "--out", tmp_path / "o2")
-    assert r.returncode == 2 and "too few" in r.stderr and "Traceback" not in r.stderr
+    # Too few matches: the pair yields no plane (exit code 3, not 2).
+    assert r.returncode == 3 and "too few" in r.stderr and "Traceback" not in r.stderr
+    assert r.stderr.splitlines()[-1].startswith("hafpipe: error: only 2 matches")
 
 
 def test_no_plane_found(samples, tmp_path):
@@ -167,7 +169,7 @@ def test_no_plane_found(samples, tmp_path):
     np.savetxt(txt, rng.uniform(0, 400, (300, 4)))
     r = hafpipe("run", samples / "corner_1.png", samples / "corner_2.png", "--matches", txt,
                 "--out", tmp_path / "o")
-    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.returncode == 3 and "Traceback" not in r.stderr
     assert "plane" in r.stderr or "fundamental" in r.stderr
 
 

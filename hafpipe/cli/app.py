@@ -11,7 +11,7 @@ import sys
 
 import click
 
-from ..errors import HafpipeError
+from ..errors import EXIT_NO_PLANE, EXIT_USER_ERROR, HafpipeError, NoPlaneError
 from ..pipeline.chain import STAGES
 from .params import LazyGroup
 
@@ -39,6 +39,11 @@ def cli(ctx, verbose, quiet):
     Examples:
       hafpipe run data_samples/corner_1.png data_samples/corner_2.png --out out/corner
       hafpipe bench synthetic --planes 100 --out docs/bench
+
+    \b
+    Exit codes: 0 done; 2 a user error (bad option, file or camera);
+    3 no common plane in the pair (too few matches, no plane found).
+    Errors are one line on stderr: "hafpipe: error: <message>".
     """
     level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
@@ -51,7 +56,14 @@ def cli(ctx, verbose, quiet):
 
 
 def main(argv=None):
-    """Entry point: user errors become one line on stderr and exit code 2."""
+    """Entry point: user errors become one line on stderr and an exit code.
+
+    Exit codes: 0 success; 2 (:data:`~hafpipe.errors.EXIT_USER_ERROR`) a
+    :class:`~hafpipe.errors.HafpipeError`, an unreadable or unwritable file, or
+    a click usage error; 3 (:data:`~hafpipe.errors.EXIT_NO_PLANE`) a
+    :class:`~hafpipe.errors.NoPlaneError` (the pair has no common plane);
+    130 interrupted.
+    """
     try:
         cli.main(args=argv, prog_name="hafpipe", standalone_mode=False)
     except click.exceptions.Abort:
@@ -62,11 +74,11 @@ def main(argv=None):
         sys.exit(exc.exit_code)
     except HafpipeError as exc:
         click.echo(f"hafpipe: error: {exc}", err=True)
-        sys.exit(2)
+        sys.exit(EXIT_NO_PLANE if isinstance(exc, NoPlaneError) else EXIT_USER_ERROR)
     except OSError as exc:
         click.echo(f"hafpipe: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
                    err=True)
-        sys.exit(2)
+        sys.exit(EXIT_USER_ERROR)
 
 
 if __name__ == "__main__":  # pragma: no cover

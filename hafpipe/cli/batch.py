@@ -16,6 +16,8 @@ def batch_makefile_cmd(sequence, out_dir, preset, hafpipe):
     """Write OUT/batch.mk: every consecutive pair of an Oxford-style SEQUENCE.
 
     One target per stage file of each pair, made by the stage's own command.
+    Its default goal goes on past a failed pair (e.g. exit code 3: no common
+    plane) and lists the failed pairs with their error at the end (exit 1).
 
     \b
     Example (what `make batch SEQ=…` does):

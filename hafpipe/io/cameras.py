@@ -23,7 +23,7 @@ from ..types import as_finite_array
 from .matrices import read_matrix, write_matrix
 
 __all__ = ["read_camera", "write_camera", "projection_matrix", "decompose_projection",
-           "camera_centre", "check_camera"]
+           "camera_centre", "check_camera", "check_camera_pair"]
 
 
 def check_camera(P, name: str = "P") -> np.ndarray:
@@ -43,6 +43,46 @@ def check_camera(P, name: str = "P") -> np.ndarray:
     if s[0] == 0 or s[2] <= 1e-12 * s[0]:
         raise InputError(f"{name} is rank-deficient (rank < 3): not a camera matrix")
     return P
+
+
+def check_camera_pair(P1, P2, names=("P1", "P2")) -> tuple[np.ndarray, np.ndarray]:
+    """Validate the cameras of a two-view run before any work is done.
+
+    Each must be a finite camera (:func:`check_camera`, and ``P[:, :3]``
+    invertible), and their centres must differ: two views from one point
+    (e.g. the same ``.P`` file given twice) have no epipolar geometry.
+
+    Parameters
+    ----------
+    P1, P2 : (3, 4) array_like
+    names : (str, str)
+        How the messages name them (e.g. the file names).
+
+    Returns
+    -------
+    (P1, P2) : (3, 4) float64 each
+
+    Raises
+    ------
+    InputError
+        An invalid or infinite camera (named), or coincident camera centres
+        (both named).
+    """
+    Ps = []
+    for P, name in zip((P1, P2), names):
+        P = check_camera(P, name=name)
+        sv = np.linalg.svd(P[:, :3], compute_uv=False)
+        if sv[-1] <= 1e-12 * sv[0]:
+            raise InputError(f"{name}: P[:, :3] is singular (a camera at infinity); "
+                             "hafpipe needs finite cameras")
+        Ps.append(P)
+    C1, C2 = (-np.linalg.solve(P[:, :3], P[:, 3]) for P in Ps)
+    scale = max(1.0, float(np.linalg.norm(C1)), float(np.linalg.norm(C2)))
+    if np.linalg.norm(C1 - C2) <= 1e-9 * scale:
+        raise InputError(f"{names[0]} and {names[1]} have the same camera centre "
+                         f"({', '.join(f'{c + 0.0:.6g}' for c in C1)}): two views from one point "
+                         "determine no epipolar geometry (the same camera file twice?)")
+    return Ps[0], Ps[1]
 
 
 def read_camera(path) -> np.ndarray:

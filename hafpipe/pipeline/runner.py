@@ -254,7 +254,9 @@ def record_inputs(ws: Workspace, image1, image2, cameras=None, matches_file=None
     """Validate the run's inputs and write ``inputs.json`` (if it changed).
 
     Images are decoded once here so that a missing, empty or corrupt image is
-    reported before any work; cameras are parsed and checked.
+    reported before any work; cameras are parsed and checked, each and as a
+    pair (:func:`~hafpipe.io.cameras.check_camera_pair`: finite cameras with
+    distinct centres), before any matching.
 
     Parameters
     ----------
@@ -268,6 +270,12 @@ def record_inputs(ws: Workspace, image1, image2, cameras=None, matches_file=None
     -------
     RunInputs
         What ``inputs.json`` holds.
+
+    Raises
+    ------
+    InputError
+        A bad image, camera file or matches file; a singular camera or two
+        cameras with the same centre (both files named).
     """
     ws.ensure()
     rec = {"image1": None, "image2": None, "cameras": None, "matches_file": None}
@@ -277,7 +285,8 @@ def record_inputs(ws: Workspace, image1, image2, cameras=None, matches_file=None
         rec[key] = {"path": str(path), "sha256": file_digest(path),
                     "width": int(grey.shape[1]), "height": int(grey.shape[0])}
     if cameras is not None:
-        P = [cam_io.read_camera(Path(c)) for c in cameras]
+        P = cam_io.check_camera_pair(*(cam_io.read_camera(Path(c)) for c in cameras),
+                                     names=tuple(str(c) for c in cameras))
         rec["cameras"] = {"files": [str(Path(c).resolve()) for c in cameras],
                           "P1": P[0].tolist(), "P2": P[1].tolist()}
     if matches_file is not None:

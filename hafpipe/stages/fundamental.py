@@ -15,7 +15,7 @@ import logging
 import cv2
 import numpy as np
 
-from ..errors import EstimationError, InputError
+from ..errors import InputError, NoPlaneError
 from ..geometry import fundamental_from_pose, sampson_error
 from ..io.runfiles import Fundamental
 from . import match as match_stage
@@ -146,11 +146,11 @@ def robust_fundamental(x1, x2, section) -> np.ndarray:
 
     Raises
     ------
-    EstimationError
-        Fewer than 8 matches, or no F found. InputError for an unknown method.
+    NoPlaneError
+        Fewer than 8 matches, or no F found (CLI exit code 3). InputError for an unknown method.
     """
     if len(x1) < 8:
-        raise EstimationError(f"only {len(x1)} matches: F needs at least 8")
+        raise NoPlaneError(f"only {len(x1)} matches: F needs at least 8; too few to find a plane")
     try:
         method = METHODS[section["method"]]
     except KeyError:
@@ -158,7 +158,7 @@ def robust_fundamental(x1, x2, section) -> np.ndarray:
     F, mask = cv2.findFundamentalMat(x1, x2, method, section["threshold"],
                                      section["confidence"], section["max_iterations"])
     if F is None or F.shape != (3, 3):
-        raise EstimationError("no fundamental matrix found (too few consistent matches)")
+        raise NoPlaneError("no fundamental matrix found (too few consistent matches)")
     return F / np.linalg.norm(F)
 
 

@@ -11,7 +11,7 @@ import logging
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import NoPlaneError
 from ..io import images as img_io
 from ..io import matches as match_io
 from ..io.runfiles import MatchSet, RunInputs
@@ -35,7 +35,12 @@ def run(job) -> MatchSet:
     Returns
     -------
     MatchSet
-        For ``matches.npz``; InputError with fewer than 4 matches.
+        For ``matches.npz``.
+
+    Raises
+    ------
+    NoPlaneError
+        Fewer than 4 matches (CLI exit code 3).
     """
     inputs = load_inputs(job.ws)
     if inputs.matches_file:
@@ -55,7 +60,7 @@ def run(job) -> MatchSet:
         result = MatchSet(x1=m.x1, x2=m.x2, A=m.A, ratio=m.ratio, size1=m.size1,
                           labels=np.full(n, -1, dtype=np.int64), source=job.cfg["match"]["method"])
     if n < 4:
-        raise InputError(f"only {n} matches between the images: too few to find a plane")
+        raise NoPlaneError(f"only {n} matches between the images: too few to find a plane")
     log.info("match: %d correspondences (%s)", n, result.source)
     return result
 

@@ -16,7 +16,7 @@ import logging
 
 import numpy as np
 
-from ..errors import EstimationError
+from ..errors import DegenerateConfigurationError, NoPlaneError
 from ..features.delaunay import neighbour_affines
 from ..io.runfiles import Planes
 from ..robust.merge import merge_interleaved, reassign_and_refit
@@ -66,8 +66,10 @@ def run(job) -> Planes:
 
     Raises
     ------
-    EstimationError
-        Fewer candidates than the smallest plane, or no plane found.
+    NoPlaneError
+        Fewer candidates (matches consistent with F, with a usable AC) than
+        the smallest plane, degenerate candidates (all points coincide), or
+        no plane found: the pair has no common plane (CLI exit code 3).
     """
     section = job.cfg["segment"]
     progress = job.progress
@@ -82,24 +84,27 @@ def run(job) -> Planes:
     min_support = max(int(section["min_support"]),
                       int(np.ceil(section["min_support_fraction"] * len(candidates))))
     if len(candidates) < min_support:
-        raise EstimationError(
+        raise NoPlaneError(
             f"only {len(candidates)} matches consistent with F: fewer than the "
             f"smallest plane ({min_support}); no plane found")
     # Drop candidates whose AC is unusable for the chosen solver.
     if A is not None:
         usable = np.all(np.isfinite(A[candidates]), axis=(1, 2))
         candidates = candidates[usable]
-    result = segment_planes(
-        m.x1[candidates], m.x2[candidates],
-        affines=None if A is None else A[candidates],
-        F=f.F, method=section["method"], threshold=section["threshold"],
-        min_support=min_support, max_planes=section["max_planes"],
-        max_iterations=section["max_iterations"], confidence=section["confidence"],
-        seed=section["seed"],
-        progress=None if progress is None else
-        (lambda attempt, r, left: progress(f"plane search {attempt}: {left} matches left")))
+        if len(candidates) < min_support:
+            raise NoPlaneError(
+                f"only {len(candidates)} matches consistent with F have an affine frame "
+                f"(matcher's or local fit): fewer than the smallest plane ({min_support}); "
+                "no plane found")
+    try:
+        result = search(m, candidates, A, f.F, section, min_support, progress)
+    except DegenerateConfigurationError as exc:
+        raise NoPlaneError(f"no plane found: the matches are degenerate ({exc})") from None
     Hs, lab = list(result.homographies), np.asarray(result.labels)
-    if section["merge"] and Hs:
+    if not Hs:
+        raise NoPlaneError("no plane found: no hypothesis reached the minimum support "
+                           f"of {min_support} matches")
+    if section["merge"]:
         # Nearest-plane reassignment (at assign_threshold) and merging of
         # planes split in two (see hafpipe.robust.merge).
         xc1, xc2 = m.x1[candidates], m.x2[candidates]
@@ -107,6 +112,9 @@ def run(job) -> Planes:
         Hs, lab = reassign_and_refit(xc1, xc2, Hs, t_assign, min_support)
         Hs, lab = merge_interleaved(xc1, xc2, Hs, lab, t_assign, min_support,
                                     min_mixing=section["merge_min_mixing"])
+    if not len(Hs):  # the refit can drop every plane below min_support
+        raise NoPlaneError("no plane found: no plane kept the minimum support "
+                           f"of {min_support} matches after reassignment")
     # Renumber planes by decreasing support.
     H_all = np.asarray(Hs, dtype=np.float64).reshape(-1, 3, 3)
     sizes = np.bincount(lab[lab >= 0], minlength=len(H_all))
@@ -116,11 +124,40 @@ def run(job) -> Planes:
     labels = np.full(n, -1, dtype=np.int64)
     labels[candidates] = np.where(lab >= 0, rank[np.maximum(lab, 0)], -1)
     H = H_all[order]
-    if len(H) == 0:
-        raise EstimationError("no plane found: no hypothesis reached the minimum support "
-                              f"of {min_support} matches")
     log.info("segment: %d planes, sizes %s", len(H), np.bincount(labels[labels >= 0]).tolist())
     return Planes(labels=labels, H=H, min_support=min_support)
+
+
+def search(m, candidates, A, F, section, min_support, progress):
+    """Sequential RANSAC (:func:`~hafpipe.robust.sequential.segment_planes`) on the candidates.
+
+    Parameters
+    ----------
+    m : MatchSet
+    candidates : (K,) int
+        Indices of the matches searched.
+    A : (N, 2, 2) float64 or None
+        ACs of all matches (None: the solver uses none).
+    F : (3, 3) float64
+    section : dict
+        ``cfg["segment"]``.
+    min_support : int
+    progress : callable or None
+        ``progress(text)`` per plane search.
+
+    Returns
+    -------
+    The result of ``segment_planes`` (``homographies``, ``labels``).
+    """
+    return segment_planes(
+        m.x1[candidates], m.x2[candidates],
+        affines=None if A is None else A[candidates],
+        F=F, method=section["method"], threshold=section["threshold"],
+        min_support=min_support, max_planes=section["max_planes"],
+        max_iterations=section["max_iterations"], confidence=section["confidence"],
+        seed=section["seed"],
+        progress=None if progress is None else
+        (lambda attempt, r, left: progress(f"plane search {attempt}: {left} matches left")))
 
 
 def load(ws) -> Planes:
