@@ -258,3 +258,64 @@ def test_affine_from_homography_batches_still_work(scene):
     A = affine_from_homography(Hs, scene.x1[:2, None, :])
     assert A.shape == (2, 1, 2, 2)
     assert np.allclose(A[:, 0], affine_from_homography(scene.H, scene.x1[:2]))
+
+
+# -- near-degenerate configurations: judged by conditioning ------------------------
+
+OFF_LINE = np.array([-1.0, 3.0]) / np.sqrt(10)      # unit normal of ON_A_LINE's direction
+
+
+@pytest.mark.parametrize("form", FORMS)
+@pytest.mark.parametrize("case, method, x1", [
+    ("dlt: 6 points 1e-6 px off a line", "dlt",
+     ON_A_LINE + 1e-6 * np.array([1, -1, 2, 0.5, -2, 1])[:, None] * OFF_LINE),
+    ("dlt: 4 points, 3 of them 1e-6 px off a line", "dlt",
+     np.array([[200.0, 150.0], [230.0, 160.0], [275.0, 175.0 + 1e-6], [500.0, 400.0]])),
+    ("3pt: 3 points 1e-6 px off a line", "3pt",
+     ON_A_LINE[:3] + 1e-6 * np.array([1, -1, 1])[:, None] * OFF_LINE),
+])
+def test_nearly_collinear_points_raise(scene, rng, case, method, x1, form):
+    """A millipixel of noise would decide H: refused, saying why, not a wrong H."""
+    x1, x2, A = correspondences(scene.H, x1)
+    x2 = x2 + rng.normal(0, 1e-3, x2.shape)
+    with pytest.raises(DegenerateConfigurationError) as exc_info:
+        estimate_homography(x1, x2, A, scene.F, method=method, **FORMS[form])
+    msg = str(exc_info.value)
+    assert "do not determine a homography" in msg and "nearly) collinear" in msg
+    assert isinstance(exc_info.value, ValueError)
+
+
+def test_valid_configurations_are_well_above_the_conditioning_tolerance():
+    """Minimal samples of the paper's synthetic scenes (the benchmarks' data)
+    are orders of magnitude away from the tolerance."""
+    from hafpipe.solvers.problem import POINT_CONDITION_TOL, point_conditioning
+    from hafpipe.synthetic import random_plane_scene
+
+    worst = {"dlt": np.inf, "3pt": np.inf}
+    for seed in range(200):
+        s = random_plane_scene(np.random.default_rng(seed), n_points=4)
+        for method, k in (("dlt", 4), ("3pt", 3)):
+            worst[method] = min(worst[method], point_conditioning(s.x1[:k], method),
+                                point_conditioning(s.x2[:k], method))
+    assert worst["dlt"] > 30 * POINT_CONDITION_TOL
+    assert worst["3pt"] > 30 * POINT_CONDITION_TOL
+
+
+def test_large_exact_coordinates_are_well_conditioned(scene, homography_error):
+    """Conditioning does not depend on where the points are: 1e9 px offsets."""
+    from hafpipe.solvers.problem import point_conditioning
+
+    far = scene.x1[:4] + [1e9, -1e9]
+    assert np.isclose(point_conditioning(far, "dlt"), point_conditioning(scene.x1[:4], "dlt"),
+                      rtol=1e-4)
+
+
+def test_ransac_still_skips_degenerate_samples(scene, homography_error):
+    """RANSAC draws (nearly) collinear minimal samples all the time; they are
+    rejected silently (the solver's ok=False), never raised."""
+    x1 = np.vstack([ON_A_LINE + 1e-6 * OFF_LINE, scene.x1])
+    x2 = apply_homography(scene.H, x1)
+    for method in ("dlt", "3pt"):
+        res = hafpipe.ransac_homography(x1, x2, None, scene.F, method=method, threshold=1.0)
+        assert res.inliers.all()
+        assert homography_error(res.H, scene.H) < 1e-6

@@ -38,13 +38,14 @@ from ..errors import DegenerateConfigurationError, InputError
 from ..geometry import (Normalization, affine_from_homography, normalize_homography,
                         plane_compatible_basis, rank2)
 from . import SOLVERS, Solver, refine_homography
+from ._linear import flatten_rows, point_rows
 from ..types import (MAX_MAGNITUDE, as_affines, as_matrix3, as_points, as_weights,
                      check_positive)
 from .weighting import AffineWeighting, SigmaEstimate, VarianceComponents
 
 __all__ = ["Problem", "prepare", "estimate_homography", "get_solver", "rank2",
            "AffineWeighting", "SigmaEstimate", "VarianceComponents", "DEFAULT_AFFINE_SIGMA",
-           "VCE_MAX_ACS", "AFFINE_T_DOF"]
+           "VCE_MAX_ACS", "AFFINE_T_DOF", "point_conditioning", "POINT_CONDITION_TOL"]
 
 #: relative affine noise assumed when it cannot be estimated from the data
 DEFAULT_AFFINE_SIGMA = 0.05
@@ -435,6 +436,50 @@ def _normalization(x1, x2) -> Normalization:
         return Normalization(T(x1.mean(axis=0)), T(x2.mean(axis=0)))
 
 
+#: Smallest :func:`point_conditioning` of the points of either image that the
+#: one-shot DLT and 3PT fits (:func:`estimate_homography`) accept: points
+#: about 1e-5 px off a 150 px line. Measured: the exact degenerate cases of
+#: the tests give ≤ 1e-15; the valid configurations ≥ 8e-6 (the VGG sparse
+#: protocol's 480 DLT draws of 4 and 3PT draws of 3 points on Model House),
+#: ≥ 1e-5 (minimal samples of 1000 synthetic scenes), ≥ 1e-2 (the test suite).
+POINT_CONDITION_TOL = 1e-7
+
+
+def point_conditioning(x, method: str) -> float:
+    """How far the points ``x`` (N, 2) are from a configuration that leaves
+    H undetermined for the point solver ``method``; 0 for a degenerate one.
+
+    "dlt": the design matrix of DLT for the identity map of the
+    Hartley-normalized points (the rows of ``x ↦ x``): its null space is
+    more than one-dimensional exactly when H is not determined by the
+    configuration (all points on a line, or three of four), so the ratio of
+    its second-smallest to its largest singular value measures the
+    distance to that, whatever the data of image 2 (noise never makes a
+    degenerate configuration determine H). "3pt" (F fixes the rest): the
+    thickness of the point set, the ratio of the singular values of the
+    centred points (0 when collinear). Independent of translation and scale
+    of the image, so large coordinates are judged like small ones.
+    Other methods: 1 (their affines determine H even on a line).
+    """
+    if method not in ("dlt", "3pt"):
+        return 1.0
+    c = x - x.mean(axis=0)
+    dist = np.linalg.norm(c, axis=1).mean()
+    if not dist > 0:
+        return 0.0
+    if method == "3pt":
+        sv = np.linalg.svd(c, compute_uv=False)
+        return float(sv[-1] / sv[0])
+    xn = c * (np.sqrt(2.0) / dist)
+    B = flatten_rows(point_rows(xn, xn))
+    if B.shape[0] < 9:
+        B = np.vstack([B, np.zeros((9 - B.shape[0], 9))])
+    elif B.shape[0] > 64:
+        B = np.linalg.qr(B, mode="r")      # the same singular values, 9 × 9
+    sv = np.linalg.svd(B, compute_uv=False)
+    return float(sv[-2] / sv[0])
+
+
 def estimate_homography(x1, x2, affines=None, F=None, method="ha", normalize=True,
                         refine=True, point_sigma=1.0, affine_sigma=None,
                         affine_weights=None, affine_sigma_scale=1.0) -> np.ndarray:
@@ -467,10 +512,23 @@ def estimate_homography(x1, x2, affines=None, F=None, method="ha", normalize=Tru
     InputError
         Wrong shapes, NaN/inf, missing inputs, too few correspondences.
     DegenerateConfigurationError
-        The data do not determine H (collinear points, singular system).
+        The data do not determine H (collinear points, singular system), or
+        nearly so: DLT/3PT points of either image whose
+        :func:`point_conditioning` is below :data:`POINT_CONDITION_TOL` (a
+        millipixel of noise would decide H). RANSAC's minimal samples are
+        not judged this way: their solver returns ``ok=False`` and they are
+        skipped silently.
     """
     problem = prepare(x1, x2, affines, F, method, normalize, point_sigma,
                       affine_sigma, affine_weights, affine_sigma_scale=affine_sigma_scale)
+    # prepare has validated x1, x2: the pixel points are the normalized ones mapped back
+    px1, px2 = np.asarray(x1, dtype=np.float64), np.asarray(x2, dtype=np.float64)
+    cond = min(point_conditioning(px1, method), point_conditioning(px2, method))
+    if cond < POINT_CONDITION_TOL:
+        raise DegenerateConfigurationError(
+            f"the {problem.n} correspondences do not determine a homography with "
+            f"method {method!r}: the points are (nearly) collinear — conditioning "
+            f"{cond:.1e} < {POINT_CONDITION_TOL:.0e}, so any noise decides H")
     Hn = problem.fit(refine=refine)
     if Hn is None:
         raise DegenerateConfigurationError(
