@@ -232,7 +232,7 @@ def test_bad_scoring_is_one_line_error_and_keeps_outputs(run_dir, samples):
     before = (out / "estimates.json").read_bytes()
     r = hafpipe("estimate", "--out", out, "--set", "estimate.scoring=lmeds", "--force")
     assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1
-    assert "unknown scoring" in r.stderr
+    assert 'estimate.scoring = "lmeds": must be one of' in r.stderr
     assert (out / "estimates.json").read_bytes() == before
 
 
