@@ -100,6 +100,11 @@ def vgg_command(directory, out_dir, json_path, config, pairs, draws, seed, metho
     Ground-truth planes from the 3D points; dense (50 % split, RANSAC
     methods, RHE) and sparse (k = 2…10 correspondences) protocols; writes
     vgg.md and vgg.csv into --out.
+
+    \b
+    Examples:
+      hafpipe eval vgg ../shared/data/vgg/model_house --out docs/results --json docs/results/vgg.json
+      hafpipe eval vgg ../shared/data/vgg/model_house --methods ha,haf,magsac --draws 5 --out /tmp/eval
     """
     from ..eval import vgg
 
@@ -151,6 +156,11 @@ def adelaide_command(directory, out_dir, json_path, methods, seeds, repeats, seq
     HA sequential RANSAC on photometrically refined ACs of the given points,
     reassignment and merging; baselines in the same run. Writes
     adelaide.md, adelaide.csv and adelaide.json into --out.
+
+    \b
+    Examples:
+      hafpipe eval adelaide ../shared/data/adelaidermf_h --out docs/results --json docs/results/adelaide.json
+      hafpipe eval adelaide ../shared/data/adelaidermf_h --sequences barrsmith,hartley --seeds 1 --out /tmp/eval
     """
     from ..eval import adelaide
 
@@ -195,6 +205,11 @@ def homogr_command(directory, out_dir, json_path, config, methods, seeds, pairs,
     ASIFT matches (cached), then OpenCV RANSAC / MAGSAC (and PoseLib /
     GC-RANSAC when installed) against hafpipe's DLT and HA (ASIFT and refined
     ACs). Writes homogr.md, homogr.csv and homogr.json into --out.
+
+    \b
+    Examples:
+      hafpipe eval homogr ../shared/data/homogr --out docs/results --seeds 5 --sweep 1,3,4,6 --json docs/results/homogr.json
+      hafpipe eval homogr ../shared/data/homogr --methods opencv,magsac,ha@refined --seeds 1 --out /tmp/eval
     """
     from ..eval import homogr
 

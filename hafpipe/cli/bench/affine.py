@@ -43,6 +43,11 @@ def affine_command(ctx, out_dir, datasets, preset, overrides, data_root, cache_d
     """Accuracy of each AC source vs the true Jacobian, and HA/HAF homographies with each.
 
     Writes affine.md and affine.csv into --out.
+
+    \b
+    Examples:
+      hafpipe bench affine --out docs/bench
+      hafpipe bench affine --datasets data_samples,graf --out /tmp/bench
     """
     quiet = (ctx.obj or {}).get("quiet", False)
     say = (lambda m: None) if quiet else (lambda m: click.echo(m, err=True))

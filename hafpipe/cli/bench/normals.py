@@ -41,6 +41,10 @@ def normals_command(out_dir, preset, overrides, work, data_root, pairs, rhe_pair
     """Surface normals and RHE measured on data_samples and the VGG Model House.
 
     Writes normals.md (tables, command, date, machine) and normals.csv.
+
+    \b
+    Example:
+      hafpipe bench normals --out docs/bench
     """
     md = run(out_dir, preset=preset, work=work, data_root=data_root, pairs=pairs,
              overrides=overrides, rhe_pairs=rhe_pairs, force=force)

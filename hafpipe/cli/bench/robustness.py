@@ -43,6 +43,11 @@ def robustness_command(out_dir, seeds, max_iterations, ratios, points, sigma, af
     """Failure rate and iterations vs outlier ratio; speed vs OpenCV.
 
     Writes robustness.csv, robustness.md and speed.md into --out.
+
+    \b
+    Examples:
+      hafpipe bench robustness --out docs/bench
+      hafpipe bench robustness --seeds 10 --outliers 50,90 --methods HA-RSC,'cv2 RANSAC' --out /tmp/bench
     """
     if methods is not None:
         method_rows(methods)    # InputError naming --methods, before any work

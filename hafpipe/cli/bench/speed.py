@@ -28,7 +28,12 @@ import click
               help="Also write rhe_speed.md into this directory.")
 def rhe_speed_command(n_pairs, patch_size, coarse, brute_step_deg, repeats, seed, texture,
                       out):
-    """Time batched RHE against the paper's brute-force loop (ms per point pair)."""
+    """Time batched RHE against the paper's brute-force loop (ms per point pair).
+
+    \b
+    Example:
+      hafpipe bench rhe --out docs/bench
+    """
     from ...bench.rhe_speed import run
 
     _, text = run(out, n_pairs=n_pairs, patch_size=patch_size, coarse=coarse,
@@ -55,7 +60,12 @@ def rhe_speed_command(n_pairs, patch_size, coarse, brute_step_deg, repeats, seed
               help="Write affine_speed.{csv,md} and epipolar_gain.csv here.")
 @click.pass_context
 def affine_speed_command(ctx, n, radius, ecc_n, repeats, seed, graf_dir, no_graf, planes, out):
-    """Refinement speed per AC (batched LK vs ECC) and accuracy vs the true Jacobian."""
+    """Refinement speed per AC (batched LK vs ECC) and accuracy vs the true Jacobian.
+
+    \b
+    Example:
+      hafpipe bench affine-speed --out docs/bench
+    """
     from ...bench.affine_speed import run
 
     quiet = (ctx.obj or {}).get("quiet", False)

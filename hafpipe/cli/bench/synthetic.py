@@ -29,6 +29,11 @@ def synthetic_command(planes, sigmas, points, affine_noise, seed, out_dir, no_pl
     """Accuracy on synthetic planes, as in the paper's Figs. 2–3.
 
     Writes synthetic.csv, synthetic.md and PNG plots into --out.
+
+    \b
+    Examples:
+      hafpipe bench synthetic --out docs/bench
+      hafpipe bench synthetic --planes 20 --sigmas 0.5,1 --no-plots --out /tmp/bench
     """
     md = run(out_dir, planes=planes, sigmas=sigmas, points=points, affine_noise=affine_noise,
              seed=seed, plots=not no_plots)
