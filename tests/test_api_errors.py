@@ -288,7 +288,7 @@ def test_nearly_collinear_points_raise(scene, rng, case, method, x1, form):
 def test_valid_configurations_are_well_above_the_conditioning_tolerance():
     """Minimal samples of the paper's synthetic scenes (the benchmarks' data)
     are orders of magnitude away from the tolerance."""
-    from hafpipe.solvers.problem import POINT_CONDITION_TOL, point_conditioning
+    from hafpipe.solvers.conditioning import POINT_CONDITION_TOL, point_conditioning
     from hafpipe.synthetic import random_plane_scene
 
     worst = {"dlt": np.inf, "3pt": np.inf}
@@ -303,7 +303,7 @@ def test_valid_configurations_are_well_above_the_conditioning_tolerance():
 
 def test_large_exact_coordinates_are_well_conditioned(scene, homography_error):
     """Conditioning does not depend on where the points are: 1e9 px offsets."""
-    from hafpipe.solvers.problem import point_conditioning
+    from hafpipe.solvers.conditioning import point_conditioning
 
     far = scene.x1[:4] + [1e9, -1e9]
     assert np.isclose(point_conditioning(far, "dlt"), point_conditioning(scene.x1[:4], "dlt"),

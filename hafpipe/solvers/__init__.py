@@ -13,7 +13,9 @@ evaluations and the CLI go through the method registry
 ``problem.py``: the immutable :class:`~hafpipe.solvers.problem.Problem` that
 prepares a correspondence set once (normalization, F basis, row weights);
 ``weighting.py``: the affine σ and row weights as values
-(:class:`~hafpipe.solvers.weighting.AffineWeighting`).
+(:class:`~hafpipe.solvers.weighting.AffineWeighting`); ``conditioning.py``:
+how near a point set is to one that leaves H undetermined (the one-shot
+fits refuse nearly collinear DLT/3PT points).
 """
 from __future__ import annotations
 
