@@ -333,6 +333,9 @@ def _sparse_plane(specs, corr, idx, truth, plane, config, seed, max_edge_factor)
     for s in As:
         usable &= np.all(np.isfinite(As[s]), axis=(1, 2)) & np.all(np.isfinite(x2s[s]), axis=1)
     cand = np.flatnonzero(usable)
+    # Each spec's label and minimal sample once per plane, not once per draw.
+    labels, mins = {s: sparse_label(s) for s in specs}, {s: min_k(s) for s in specs}
+    x1_plane = corr.x1[idx]
     rows = []
     for k in config.ks:
         if len(cand) < k:
@@ -340,14 +343,14 @@ def _sparse_plane(specs, corr, idx, truth, plane, config, seed, max_edge_factor)
         rng = np.random.default_rng((*seed, k))
         for draw in range(config.draws):
             pick = cand[rng.choice(len(cand), k, replace=False)]
-            x1 = corr.x1[idx][pick]
+            x1 = x1_plane[pick]
             x2d = {s: v[pick] for s, v in x2s.items()}
             Ad = {s: v[pick] for s, v in As.items()}
             for spec in specs:
-                if k < min_k(spec):
+                if k < mins[spec]:
                     continue
                 rows.append({"pair": truth.name, "plane": plane.name, "method": spec,
-                             "label": sparse_label(spec), "k": k, "draw": draw,
+                             "label": labels[spec], "k": k, "draw": draw,
                              "rms_px": sparse_error(spec, x1, x2d, Ad, truth.F, plane)})
     return rows
 
