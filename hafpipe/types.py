@@ -36,6 +36,18 @@ def _real_dtype_error(x, name: str):
     return None
 
 
+def _float64_array(x, name: str, what: str, detail: bool = True) -> np.ndarray:
+    """``np.asarray(x, dtype=np.float64)`` for real, non-boolean input, else
+    InputError "``name`` must be ``what``" (with NumPy's reason if ``detail``)."""
+    err = _real_dtype_error(x, name)
+    if err is not None:
+        raise err
+    try:
+        return np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be {what}" + (f": {exc}" if detail else "")) from None
+
+
 def as_finite_array(x, name: str, shape: tuple, what: str | None = None,
                     max_abs: float | None = None) -> np.ndarray:
     """Return ``x`` as a finite float64 array of ``shape`` (``None``: any size).
@@ -46,13 +58,7 @@ def as_finite_array(x, name: str, shape: tuple, what: str | None = None,
     entries larger in magnitude.
     """
     text = "(" + ", ".join("N" if d is None else str(d) for d in shape) + ")"
-    err = _real_dtype_error(x, name)
-    if err is not None:
-        raise err
-    try:
-        a = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be {what or f'a numeric {text} array'}: {exc}") from None
+    a = _float64_array(x, name, what or f"a numeric {text} array")
     if a.ndim != len(shape) or any(d is not None and d != s for d, s in zip(shape, a.shape)):
         raise InputError(f"{name} must have shape {text}, got {a.shape}")
     if not np.all(np.isfinite(a)):
@@ -128,13 +134,7 @@ def check_name(value, name: str, choices) -> str:
 
 def as_weights(w, n: int, name: str) -> np.ndarray:
     """Return ``w`` as a finite, non-negative float64 array of shape (n,)."""
-    err = _real_dtype_error(w, name)
-    if err is not None:
-        raise err
-    try:
-        a = np.asarray(w, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be a finite ({n},) array") from None
+    a = _float64_array(w, name, f"a finite ({n},) array", detail=False)
     if a.shape != (n,) or not np.all(np.isfinite(a)):
         raise InputError(f"{name} must be a finite ({n},) array")
     if np.any(a < 0):
@@ -168,13 +168,7 @@ def as_array(M, shape: tuple, name: str) -> np.ndarray:
     InputError
         Not numeric, wrong shape, or not finite.
     """
-    err = _real_dtype_error(M, name)
-    if err is not None:
-        raise err
-    try:
-        a = np.asarray(M, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a numeric {shape} array: {exc}") from None
+    a = _float64_array(M, name, f"a numeric {shape} array")
     if a.shape != shape and len(shape) == 1 and a.size == shape[0]:
         a = a.reshape(shape)              # a (3, 1) column where (3,) is meant
     if a.shape != shape:
@@ -205,13 +199,7 @@ def as_stack(x, name: str, tail: tuple, text: str) -> np.ndarray:
     numeric, real, not boolean, the trailing shape; values are not scanned
     (non-finite input gives non-finite output).
     """
-    err = _real_dtype_error(x, name)
-    if err is not None:
-        raise err
-    try:
-        a = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a numeric {text} array: {exc}") from None
+    a = _float64_array(x, name, f"a numeric {text} array")
     if a.ndim < len(tail) or a.shape[a.ndim - len(tail):] != tail:
         raise InputError(f"{name} must have shape {text}, got {a.shape}")
     return a

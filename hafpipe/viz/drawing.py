@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from ..errors import InputError
+from ..types import as_points
 from .colors import plane_color_bgr
 
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
@@ -75,6 +76,14 @@ def _as_labels(labels, n: int, name: str = "labels") -> np.ndarray:
         if not np.all(np.isfinite(a)) or np.any(a != np.round(a)):
             raise InputError(f"{name} must be integer plane ids (negative = outlier)")
     return a.astype(np.int64)
+
+
+def _image_points_labels(img, x, labels):
+    """The checked inputs of a labelled-point drawing: ``as_bgr_image(img)``,
+    ``x`` as (N, 2) points and ``labels`` as (N,) plane ids."""
+    out = as_bgr_image(img)
+    x = as_points(x, "x")
+    return out, x, _as_labels(labels, len(x))
 
 
 def _as_points3(X, n: int, name: str) -> np.ndarray:

@@ -13,10 +13,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..features.delaunay import delaunay_triangles
-from ..types import as_points
 from .captions import draw_legend
 from .colors import darker, plane_color_bgr
-from .drawing import _ONE, _OUTLIER_BGR, _SHIFT, _as_labels, _dot_radius, _fix, as_bgr_image
+from .drawing import _ONE, _OUTLIER_BGR, _SHIFT, _dot_radius, _fix, _image_points_labels
 
 
 def draw_plane_meshes(img, x, labels, triangles_per_plane: Mapping[int, np.ndarray] | None = None,
@@ -49,9 +48,7 @@ def draw_plane_meshes(img, x, labels, triangles_per_plane: Mapping[int, np.ndarr
     -------
     (H, W, 3) uint8
     """
-    out = as_bgr_image(img)
-    x = as_points(x, "x")
-    lab = _as_labels(labels, len(x))
+    out, x, lab = _image_points_labels(img, x, labels)
     if not 0.0 <= alpha <= 1.0:
         raise InputError(f"alpha must be in [0, 1], got {alpha}")
     given = {} if triangles_per_plane is None else dict(triangles_per_plane)

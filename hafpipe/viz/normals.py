@@ -18,7 +18,7 @@ from ..types import as_matrix3, as_points
 from .captions import _LAYOUTS, caption_strip, draw_legend, plane_caption, side_by_side
 from .colors import darker, plane_color_bgr
 from .drawing import (_ONE, _SHIFT, _as_labels, _as_points3, _as_vector3, _dot_radius, _fix,
-                      _unit, as_bgr_image)
+                      _image_points_labels, _unit, as_bgr_image)
 
 
 def _arrow_subset(x, step: float, labels) -> np.ndarray:
@@ -243,9 +243,7 @@ def draw_normals(img, x, normals, K, R=None, t=None, X=None, labels=None,
     -------
     (H, W, 3) uint8
     """
-    out = as_bgr_image(img)
-    x = as_points(x, "x")
-    lab = _as_labels(labels, len(x))
+    out, x, lab = _image_points_labels(img, x, labels)
     arrows = _arrows(x, normals, K, R, t, X, labels, length, length_fraction, face_camera)
     return _draw_arrows(out, x, lab, arrows, step, draw_points, legend, keep)
 
