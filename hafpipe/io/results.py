@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .runfiles import FieldAccess, _array, _meta, _require_fingerprint, _set
-from .schema import load_json, load_npz, save_json, save_npz
+from .runfiles import FieldAccess, _array, _meta, _save_json, _save_npz, _set
+from .schema import load_json, load_npz, save_json
 
 __all__ = ["Estimates", "Normals", "PointNormals", "RenderFiles", "Summary"]
 
@@ -46,9 +46,7 @@ class Estimates(FieldAccess):
 
     def save(self, path) -> Path:
         """Write ``estimates.json``."""
-        return save_json(path, self.KIND, self.FORMAT_VERSION, {
-            "fingerprint": _require_fingerprint(self, path), "planes": self.planes,
-            "seconds": self.seconds})
+        return _save_json(self, path, planes=self.planes)
 
     @classmethod
     def load(cls, path) -> "Estimates":
@@ -89,9 +87,8 @@ class Normals(FieldAccess):
 
     def save(self, path) -> Path:
         """Write ``normals.json``."""
-        return save_json(path, self.KIND, self.FORMAT_VERSION, {
-            "fingerprint": _require_fingerprint(self, path), "frame": self.frame,
-            "planes": self.planes, "plane_angles": self.plane_angles, "seconds": self.seconds})
+        return _save_json(self, path, frame=self.frame, planes=self.planes,
+                          plane_angles=self.plane_angles)
 
     @classmethod
     def load(cls, path) -> "Normals":
@@ -124,8 +121,7 @@ class PointNormals(FieldAccess):
 
     def save(self, path) -> Path:
         """Write ``point_normals.npz``."""
-        return save_npz(path, self.KIND, self.FORMAT_VERSION,
-                        fingerprint=_require_fingerprint(self, path), normals=self.normals)
+        return _save_npz(self, path, normals=self.normals)
 
     @classmethod
     def load(cls, path) -> "PointNormals":
@@ -154,9 +150,7 @@ class RenderFiles(FieldAccess):
 
     def save(self, path) -> Path:
         """Write ``render/render.json``."""
-        return save_json(path, self.KIND, self.FORMAT_VERSION, {
-            "fingerprint": _require_fingerprint(self, path), "files": list(self.files),
-            "seconds": self.seconds})
+        return _save_json(self, path, files=list(self.files))
 
     @classmethod
     def load(cls, path) -> "RenderFiles":

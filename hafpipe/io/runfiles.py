@@ -78,6 +78,20 @@ def _require_fingerprint(obj, path) -> str:
     return obj.fingerprint
 
 
+def _save_npz(obj, path, /, **arrays) -> Path:
+    """``obj``'s ``.npz``: its ``KIND``/``FORMAT_VERSION``, its fingerprint
+    (required), then ``arrays`` in the given order."""
+    return save_npz(path, obj.KIND, obj.FORMAT_VERSION,
+                    fingerprint=_require_fingerprint(obj, path), **arrays)
+
+
+def _save_json(obj, path, /, **fields) -> Path:
+    """``obj``'s JSON stage file: ``fingerprint`` (required), ``fields`` in
+    the given order, then ``seconds``."""
+    return save_json(path, obj.KIND, obj.FORMAT_VERSION, {
+        "fingerprint": _require_fingerprint(obj, path), **fields, "seconds": obj.seconds})
+
+
 def _vector(x, name: str, n: int, dtype) -> np.ndarray:
     a = np.asarray(x)
     if a.shape != (n,):
@@ -213,10 +227,9 @@ class MatchSet(FieldAccess):
 
     def save(self, path) -> Path:
         """Write ``matches.npz``."""
-        return save_npz(path, self.KIND, self.FORMAT_VERSION,
-                        fingerprint=_require_fingerprint(self, path), source=self.source,
-                        **_seconds(self.seconds), x1=self.x1, x2=self.x2, A=self.A,
-                        ratio=self.ratio, size1=self.size1, labels=self.labels)
+        return _save_npz(self, path, source=self.source, **_seconds(self.seconds), x1=self.x1,
+                         x2=self.x2, A=self.A, ratio=self.ratio, size1=self.size1,
+                         labels=self.labels)
 
     @classmethod
     def load(cls, path) -> "MatchSet":
@@ -289,8 +302,7 @@ class Fundamental(FieldAccess):
                       calibrated=self.calibrated)
         if self.calibrated:
             arrays.update(K1=self.K1, K2=self.K2, R=self.R, t=self.t)
-        return save_npz(path, self.KIND, self.FORMAT_VERSION,
-                        fingerprint=_require_fingerprint(self, path), **arrays)
+        return _save_npz(self, path, **arrays)
 
     @classmethod
     def load(cls, path) -> "Fundamental":
@@ -348,9 +360,8 @@ class Planes(FieldAccess):
 
     def save(self, path) -> Path:
         """Write ``planes.npz``."""
-        return save_npz(path, self.KIND, self.FORMAT_VERSION,
-                        fingerprint=_require_fingerprint(self, path), labels=self.labels,
-                        H=self.H, **_seconds(self.seconds), min_support=self.min_support)
+        return _save_npz(self, path, labels=self.labels, H=self.H, **_seconds(self.seconds),
+                         min_support=self.min_support)
 
     @classmethod
     def load(cls, path) -> "Planes":
@@ -427,12 +438,10 @@ class AffineSet(FieldAccess):
 
     def save(self, path) -> Path:
         """Write ``affines.npz``."""
-        return save_npz(path, self.KIND, self.FORMAT_VERSION,
-                        fingerprint=_require_fingerprint(self, path),
-                        source_names=np.array(self.source_names), triangles=self.triangles,
-                        triangle_plane=self.triangle_plane, **_seconds(self.seconds),
-                        point=self.point, A=self.A, source=self.source, quality=self.quality,
-                        x2=self.x2)
+        return _save_npz(self, path, source_names=np.array(self.source_names),
+                         triangles=self.triangles, triangle_plane=self.triangle_plane,
+                         **_seconds(self.seconds), point=self.point, A=self.A,
+                         source=self.source, quality=self.quality, x2=self.x2)
 
     @classmethod
     def load(cls, path) -> "AffineSet":
