@@ -83,6 +83,8 @@ def test_outputs_written_and_documented_fields(run_dir):
         assert key in s
     for p in s["planes"]:
         assert {"id", "n_inliers", "inliers", "H", "normal"} <= set(p)
+    # Nothing suspicious (ASIFT's border keypoints a pixel outside are within the margin).
+    assert s["warnings"] == []
     for name in ("matches.png", "planes.png", "normals.png", "scene.ply", "scene.glb"):
         assert (run_dir / "render" / name).stat().st_size > 0
     img = cv2.imread(str(run_dir / "render" / "planes.png"))

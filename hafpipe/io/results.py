@@ -180,6 +180,10 @@ class Summary(FieldAccess):
         Wall time of each stage in the invocation that wrote the summary.
     config : dict
         The resolved configuration.
+    warnings : list of str
+        Suspicious results (:func:`hafpipe.diagnostics.run_warnings`):
+        identical images, matches outside the images, normals from too
+        little parallax or a degenerate F. Empty when nothing is suspicious.
     """
 
     KIND = "hafpipe.summary"
@@ -195,6 +199,7 @@ class Summary(FieldAccess):
     stage_seconds: dict
     wall_seconds: dict
     config: dict
+    warnings: list = field(default_factory=list)
 
     def save(self, path) -> Path:
         """Write ``summary.json``."""
@@ -205,4 +210,4 @@ class Summary(FieldAccess):
     def load(cls, path) -> "Summary":
         """Read ``summary.json``."""
         d = load_json(path, cls.KIND, cls.FORMAT_VERSION)
-        return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls)})
+        return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls) if f.name in d})

@@ -5,12 +5,17 @@ fingerprint), so that ``wall_seconds`` describes the invocation that wrote it.
 """
 from __future__ import annotations
 
+import logging
+
+from ..diagnostics import run_warnings
 from ..io.results import Estimates, Normals, Summary
 from . import affine, fundamental, match, segment
 
+log = logging.getLogger(__name__)
+
 
 def run(job) -> Summary:
-    """Collect the run folder's results.
+    """Collect the run folder's results, and warn of suspicious ones.
 
     Parameters
     ----------
@@ -49,12 +54,15 @@ def run(job) -> Summary:
             p["normal"] = normals[rec["id"]]["normal"]
             p["normal_method"] = normals[rec["id"]]["method"]
         planes.append(p)
+    warnings = run_warnings(inputs, m, f, seg.labels, normal_planes=normals)
+    for w in warnings:
+        log.warning("%s", w)
     return Summary(
         inputs=inputs.as_dict(), n_matches=len(m), match_source=m.source,
         fundamental={"F": f.F.tolist(), "source": f.source, "n_inliers": int(f.inliers.sum())},
         calibrated=f.calibrated, n_planes=len(planes), planes=planes,
         stage_seconds={k: None if v is None else float(v) for k, v in stage_seconds.items()},
-        wall_seconds=dict(job.wall), config=job.cfg)
+        wall_seconds=dict(job.wall), config=job.cfg, warnings=warnings)
 
 
 def load(ws) -> Summary:
