@@ -136,7 +136,7 @@ def test_read_sequence_3d_line_segments(tmp_path):
     write_sequence(root, images=False)
     (root / "images").mkdir()
     cv2.imwrite(str(root / "images" / "synth.000.png"), np.zeros((8, 8), np.uint8))
-    with pytest.raises(InputError, match="no .l3d"):
+    with pytest.raises(InputError, match="no 3D line segments.*l3d or <name>.l3d"):
         read_sequence(root).segments3d()
     L = np.array([[0.0, 0.0, 0.0, 0.0, 1.5, 0.0], [1.0, -2.0, 3.0, 4.0, 5.0, -6.25]])
     np.savetxt(root / "3D" / "synth.l3d", L)

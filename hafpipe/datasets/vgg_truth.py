@@ -438,9 +438,10 @@ def read_truth(directory, options: TruthOptions = TruthOptions(),
     ------
     InputError
         No consecutive pair with images and P files, no P files, no 3D
-        points, tracks or corners, no plane of ``plane_min_points`` points.
+        points, tracks or corners (one message naming everything missing and
+        the files looked for), no plane of ``plane_min_points`` points.
     """
-    from .vgg import Sequence, read_sequence
+    from .vgg import LOOKED_FOR, Sequence, read_sequence
 
     seq = directory if isinstance(directory, Sequence) else read_sequence(directory)
     where = seq.root if isinstance(directory, Sequence) else directory
@@ -448,10 +449,13 @@ def read_truth(directory, options: TruthOptions = TruthOptions(),
     if not view_pairs:
         raise InputError(f"{where}: no consecutive pair of views with images and .P files")
     if any(v.P is None for pair in view_pairs for v in pair):
-        raise InputError(f"{where}: no projection matrices (.P): the VGG evaluation "
-                         "needs a calibrated sequence")
+        raise InputError(f"{where}: no projection matrices (looked for {LOOKED_FOR['P']}): "
+                         "the VGG evaluation needs a calibrated sequence")
     if pairs is not None:
         view_pairs = view_pairs[:pairs]
+    missing = seq.missing([v for pair in view_pairs for v in pair])
+    if missing:
+        raise InputError(f"{where}: incomplete VGG sequence: {'; '.join(missing)}")
     X, table = seq.points3d(), seq.track_table()
     _check_rows(seq, table, X)
     planes = fit_world_planes(X, options)
