@@ -127,8 +127,9 @@ def test_adelaide_reader_errors(tmp_path, adelaide_dir):
         ds_adelaide.find_sequences(adelaide_dir, ["bogus"])
     rng = np.random.default_rng(1)
     _write_adelaide(tmp_path / "noimg", "s", rng, mat=False, png=False)
-    with pytest.raises(InputError, match="images"):
-        ds_adelaide.find_sequences(tmp_path / "noimg")
+    # Points only: found, without images (the image-free methods still run).
+    (s,) = ds_adelaide.find_sequences(tmp_path / "noimg")
+    assert not s.has_images and ds_adelaide.read_sequence(s)[1] is None
     d = tmp_path / "nolabel" / "s"
     d.mkdir(parents=True)
     np.savetxt(d / "s_pts.txt", np.ones((5, 6)))
@@ -317,7 +318,8 @@ def test_homogr_reader_errors(tmp_path, homogr_dir):
     d = tmp_path / "inc" / "p"
     d.mkdir(parents=True)
     np.savetxt(d / "p_model.txt", np.eye(3))
-    with pytest.raises(InputError, match="lacks its image A, image B, points"):
+    with pytest.raises(InputError, match=r"lacks its image A, image B \(looked for pA\.\*, "
+                                         r"pB\.\* beside p_model.txt"):
         ds_homogr.find_pairs(tmp_path / "inc")
     with pytest.raises(InputError, match="no pair zz"):
         ds_homogr.find_pairs(homogr_dir, ["zz"])

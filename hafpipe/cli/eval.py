@@ -101,6 +101,20 @@ def vgg_command(directory, out_dir, json_path, config, pairs, draws, seed, metho
     methods, RHE) and sparse (k = 2…10 correspondences) protocols; writes
     vgg.md and vgg.csv into --out.
 
+    DIRECTORY is one sequence, in the layout its authors publish (Model
+    House, Corridor, Merton College, Library, Wadham, …), each file with or
+    without a "<name>." prefix (house.p3d or p3d):
+
+    \b
+      [<name>.]NNN.<ext>      images (pgm, jpg, png, …) in images/ or DIRECTORY
+      [<name>.]NNN.P          cameras in 3D/, 2D/ or DIRECTORY
+      [<name>.]NNN.corners    corners in 2D/ or DIRECTORY
+      [<name>.]nview-corners  tracks, * or -1 = unseen (or nview-corners~),
+                              in 2D/, 3D/ or DIRECTORY
+      [<name>.]p3d            3D points, in 3D/, 2D/ or DIRECTORY
+
+    See docs/formats.md, "Data sets".
+
     \b
     Examples:
       hafpipe eval vgg ../shared/data/vgg/model_house --out docs/results --json docs/results/vgg.json
@@ -157,6 +171,15 @@ def adelaide_command(directory, out_dir, json_path, methods, seeds, repeats, seq
     reassignment and merging; baselines in the same run. Writes
     adelaide.md, adelaide.csv and adelaide.json into --out.
 
+    DIRECTORY holds <seq>.mat and/or <seq>_pts.txt per sequence: one folder
+    per sequence (DIRECTORY/<seq>/<seq>.mat), or side by side as the authors
+    publish them (adelaidermf/<seq>.mat, images in
+    adelaidermf_images/<seq>/img1.jpg and img2.jpg). Images: <seq>A.*/<seq>B.*, <seq>1.*/<seq>2.*,
+    img1.*/img2.* (png, jpg, …), else img1/img2 of the .mat. Sequences with
+    points only run the methods that need no image (dlt, dlt-plain,
+    ha-neighbour); the others are then skipped. See docs/formats.md, "Data
+    sets".
+
     \b
     Examples:
       hafpipe eval adelaide ../shared/data/adelaidermf_h --out docs/results --json docs/results/adelaide.json
@@ -205,6 +228,12 @@ def homogr_command(directory, out_dir, json_path, config, methods, seeds, pairs,
     ASIFT matches (cached), then OpenCV RANSAC / MAGSAC (and PoseLib /
     GC-RANSAC when installed) against hafpipe's DLT and HA (ASIFT and refined
     ACs). Writes homogr.md, homogr.csv and homogr.json into --out.
+
+    DIRECTORY holds, per pair, <pair>A.*, <pair>B.* and <pair>_vpts.mat
+    and/or <pair>_model.txt (+ <pair>_pts.txt): one folder per pair, or side
+    by side as the authors publish them (adamA.png, adamB.png,
+    adam_vpts.mat, …). A pair with only _model.txt is scored on a grid over
+    image A. See docs/formats.md, "Data sets".
 
     \b
     Examples:

@@ -40,10 +40,12 @@ def discover(directory, probe, label: str, item: str, expected: str, names=None,
              sort_key=None) -> list:
     """The items of a data-set folder, the same way for every layout.
 
-    ``probe(folder)`` returns the item a folder holds, or None. ``directory``
-    is either one item's folder or a folder of them (sub-folders in the order
-    of ``sort_key``, default their paths). ``names`` keeps these items, in
-    that order.
+    ``probe(folder)`` returns the item a folder holds, a list of the items
+    it holds (a flat layout: several items' files side by side, as some
+    authors publish them), or None / an empty list. ``directory`` is either
+    a folder that holds items itself (then its sub-folders are not looked
+    into) or a folder of such folders (in the order of ``sort_key``, default
+    their paths). ``names`` keeps these items, in that order.
 
     Raises
     ------
@@ -54,12 +56,14 @@ def discover(directory, probe, label: str, item: str, expected: str, names=None,
     root = Path(directory)
     if not root.is_dir():
         raise InputError(f"{label} folder not found: {root}")
-    single = probe(root)
-    if single is not None:
-        items = [single]
-    else:
+    def held(folder):
+        found = probe(folder)
+        return [] if found is None else list(found) if isinstance(found, list) else [found]
+
+    items = held(root)
+    if not items:
         dirs = sorted((d for d in root.iterdir() if d.is_dir()), key=sort_key)
-        items = [x for x in (probe(d) for d in dirs) if x is not None]
+        items = [x for d in dirs for x in held(d)]
     if not items:
         raise InputError(f"{root}: no {label} {item} (expected {expected})")
     if names is not None:

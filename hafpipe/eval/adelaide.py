@@ -61,12 +61,20 @@ and CSV). ``seconds`` is the median wall time of one segmentation (steps
 1–3, ACs excluded: they are shared by the HA methods and reported as
 ``ac_seconds``) over all seeds and ``repeats``.
 
+Sequences with points only (a ``.mat`` without ``img1``/``img2`` and no
+image files, see :mod:`hafpipe.datasets.adelaide`): the methods with refined
+ACs need the images, so they are left out of the default method list (listed
+as skipped in the report and the JSON's ``skipped``) and are an error when
+asked for by ``methods``; the others (``dlt``, ``dlt-plain``,
+``ha-neighbour``, …) run on every sequence.
+
 Every parameter is the same for every sequence (:class:`AdelaideOptions`). The
 methods and their settings: :mod:`hafpipe.eval.adelaide_segment`; the
 outputs: :mod:`hafpipe.eval.adelaide_report`.
 """
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 
@@ -77,10 +85,12 @@ from ..metrics import misclassification
 from ..robust.merge import merge_interleaved, mixing_index, reassign_and_refit  # noqa: F401
 from .. import report
 from . import adelaide_report, adelaide_segment
+
+log = logging.getLogger(__name__)
 from .adelaide_report import json_summary, markdown, summary  # noqa: F401
 from .adelaide_segment import (DEFAULT_METHOD, AdelaideOptions, Segmentation,  # noqa: F401
-                               SegmentationMethod, SequenceACs, methods, segment,
-                               sequence_affines)
+                               SegmentationMethod, SequenceACs, methods, neighbour_acs,
+                               segment, sequence_affines)
 
 __all__ = ["AdelaideOptions", "AdelaideConfig", "SegmentationMethod", "methods",
            "DEFAULT_METHOD", "SequenceACs", "Segmentation", "sequence_affines",
@@ -126,6 +136,7 @@ class AdelaideResult:
     refined_acs: bool = True
     seconds: float = 0.0
     descriptions: dict = field(default_factory=dict)   # method → its description
+    skipped: dict = field(default_factory=dict)        # method → why it was not run
 
 
 def evaluate(data, methods=None, config: AdelaideConfig = AdelaideConfig(), *,
@@ -152,19 +163,26 @@ def evaluate(data, methods=None, config: AdelaideConfig = AdelaideConfig(), *,
     from ..datasets.adelaide import find_sequences, read_sequence
 
     table = adelaide_segment.methods()
+    explicit = methods is not None
     methods = report.check_methods(methods, list(table))
     options, seeds, repeats = config.options, config.seeds, config.repeats
     seqs = find_sequences(data) if isinstance(data, (str, Path)) else list(data)
+    methods, skipped = _methods_for_images(methods, table, seqs, explicit)
     result = AdelaideResult(command=command, methods=methods, seeds=int(seeds),
                             repeats=int(repeats), options=options,
-                            descriptions={m: table[m].description for m in methods})
+                            descriptions={m: table[m].description for m in methods},
+                            skipped=skipped)
     t_start = time.perf_counter()
     need_acs = any(table[m].acs is not None for m in methods)
     for seq in seqs:
         m, g1, g2 = read_sequence(seq)
-        acs = sequence_affines(g1, g2, m.x1, m.x2, options) if need_acs else None
-        if acs is not None:
+        acs = None
+        if need_acs and g1 is not None:
+            acs = sequence_affines(g1, g2, m.x1, m.x2, options)
             result.refined_acs &= acs.refined
+        elif need_acs:   # points only: the neighbour fits (the only methods left need no more)
+            acs = neighbour_acs(m.x1, m.x2, options)
+        refined = acs is not None and g1 is not None
         truth = m.labels
         n_true = int(len(np.unique(truth[truth > 0])))
         inl = truth > 0
@@ -172,8 +190,8 @@ def evaluate(data, methods=None, config: AdelaideConfig = AdelaideConfig(), *,
             "sequence": seq.name, "n": len(m), "n_outliers": int(np.sum(~inl)),
             "n_planes_true": n_true,
             "ac_seconds": None if acs is None else acs.seconds,
-            "ac_valid_inliers": None if acs is None else float(np.mean(acs.valid[inl])),
-            "ac_valid_outliers": None if acs is None or inl.all()
+            "ac_valid_inliers": float(np.mean(acs.valid[inl])) if refined else None,
+            "ac_valid_outliers": None if not refined or inl.all()
             else float(np.mean(acs.valid[~inl]))})
         for method in methods:
             for seed in range(int(seeds)):
@@ -194,6 +212,31 @@ def evaluate(data, methods=None, config: AdelaideConfig = AdelaideConfig(), *,
             progress(f"{seq.name}: " + ", ".join(f"{k} {100 * v:.1f} %" for k, v in errs.items()))
     result.seconds = time.perf_counter() - t_start
     return result
+
+
+def _methods_for_images(methods, table, seqs, explicit: bool):
+    """(methods, skipped) given the sequences with points only.
+
+    A method with refined ACs needs the images. When a sequence has none
+    (:attr:`~hafpipe.datasets.adelaide.AdelaideSequence.has_images`), such
+    methods are left out of the default list (``skipped``: method → reason);
+    asked for by name, they are an error.
+    """
+    bare = [s.name for s in seqs if not s.has_images]
+    need = [m for m in methods if table[m].acs == "refined"]
+    if not bare or not need:
+        return methods, {}
+    from ..datasets.adelaide import IMAGE_NAMES
+
+    names = ", ".join(f"{a}.* / {b}.*" for a, b in IMAGE_NAMES)
+    where = (f"{', '.join(bare)} {'has' if len(bare) == 1 else 'have'} no images "
+             f"(looked for {names}, and img1/img2 in the .mat)")
+    rest = [m for m in methods if m not in need]
+    if explicit:
+        raise InputError(f"{where}; the methods {', '.join(need)} compute their ACs from the "
+                         f"images: choose among {', '.join(rest) or 'the methods without refined ACs'}")
+    log.warning("%s: leaving out %s (their ACs need the images)", where, ", ".join(need))
+    return rest, {m: f"needs the images for its ACs; {where}" for m in need}
 
 
 def command_line(directory, out_dir, methods, config: AdelaideConfig, sequences,

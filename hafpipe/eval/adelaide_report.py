@@ -61,8 +61,10 @@ def json_summary(result) -> dict:
     n_planes_true, n_planes_found, seconds, …}) and
     ``mean_misclassification``; ``methods``: the same structure for every
     method run (the default included); ``baselines``: the names of the
-    others; plus ``options``, ``seeds``, ``repeats``, ``sequences`` (data
-    and AC statistics) and the published ``anchor``.
+    others; ``skipped`` (method → why it was not run: its ACs need images
+    that a sequence lacks; empty normally); plus ``options``, ``seeds``,
+    ``repeats``, ``sequences`` (data and AC statistics, ``ac_valid_*`` null
+    for a sequence without images) and the published ``anchor``.
     """
     main = result.methods[0]
     sums = {m: summary(result, m) for m in result.methods}
@@ -78,6 +80,7 @@ def json_summary(result) -> dict:
         "repeats": result.repeats,
         "options": asdict(result.options),
         "refined_acs": result.refined_acs,
+        "skipped": dict(result.skipped),
         "sequences": {s["sequence"]: {k: v for k, v in s.items() if k != "sequence"}
                       for s in result.sequences},
         "anchor": {"progressive_x_mean_misclassification": PROGRESSIVE_X_MEAN,
@@ -149,9 +152,13 @@ def markdown(result) -> str:
         lines.append("\n## ACs of the given points\n")
         lines.append(report.markdown_table(
             ["sequence", "accepted (inliers)", "accepted (outliers)", "seconds"],
-            [[s["sequence"], f"{100 * s['ac_valid_inliers']:.0f} %",
+            [[s["sequence"], "— (no images)" if s["ac_valid_inliers"] is None
+              else f"{100 * s['ac_valid_inliers']:.0f} %",
               "—" if s["ac_valid_outliers"] is None else f"{100 * s['ac_valid_outliers']:.0f} %",
               f(s["ac_seconds"], 2)] for s in result.sequences]))
+    if result.skipped:
+        lines.append("\nSkipped: " + "; ".join(f"`{m}` ({why})"
+                                               for m, why in result.skipped.items()) + ".\n")
     lines.append(f"\nPublished anchor: Progressive-X (Barath & Matas, ICCV 2019) "
                  f"{100 * PROGRESSIVE_X_MEAN:.1f} % mean over the 19 sequences of the full set "
                  f"(4 px). This folder has {len(result.sequences)} of them, so the means are "

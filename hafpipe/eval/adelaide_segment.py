@@ -16,7 +16,7 @@ from ..errors import InputError
 from ..robust.merge import merge_interleaved, reassign_and_refit
 
 __all__ = ["AdelaideOptions", "SegmentationMethod", "DESCRIPTIONS", "methods", "DEFAULT_METHOD",
-           "SequenceACs", "sequence_affines", "Segmentation", "segment"]
+           "SequenceACs", "sequence_affines", "neighbour_acs", "Segmentation", "segment"]
 
 @dataclass(frozen=True)
 class AdelaideOptions:
@@ -219,6 +219,25 @@ def sequence_affines(grey1, grey2, x1, x2, options: AdelaideOptions = AdelaideOp
     valid = np.isfinite(best)
     return SequenceACs(A=A, valid=valid, ncc=np.where(valid, best, np.nan), A_neighbour=A_nb,
                        neighbour_ok=nb_ok, refined=True, seconds=time.perf_counter() - t0)
+
+
+def neighbour_acs(x1, x2, options: AdelaideOptions = AdelaideOptions()) -> SequenceACs:
+    """The ACs of a sequence without images: the neighbour fits only.
+
+    The refined source is empty (``valid`` all False, ``refined`` False), so
+    only the ``*-neighbour`` methods have ACs to use.
+    """
+    from ..features.delaunay import neighbour_affines
+
+    t0 = time.perf_counter()
+    x1 = np.asarray(x1, np.float64)
+    n = len(x1)
+    A_nb = neighbour_affines(x1, np.asarray(x2, np.float64), options.neighbour_k)
+    nb_ok = np.all(np.isfinite(A_nb), axis=(1, 2))
+    A_nb = np.where(nb_ok[:, None, None], A_nb, np.broadcast_to(np.eye(2), (n, 2, 2)))
+    return SequenceACs(A=A_nb.copy(), valid=np.zeros(n, bool), ncc=np.full(n, np.nan),
+                       A_neighbour=A_nb, neighbour_ok=nb_ok, refined=False,
+                       seconds=time.perf_counter() - t0)
 
 
 # --------------------------------------------------------------------------

@@ -8,8 +8,11 @@ its affine frame), its ACs are refined photometrically
 kept where accepted), and one homography A → B is estimated from all the
 matches by each method. Error: mean forward transfer error
 :func:`hafpipe.metrics.mean_transfer_error` of the estimate on the pair's
-manually annotated validation points (label 1 of ``<pair>_pts.txt``, about
-8 per pair), which no method sees. The ground truth maps B to A
+manually annotated validation points (label 1 of ``<pair>_pts.txt``, or
+the points of ``<pair>_vpts.mat``, about 8 per pair), which no method sees; a
+pair whose only ground truth is its ``_model.txt`` is scored on a grid over
+image A instead (:func:`hafpipe.datasets.homogr.read_truth`; marked in the
+report, ``validation: "grid"`` in the JSON's ``pairs``). The ground truth maps B to A
 (``x_A ≃ H_model x_B``); hafpipe's estimates map A to B and are scored as
 ``‖x_B − H(x_A)‖`` (the inverted ground truth scores 1e-13 px: a check of
 the direction, reported as ``truth``).
@@ -190,6 +193,7 @@ def evaluate(data, methods=None, config: HomogrConfig = HomogrConfig(), *, cache
         result.pairs.append({
             "pair": pair.name, "n_matches": len(pd),
             "n_refined": int(pd.refined_ok.sum()), "n_validation": len(truth.xa),
+            "validation": truth.validation,
             "gt_inlier_ratio": gt_inl,
             "truth_error_px": mean_transfer_error(truth.H_ab, truth.xa, truth.xb),
             "match_seconds": pd.seconds.get("match", 0.0),

@@ -47,7 +47,8 @@ def json_summary(result) -> dict:
     if a pair failed), ``median_error_px``, ``peers``/``hafpipe``/
     ``flagged`` (method names; ``flagged`` maps to the reason),
     ``best_peer``, ``best_hafpipe``, ``skipped`` (method → reason),
-    ``pairs`` (match counts, GT inlier ratio, the truth's own error),
+    ``pairs`` (match counts, GT inlier ratio, the truth's own error,
+    ``validation``: ``annotated`` or ``grid``),
     ``threshold_px``, ``sweep`` (threshold → {mean_error_px, median_error_px,
     best_peer, best_hafpipe}, the reported threshold included), ``seeds``,
     ``seconds``.
@@ -88,6 +89,10 @@ def csv_rows(result) -> list[dict]:
     return [dict(r) for r in result.runs]
 
 
+def _n_validation(p: dict) -> str:
+    return f"{p['n_validation']} *" if p.get("validation") == "grid" else str(p["n_validation"])
+
+
 def _label(result, m: str) -> str:
     return (f"{m} †" if m in result.roles["flagged"]
             else (f"{m} ‡" if m in result.roles["ablation"] else m))
@@ -125,7 +130,14 @@ def markdown(result) -> str:
          "truth error (px)"],
         [[p["pair"], p["n_matches"], p["n_refined"],
           "—" if p["gt_inlier_ratio"] is None else f"{100 * p['gt_inlier_ratio']:.0f} %",
-          p["n_validation"], f"{p['truth_error_px']:.1e}"] for p in result.pairs]))
+          _n_validation(p), f"{p['truth_error_px']:.1e}"] for p in result.pairs]))
+    grid = [p["pair"] for p in result.pairs if p.get("validation") == "grid"]
+    if grid:
+        from ..datasets.homogr import GRID
+
+        lines.append(f"\n\\* {', '.join(grid)}: no annotated points (only `_model.txt`); "
+                     f"scored on the points of a {GRID[0]}×{GRID[1]} grid over image A that "
+                     "the ground-truth H maps inside image B.\n")
     lines.append("\n## Mean transfer error (px) on the validation points\n")
     rows = [[p] + [f(per_pair[p][m], 2) for m in result.methods] for p in per_pair]
     rows.append(["**mean**"] + [f"**{f(mean[m], 2)}**" for m in result.methods])

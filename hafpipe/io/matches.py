@@ -14,7 +14,10 @@ Formats (see ``shared/data/README.md`` for the data sets):
 ``adelaide-mat`` — AdelaideRMF ``<seq>.mat`` (MATLAB v5, read by
     :func:`scipy.io.loadmat`): ``data`` 6×N with rows ``x1 y1 1 x2 y2 1``,
     ``label`` 1×N (optional here), ``img1``/``img2`` H×W×3 RGB images
-    (:func:`read_adelaide_images`).
+    (optional; :func:`read_adelaide_images`).
+
+The homogr pairs' ``<pair>_vpts.mat`` (struct ``validation``: ``pts`` 6×N,
+``model`` 3×3) is read by :func:`read_homogr_vpts`.
 
 Coordinates are returned as stored; no 0/1-based origin shift is applied.
 """
@@ -34,7 +37,7 @@ from .schema import require_file
 
 __all__ = ["Matches", "MATCH_FORMATS", "guess_match_format", "read_matches",
            "read_matches_txt", "read_pts_txt", "read_adelaide_mat", "read_adelaide_images",
-           "write_matches_txt"]
+           "adelaide_mat_variables", "read_homogr_vpts", "write_matches_txt"]
 
 
 @dataclass(frozen=True)
@@ -167,6 +170,88 @@ def _loadmat(path: Path) -> dict:
     except Exception as exc:  # scipy raises ValueError, TypeError, OSError, … on bad bytes
         raise InputError(f"cannot read {path}: not a valid MATLAB file "
                          f"({type(exc).__name__}: {exc})") from None
+
+
+def adelaide_mat_variables(path) -> dict[str, tuple[int, ...]]:
+    """The variables of a MATLAB v5 file and their shapes, without reading them.
+
+    Used to tell an AdelaideRMF ``<seq>.mat`` (``data``, ``label``, and the
+    images ``img1``/``img2`` in the full files) from other ``.mat`` files,
+    and whether it holds the images, without loading them.
+
+    Returns
+    -------
+    dict
+        name → shape.
+
+    Raises
+    ------
+    InputError
+        Missing, empty, corrupt or MATLAB v7.3 file.
+    """
+    from scipy.io import whosmat
+
+    path = Path(path)
+    require_file(path, "MAT file")
+    try:
+        return {name: tuple(int(n) for n in shape) for name, shape, _ in whosmat(path)}
+    except NotImplementedError:
+        raise InputError(f"cannot read {path}: MATLAB v7.3 (HDF5) files are not "
+                         f"supported, save it with -v7") from None
+    except Exception as exc:  # scipy raises ValueError, TypeError, OSError, … on bad bytes
+        raise InputError(f"cannot read {path}: not a valid MATLAB file "
+                         f"({type(exc).__name__}: {exc})") from None
+
+
+def read_homogr_vpts(path) -> tuple[Matches, np.ndarray | None]:
+    """The validation points (and model) of a homogr ``<pair>_vpts.mat``.
+
+    The file holds a struct ``validation`` with ``pts`` (6×N homogeneous
+    ``xA yA 1 xB yB 1``, image A first: the manually annotated,
+    bundle-adjusted points), and in most pairs ``model`` (3×3, the
+    ground-truth H mapping B to A, as ``<pair>_model.txt``) and ``imsize``.
+
+    Returns
+    -------
+    points : Matches — x1 in image A, x2 in image B, no labels.
+    model : (3, 3) float64 or None when the struct has no ``model``.
+
+    Raises
+    ------
+    InputError
+        Unreadable file, no ``validation`` struct, ``pts`` not 6×N (N ≥ 1)
+        with finite values, zero homogeneous coordinates, or a ``model``
+        that is not a finite 3×3 matrix.
+    """
+    path = Path(path)
+    mat = _loadmat(path)
+    v = mat.get("validation")
+    names = getattr(getattr(v, "dtype", None), "names", None) or ()
+    if v is None or "pts" not in names or v.size < 1:
+        keys = sorted(k for k in mat if not k.startswith("__"))
+        raise InputError(f"{path}: no struct 'validation' with a field 'pts' (found {keys})")
+    rec = v.flat[0]
+    try:
+        pts = np.asarray(rec["pts"], dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{path}: 'validation.pts' is not numeric") from None
+    if pts.ndim != 2 or pts.shape[0] != 6 or pts.shape[1] < 1 or not np.isfinite(pts).all():
+        raise InputError(f"{path}: 'validation.pts' must be 6×N finite numbers "
+                         f"(rows xA yA 1 xB yB 1), got {'×'.join(map(str, pts.shape))}")
+    table = pts.T
+    where = lambda i: f"'validation.pts' column {i}"  # noqa: E731
+    x1 = _dehomogenize(path, table[:, 0:3], where)
+    x2 = _dehomogenize(path, table[:, 3:6], where)
+    model = None
+    if "model" in names and np.asarray(rec["model"]).size:
+        try:
+            model = np.asarray(rec["model"], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InputError(f"{path}: 'validation.model' is not numeric") from None
+        if model.shape != (3, 3) or not np.isfinite(model).all():
+            raise InputError(f"{path}: 'validation.model' must be a finite 3×3 matrix, "
+                             f"got shape {model.shape}")
+    return Matches(x1, x2), model
 
 
 def _mat_array(path: Path, mat: dict, key: str) -> np.ndarray:
