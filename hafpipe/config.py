@@ -103,6 +103,12 @@ DEFAULTS: dict[str, dict] = {
         "export_3d": True,
         "render_3d": True,
         "image_size": [1024, 768],
+        "overlay_max_side": 2000,  # px: overlays drawn with each image's longer side ≤ this (0: full)
+    },
+    "memory": {
+        # Refuse a stage whose estimated memory exceeds this (MiB); 0 = the memory
+        # available when the stage starts (MemAvailable). In no fingerprint.
+        "max_mb": 0,
     },
 }
 
@@ -191,7 +197,8 @@ OPTIONS: dict[str, dict] = {
         "affine_source": _AUTO_SOURCE,
     },
     "render": {"overlays": Flag(), "export_3d": Flag(), "render_3d": Flag(),
-               "image_size": Size()},
+               "image_size": Size(), "overlay_max_side": Integer(16, or_zero=True)},
+    "memory": {"max_mb": Integer(1, or_zero=True)},
 }
 
 #: Range texts that say more than the validator's own ``text``.

@@ -35,6 +35,12 @@ Matching: FLANN KD-forest k-NN, Lowe's ratio test against the nearest
 optional mutual check, then de-duplication of the point pairs repeated across
 simulated views (the best ratio is kept).
 
+Working size: an image whose longer side exceeds ``max_image_side`` (default
+:data:`~.match_config.WORKING_SIZE`, 1800 px) is detected and matched
+downscaled (:func:`working_scale`); the matches come back in the original
+pixels (:func:`matches_in`: points ``x = (x' + ½)/s − ½``, affines
+``A_full = S2 A S1⁻¹`` with ``S = diag(1/sx, 1/sy)`` each image's factor).
+
 Conventions: x2 ≃ H x1; ``A[i, r, c] = ∂x2_r / ∂x1_c`` at ``x1[i]``; images are
 2-D ``uint8`` grey arrays (row = y, column = x).
 
@@ -54,6 +60,8 @@ test, de-duplication); this one detects and re-exports the public API::
     detect(image, method="asift", ...) -> Features
     match_features(features1, features2, config=None) -> MatchTable
     match(image1, image2, config=None, progress=None) -> MatchTable
+    working_scale(shape, max_side) -> ((width, height), sx, sy)
+    matches_in(matches, features1, features2) -> MatchTable
     MatchConfig, Features, MatchTable, view_params, view_offsets, keypoint_frames,
     dedup_matches
 """
@@ -68,7 +76,8 @@ import cv2
 import numpy as np
 
 from ..errors import InputError
-from .match_config import MAX_TILT, METHODS, MIN_IMAGE_SIDE, MatchConfig, _as_config
+from .match_config import (MAX_TILT, METHODS, MIN_IMAGE_SIDE, WORKING_SIZE, MatchConfig,
+                           _as_config)
 from .matching import MatchTable, dedup_matches, match_features
 from .views import SIFT_OFFSET, keypoint_frames, view_offsets, view_params
 
@@ -76,7 +85,7 @@ __all__ = [
     "MatchConfig", "Features", "MatchTable", "METHODS", "MAX_TILT", "MIN_IMAGE_SIDE",
     "SIFT_OFFSET",
     "view_params", "view_offsets", "keypoint_frames", "detect", "match_features", "match",
-    "dedup_matches",
+    "dedup_matches", "working_scale", "matches_in", "WORKING_SIZE",
 ]
 
 #: Progress callback: ``progress(message)``, called after each stage with a
@@ -162,18 +171,39 @@ def _as_grey(image, name: str) -> np.ndarray:
     return np.ascontiguousarray(image)
 
 
+def working_scale(shape: tuple[int, int], max_side: int) -> tuple[tuple[int, int], float, float]:
+    """The size an image is matched at, and the realised factors.
+
+    Parameters
+    ----------
+    shape : (height, width) of the image.
+    max_side : the working size: the longer side is brought down to this
+        (``match.max_image_side``); 0, or an image no larger, keeps the size.
+
+    Returns
+    -------
+    (width, height), sx, sy
+        The working size (as ``cv2.resize`` takes it) and the factors
+        ``sx = width / W``, ``sy = height / H`` (1.0 when unchanged). Pixel
+        coordinates map as ``x' = (x + ½)·s − ½``.
+    """
+    h, w = int(shape[0]), int(shape[1])
+    if max_side <= 0 or max(h, w) <= max_side:
+        return (w, h), 1.0, 1.0
+    s = max_side / max(h, w)
+    size = (max(1, round(w * s)), max(1, round(h * s)))
+    return size, size[0] / w, size[1] / h
+
+
 def _downscale(image: np.ndarray, max_side: int) -> tuple[np.ndarray, float, float]:
-    """Resample so the longer side is ≤ ``max_side``.
+    """Resample so the longer side is ≤ ``max_side`` (area averaging).
 
     Returns (image, sx, sy) with the realised factors (new size / old size).
     """
-    h, w = image.shape
-    if max_side <= 0 or max(h, w) <= max_side:
+    size, sx, sy = working_scale(image.shape, max_side)
+    if sx == 1.0 and sy == 1.0:
         return image, 1.0, 1.0
-    s = max_side / max(h, w)
-    size = (max(1, round(w * s)), max(1, round(h * s)))
-    small = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-    return small, size[0] / w, size[1] / h
+    return cv2.resize(image, size, interpolation=cv2.INTER_AREA), sx, sy
 
 
 def detect(image, method: str = "asift", max_tilt: float = 4.0,
@@ -267,7 +297,7 @@ def match(image1, image2, config=None,
     """
     cfg = _as_config(config)
     images = [_as_grey(image1, "image1"), _as_grey(image2, "image2")]
-    feats = []
+    feats, originals = [], []
     for k, img in enumerate(images):
         t0 = time.perf_counter()
         small, sx, sy = _downscale(img, cfg.max_image_side)
@@ -276,14 +306,48 @@ def match(image1, image2, config=None,
                              f"after downscaling to max_image_side = {cfg.max_image_side}; "
                              f"need at least {MIN_IMAGE_SIDE} px per side")
         f = _detect(small, cfg)
-        if small is not img:
-            f = f.to_original(sx, sy, img.shape)
+        del small
         feats.append(f)
+        originals.append(f if (sx, sy) == (1.0, 1.0) else f.to_original(sx, sy, img.shape))
         if progress is not None:
-            progress(f"detect{k + 1}: {len(f)} keypoints "
+            at = "" if f is originals[-1] else f" at {f.image_shape[1]}×{f.image_shape[0]}"
+            progress(f"detect{k + 1}: {len(f)} keypoints{at} "
                      f"({time.perf_counter() - t0:.2f} s)")
     t0 = time.perf_counter()
+    # Matched in the working pixels, where the radii (same point, de-duplication)
+    # were chosen; then expressed in the original images.
     m = match_features(feats[0], feats[1], cfg)
+    if any(f is not o for f, o in zip(feats, originals)):
+        m = matches_in(m, *originals)
     if progress is not None:
         progress(f"match: {len(m)} matches ({time.perf_counter() - t0:.2f} s)")
     return m
+
+
+def matches_in(matches: MatchTable, features1: Features, features2: Features) -> MatchTable:
+    """The matches re-expressed with other coordinates of the same keypoints.
+
+    For matches found between downscaled images, ``features1``/``features2``
+    are those features in the original images (:meth:`Features.to_original`):
+    positions, sizes and the local affines ``A = F2 F1⁻¹`` are recomputed from
+    them (``matches.idx1``/``idx2`` index both), which is
+    ``A_full = S2⁻¹ A S1`` with ``S = diag(sx, sy)`` each image's factors.
+
+    Parameters
+    ----------
+    matches : MatchTable
+        From :func:`match_features` on the working features.
+    features1, features2 : Features
+        The same keypoints (same order) in the coordinates wanted.
+
+    Returns
+    -------
+    MatchTable
+    """
+    i1, i2 = matches.idx1, matches.idx2
+    if len(i1) and (i1.max() >= len(features1) or i2.max() >= len(features2)):
+        raise InputError("matches index keypoints beyond the features given")
+    A = features2.frames[i2] @ np.linalg.inv(features1.frames[i1]) if len(i1) \
+        else np.zeros((0, 2, 2))
+    return replace(matches, x1=features1.xy[i1], x2=features2.xy[i2], A=A,
+                   size1=features1.scale[i1], size2=features2.scale[i2])

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["MatchConfig", "METHODS", "MAX_TILT", "MIN_IMAGE_SIDE"]
+__all__ = ["MatchConfig", "METHODS", "MAX_TILT", "MIN_IMAGE_SIDE", "WORKING_SIZE"]
 
 #: Feature methods: ``asift`` (SIFT on simulated affine views) or plain ``sift``.
 METHODS = ("asift", "sift")
@@ -20,6 +20,15 @@ MAX_TILT = 16.0
 #: Smallest image side accepted, in pixels: every simulated view (compressed by
 #: up to :data:`MAX_TILT`) must keep at least one column.
 MIN_IMAGE_SIDE = 16
+
+#: Default working size (``max_image_side``), px: a larger image is matched
+#: downscaled so that its longer side is this long; every later stage works in
+#: the original pixels. Chosen by measurement (docs/bench/scale.md, "Working
+#: size"): ASIFT's time and memory grow with the working pixels (24 MP photo:
+#: ~1.7 GB peak at 1800 px, > 8 GB at full size) while the accuracy of H in
+#: the original pixels stops improving above ~1400 px; 1800 keeps every image
+#: of the bundled sample and of the public data sets (≤ 1712 px) at full size.
+WORKING_SIZE = 1800
 
 
 @dataclass(frozen=True)
@@ -70,8 +79,12 @@ class MatchConfig:
         Seed of the KD-forest's randomization (FLANN draws from OpenCV's RNG:
         matching calls ``cv2.setRNGSeed(seed)``), so results are repeatable.
     max_image_side : int
-        Downscale an image whose longer side exceeds this before detection
-        (0 = never). Points and affines are returned in the original pixels.
+        The working size: an image whose longer side exceeds this is
+        downscaled (area averaging) to it before detection and matching
+        (0 = never). Points, sizes and affines are returned in the original
+        pixels (``x = (x' + ½)/s − ½``, ``A_full = S2 A S1⁻¹`` with
+        ``S = diag(1/sx, 1/sy)`` each image's factor); the radii above are in
+        the working pixels. Default :data:`WORKING_SIZE`.
     """
 
     method: str = "asift"
@@ -88,7 +101,7 @@ class MatchConfig:
     flann_trees: int = 4
     flann_checks: int = 32
     seed: int = 0
-    max_image_side: int = 0
+    max_image_side: int = WORKING_SIZE
 
     def __post_init__(self):
         if self.method not in METHODS:

@@ -18,7 +18,7 @@ from .schema import require_file
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".pgm", ".ppm", ".pnm")
 """File extensions :func:`read_image` accepts (case-insensitive)."""
 
-__all__ = ["IMAGE_EXTENSIONS", "read_image", "to_uint8", "write_image_atomic"]
+__all__ = ["IMAGE_EXTENSIONS", "read_image", "read_grey", "to_uint8", "write_image_atomic"]
 
 
 def to_uint8(image: np.ndarray) -> np.ndarray:
@@ -32,6 +32,20 @@ def to_uint8(image: np.ndarray) -> np.ndarray:
     if image.dtype == np.uint16:
         return ((image.astype(np.uint32) * 255 + 32767) // 65535).astype(np.uint8)
     raise InputError(f"unsupported pixel type {image.dtype} (expected 8 or 16 bit)")
+
+
+def read_grey(path) -> np.ndarray:
+    """Read an image file as a grey 8-bit array only (the grey of :func:`read_image`).
+
+    The same values as ``read_image(path)[0]``; the colour image is not kept
+    (for the stages that need only grey: a 24 MP photo's colour is 72 MB).
+
+    Raises
+    ------
+    InputError
+        As :func:`read_image`.
+    """
+    return _decode(path, want_colour=False)[0]
 
 
 def read_image(path) -> tuple[np.ndarray, np.ndarray]:
@@ -59,6 +73,10 @@ def read_image(path) -> tuple[np.ndarray, np.ndarray]:
         The file does not exist, is a folder, is empty, has an unsupported
         extension, or cannot be decoded (corrupt or truncated).
     """
+    return _decode(path, want_colour=True)
+
+
+def _decode(path, want_colour: bool):
     import cv2
 
     path = Path(path)
@@ -74,6 +92,7 @@ def read_image(path) -> tuple[np.ndarray, np.ndarray]:
     # imdecode instead of imread: no silent None on a path with non-ASCII
     # characters, and the bytes are read once.
     image = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED)
+    del raw
     if image is None or image.size == 0:
         raise InputError(f"cannot decode image {path}: corrupt, truncated or not a "
                          f"{ext[1:].upper()} file")
@@ -82,10 +101,13 @@ def read_image(path) -> tuple[np.ndarray, np.ndarray]:
         image = image[:, :, 0]
     if image.ndim == 2:
         grey = np.ascontiguousarray(image)
-        colour = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+        colour = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR) if want_colour else None
     elif image.ndim == 3 and image.shape[2] in (3, 4):
         colour = np.ascontiguousarray(image[:, :, :3])
+        del image
         grey = cv2.cvtColor(colour, cv2.COLOR_BGR2GRAY)
+        if not want_colour:
+            colour = None
     else:  # pragma: no cover - OpenCV decodes to 1, 3 or 4 channels
         raise InputError(f"cannot read image {path}: unexpected shape {image.shape}")
     return grey, colour

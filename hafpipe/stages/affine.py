@@ -23,6 +23,7 @@ for refined ACs, 1 − relative spread for Delaunay, NaN where none). Each plane
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 
@@ -118,9 +119,18 @@ def _refined(ws, m, F, on_plane, dl_mean, cfg):
     """Photometric refinement of one initial AC per plane point (F: for ``affine.epipolar``)."""
     from ..features.refine_affine import refine_affines
 
+    from ..features.refine_options import RefineOptions
+    from ..memory import check_memory, refine_bytes
+
     inputs = match_stage.load_inputs(ws)
-    g1, _ = img_io.read_image(inputs.image_path(1))
-    g2, _ = img_io.read_image(inputs.image_path(2))
+    opts = RefineOptions()
+    side = 2 * min(opts.max_samples, math.ceil(cfg["affine"]["refine_radius_max"])) + 1
+    need = match_stage.decode_need(inputs) + refine_bytes(
+        match_stage.image_shapes(inputs), len(on_plane), side, opts.block_size)
+    check_memory("affine", need, cfg, f"refining {len(on_plane)} ACs on the full-resolution "
+                 "images", "affine.sources (without refined)")
+    g1 = img_io.read_grey(inputs.image_path(1))
+    g2 = img_io.read_grey(inputs.image_path(2))
     A0 = m.A[on_plane].copy()
     bad = ~np.all(np.isfinite(A0), axis=(1, 2))
     A0[bad] = dl_mean[on_plane][bad]

@@ -8,6 +8,7 @@ correspondences (and labels) are used, without affines.
 from __future__ import annotations
 
 import logging
+import os
 
 import numpy as np
 
@@ -53,9 +54,11 @@ def run(job) -> MatchSet:
     else:
         from ..features import asift
 
-        g1, _ = img_io.read_image(inputs.image_path(1))
-        g2, _ = img_io.read_image(inputs.image_path(2))
+        check_match_memory(inputs, job.cfg)
+        g1 = img_io.read_grey(inputs.image_path(1))
+        g2 = img_io.read_grey(inputs.image_path(2))
         m = asift.match(g1, g2, job.cfg["match"], progress=job.progress)
+        del g1, g2
         n = len(m.x1)
         result = MatchSet(x1=m.x1, x2=m.x2, A=m.A, ratio=m.ratio, size1=m.size1,
                           labels=np.full(n, -1, dtype=np.int64), source=job.cfg["match"]["method"])
@@ -63,6 +66,48 @@ def run(job) -> MatchSet:
         raise NoPlaneError(f"only {n} matches between the images: too few to find a plane")
     log.info("match: %d correspondences (%s)", n, result.source)
     return result
+
+
+def image_shapes(inputs: RunInputs) -> list[tuple[int, int]]:
+    """(height, width) of the run's two images, as ``inputs.json`` records them."""
+    return [(int(im["height"]), int(im["width"])) for im in (inputs.image1, inputs.image2)]
+
+
+def decode_need(inputs: RunInputs) -> int:
+    """Bytes to read the run's images one after the other, keeping both grey images.
+
+    The larger image's file and decoded colour, plus the other's grey.
+    """
+    from ..memory import decode_bytes
+
+    shapes = image_shapes(inputs)
+    sizes = []
+    for im in (inputs.image1, inputs.image2):
+        try:
+            sizes.append(os.path.getsize(im["path"]))
+        except OSError:
+            sizes.append(0)
+    return max(decode_bytes(s, b) for s, b in zip(shapes, sizes)) + min(h * w for h, w in shapes)
+
+
+def check_match_memory(inputs: RunInputs, cfg: dict) -> None:
+    """Refuse matching when reading the images and ASIFT at the working size would
+    need more memory than the limit (:func:`hafpipe.memory.check_memory`).
+
+    Raises
+    ------
+    InputError
+        The one-line message names ``match.max_image_side`` and ``memory.max_mb``.
+    """
+    from ..features.asift import working_scale
+    from ..memory import asift_bytes, check_memory
+
+    side = cfg["match"]["max_image_side"]
+    work = [working_scale(s, side)[0][::-1] for s in image_shapes(inputs)]
+    need = decode_need(inputs) + asift_bytes(work)
+    sizes = " and ".join(f"{w}×{h}" for h, w in work)
+    check_memory("match", need, cfg, f"ASIFT on images of {sizes} px",
+                 "match.max_image_side" + (" (now 0: full resolution)" if side == 0 else ""))
 
 
 def load(ws) -> MatchSet:

@@ -2,6 +2,11 @@
 
 Writes into ``DIR/render/``:
 
+Overlays are drawn at a display size: an image whose longer side exceeds
+``render.overlay_max_side`` is first resized (area averaging) so that it is
+that long, and the points, meshes and camera matrices follow it
+(``x' = (x + ½)·s − ½``); the data files stay in the original pixels.
+
 * ``matches.png`` — the two images side by side, matches coloured by plane;
 * ``planes.png`` — each plane's Delaunay mesh in its colour on image 1
   (the paper's Fig. 4, top);
@@ -49,12 +54,22 @@ def run(job) -> RenderFiles:
     ws, section = job.ws, job.cfg["render"]
     folder = ws.path("render").parent
     inputs = match_stage.load_inputs(ws)
-    _, c1 = img_io.read_image(inputs.image_path(1))
-    _, c2 = img_io.read_image(inputs.image_path(2))
+    max_side = section["overlay_max_side"]
+    shapes = [display_shape(s, max_side) for s in match_stage.image_shapes(inputs)]
+    if section["overlays"]:
+        from ..memory import check_memory, overlay_bytes
+
+        check_memory("render", match_stage.decode_need(inputs) + overlay_bytes(shapes),
+                     job.cfg, "drawing the overlays at " + " and ".join(
+                         f"{w}×{h}" for h, w in shapes) + " px",
+                     "render.overlay_max_side (or set render.overlays = false)")
+    c1, T1 = _display_image(inputs.image_path(1), max_side)
+    c2, T2 = _display_image(inputs.image_path(2), max_side)
     m = match_stage.load(ws)
     f = fundamental_stage.load(ws)
     labels = segment_stage.load(ws).labels
     aff = affine_stage.load(ws)
+    x1, x2 = _map_points(T1, m.x1), _map_points(T2, m.x2)
     files = []
 
     def save(name, image):
@@ -62,8 +77,8 @@ def run(job) -> RenderFiles:
         files.append(name)
 
     if section["overlays"]:
-        save("matches.png", viz.draw_matches(c1, c2, m.x1, m.x2, labels))
-        save("planes.png", viz.draw_plane_meshes(c1, m.x1, labels, aff.plane_triangles()))
+        save("matches.png", viz.draw_matches(c1, c2, x1, x2, labels))
+        save("planes.png", viz.draw_plane_meshes(c1, x1, labels, aff.plane_triangles()))
     normals = _plane_normals(ws)
     if f.calibrated and normals:
         from ..geometry.cameras import triangulate_optimal
@@ -75,8 +90,8 @@ def run(job) -> RenderFiles:
         good = on & np.all(np.isfinite(X), axis=1)
         if section["overlays"]:
             save("normals.png", viz.normals_overlay_pair(
-                c1, c2, m.x1[good], m.x2[good], normals, K1, R, t=t, X=X[good],
-                labels=labels[good], K2=K2))
+                c1, c2, x1[good], x2[good], normals, T1 @ K1, R, t=t, X=X[good],
+                labels=labels[good], K2=T2 @ K2))
         if section["export_3d"] or section["render_3d"]:
             from . import normals as normals_stage
 
@@ -98,6 +113,35 @@ def run(job) -> RenderFiles:
                 files.append("scene.png")
     log.info("render: %s", ", ".join(files))
     return RenderFiles(files=files)
+
+
+def display_shape(shape: tuple[int, int], max_side: int) -> tuple[int, int]:
+    """(height, width) an image of ``shape`` is drawn at (``render.overlay_max_side``)."""
+    from ..features.asift import working_scale
+
+    (w, h), _, _ = working_scale(shape, max_side)
+    return h, w
+
+
+def _display_image(path, max_side: int):
+    """The colour image at display size, and the 3×3 map of its pixel coordinates."""
+    import cv2
+
+    from ..features.asift import working_scale
+
+    _, colour = img_io.read_image(path)
+    size, sx, sy = working_scale(colour.shape[:2], max_side)
+    T = np.array([[sx, 0.0, 0.5 * (sx - 1.0)], [0.0, sy, 0.5 * (sy - 1.0)], [0.0, 0.0, 1.0]])
+    if (sx, sy) != (1.0, 1.0):
+        colour = cv2.resize(colour, size, interpolation=cv2.INTER_AREA)
+    return colour, T
+
+
+def _map_points(T: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Points mapped by the diagonal resampling ``T`` (identity: unchanged)."""
+    if np.array_equal(T, np.eye(3)):
+        return x
+    return x * np.diag(T)[:2] + T[:2, 2]
 
 
 def _plane_normals(ws) -> dict:

@@ -17,6 +17,8 @@ BENCHES = {
     "normals": "hafpipe.cli.bench.normals:normals_command",
     "affine-speed": "hafpipe.cli.bench.speed:affine_speed_command",
     "affine": "hafpipe.cli.bench.affine:affine_command",
+    "scale": "hafpipe.cli.bench.scale:scale_command",
+    "working-size": "hafpipe.cli.bench.scale:working_size_command",
 }
 
 
