@@ -187,6 +187,14 @@ def test_adelaide_matches_outside_the_image_files_are_an_error(tmp_path):
         ds_adelaide.read_sequence(seq)
 
 
+def test_adelaide_a_homogr_folder_is_not_a_sequence(tmp_path):
+    """The homogr pairs share the ``_pts.txt`` format, but their labels mark
+    validation points: ``eval adelaide`` on them used to segment them."""
+    _write_pair(tmp_path / "p", "p")
+    with pytest.raises(InputError, match="no AdelaideRMF sequence.*is a homogr pair"):
+        ds_adelaide.find_sequences(tmp_path)
+
+
 def test_adelaide_a_mat_without_data_in_its_own_folder_is_an_error(tmp_path):
     (tmp_path / "s").mkdir()
     savemat(tmp_path / "s" / "s.mat", {"x": np.ones(3)})

@@ -18,7 +18,10 @@ and, optionally, its two images. Accepted layouts of a data-set folder ``D``:
   ``img2.*`` (their ``adelaidermf_images/``, ``H_images/``);
 * the ``_pts.txt`` files side by side in one folder, likewise.
 
-A folder that is itself a sequence folder is a data set of one. The images of
+A folder that is itself a sequence folder is a data set of one. A
+``<name>_pts.txt`` beside ``<name>_model.txt`` or ``<name>_vpts.mat`` (and
+no ``<name>.mat``) is a homogr pair (:mod:`hafpipe.datasets.homogr`, the
+same text format, whose labels mark validation points), not a sequence. The images of
 a sequence are looked for, in this order, as ``<seq>A.*`` / ``<seq>B.*``,
 ``<seq>1.*`` / ``<seq>2.*`` and (in the sequence's own folder only)
 ``img1.*`` / ``img2.*`` — any extension :func:`hafpipe.io.images.read_image`
@@ -100,6 +103,9 @@ def _sequences(folder: Path, images_root: Path | None) -> list[AdelaideSequence]
     out = []
     for name in sorted(set(mats) | set(pts)):
         mat = mats.get(name)
+        if mat is None and any((folder / f"{name}{x}").is_file()
+                               for x in ("_model.txt", "_vpts.mat")):
+            continue   # a homogr pair: its _pts.txt labels are validation flags, not planes
         variables = adelaide_mat_variables(mat) if mat is not None else {}
         if mat is not None and "data" not in variables:
             if name == folder.name or name in pts:
@@ -143,7 +149,8 @@ def find_sequences(directory, names=None) -> list[AdelaideSequence]:
     images_root = images_root if images_root.is_dir() else None
     return discover(directory, lambda d: _sequences(d, images_root), "AdelaideRMF",
                     "sequence", "<seq>/<seq>.mat, <seq>/<seq>_pts.txt, or <seq>.mat / "
-                    "<seq>_pts.txt files side by side", names)
+                    "<seq>_pts.txt files side by side; a <pair>_pts.txt beside "
+                    "<pair>_model.txt or <pair>_vpts.mat is a homogr pair", names)
 
 
 def _check_inside(seq: AdelaideSequence, m: Matches, greys, paths) -> None:
