@@ -3,7 +3,8 @@
     python tests/compare_runs.py OLD_DIR NEW_DIR
 
 prints the files that differ only in timing fields (``seconds``,
-``stage_seconds``, ``wall_seconds``; in ``.npz`` the ``seconds`` member) and
+``stage_seconds``, ``wall_seconds``; in ``.npz`` the ``seconds`` member; in
+``.hafpipe-manifest.json`` the checksums, which cover them) and
 one ``DIFF`` line per real difference (a file only on one side, other bytes,
 other JSON content or key order, other ``.npz`` members); exits 1 if any.
 The redesign's acceptance test: the demo before and after.
@@ -17,6 +18,16 @@ import zipfile
 from pathlib import Path
 
 TIMING = {"seconds", "stage_seconds", "wall_seconds"}
+
+#: The run folder's record: its checksums cover the timing fields of the
+#: stage files, so they are compared without them (the files themselves are).
+MANIFEST = ".hafpipe-manifest.json"
+
+
+def strip_manifest(obj):
+    """The manifest without the sha256 of each file."""
+    return {**obj, "stages": {k: {f: v for f, v in e.items() if f != "files"}
+                              for k, e in obj.get("stages", {}).items()}}
 
 
 def strip(obj):
@@ -41,6 +52,8 @@ def cmp(a, b, quiet=False):
             continue
         if p.suffix == ".json":
             ja, jb = json.loads(ba), json.loads(bb)
+            if p.name == MANIFEST:
+                ja, jb = strip_manifest(ja), strip_manifest(jb)
             if strip(ja) != strip(jb):
                 problems.append(f"{p}: JSON differs beyond timing")
                 continue

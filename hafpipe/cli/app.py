@@ -11,7 +11,8 @@ import sys
 
 import click
 
-from ..errors import EXIT_NO_PLANE, EXIT_USER_ERROR, HafpipeError, NoPlaneError
+from ..errors import (EXIT_BUSY, EXIT_NO_PLANE, EXIT_USER_ERROR, HafpipeError, NoPlaneError,
+                      RunFolderBusyError)
 from ..pipeline.chain import STAGES
 from .params import LazyGroup
 
@@ -42,7 +43,8 @@ def cli(ctx, verbose, quiet):
 
     \b
     Exit codes: 0 done; 2 a user error (bad option, file or camera);
-    3 no common plane in the pair (too few matches, no plane found).
+    3 no common plane in the pair (too few matches, no plane found);
+    4 the run folder is in use by another hafpipe (see --wait).
     Errors are one line on stderr: "hafpipe: error: <message>".
     """
     level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
@@ -62,7 +64,9 @@ def main(argv=None):
     :class:`~hafpipe.errors.HafpipeError`, an unreadable or unwritable file, or
     a click usage error; 3 (:data:`~hafpipe.errors.EXIT_NO_PLANE`) a
     :class:`~hafpipe.errors.NoPlaneError` (the pair has no common plane);
-    130 interrupted.
+    4 (:data:`~hafpipe.errors.EXIT_BUSY`) a
+    :class:`~hafpipe.errors.RunFolderBusyError` (another hafpipe holds the
+    run folder's lock); 130 interrupted.
     """
     try:
         cli.main(args=argv, prog_name="hafpipe", standalone_mode=False)
@@ -74,7 +78,8 @@ def main(argv=None):
         sys.exit(exc.exit_code)
     except HafpipeError as exc:
         click.echo(f"hafpipe: error: {exc}", err=True)
-        sys.exit(EXIT_NO_PLANE if isinstance(exc, NoPlaneError) else EXIT_USER_ERROR)
+        sys.exit(EXIT_NO_PLANE if isinstance(exc, NoPlaneError)
+                 else EXIT_BUSY if isinstance(exc, RunFolderBusyError) else EXIT_USER_ERROR)
     except OSError as exc:
         click.echo(f"hafpipe: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
                    err=True)

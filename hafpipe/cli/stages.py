@@ -21,9 +21,16 @@ STAGE_NAMES = [s.name for s in STAGES]
 IMAGE = click.Path(exists=False, dir_okay=False, path_type=Path)
 
 
+WAIT_HELP = ("If another hafpipe is writing the run folder, wait up to this many seconds "
+             "for it (default 0: refuse at once, exit code 4).")
+
+
 def common(f, force: bool = True):
-    """--out, --config, --set and --force: the options of the stage commands
-    (``force`` False: no --force, and --out must be an existing run folder)."""
+    """--out, --config, --set, --wait and --force: the options of the stage
+    commands (``force`` False: no --force, and --out must be an existing run
+    folder)."""
+    f = click.option("--wait", "wait", type=click.FloatRange(min=0), default=0.0,
+                     metavar="SECONDS", show_default=False, help=WAIT_HELP)(f)
     if force:
         f = click.option("--force", is_flag=True, help="Redo even if the output is up to date.")(f)
     f = click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
@@ -103,6 +110,15 @@ class StageCommand(click.Command):
         pass
 
 
+CHECKS = ("Refuses, naming the command to run, when a file it reads is missing, was changed "
+          "since it was written, comes from another run or was made with other options than "
+          "this command's.")
+SUMMARY_CHECKS = ("Reports files of one run only: refuses, naming the command to run, when the "
+                  "inputs, matches, F or planes are missing, changed since written or from "
+                  "another run, and leaves out such ACs, estimates or normals. Its config is the "
+                  "one the files were made with (never written to config.resolved.json).")
+
+
 def _help_text(name: str) -> str:
     st = stage(name)
     summary = SUMMARIES[name]() if name in SUMMARIES else st.summary
@@ -110,7 +126,8 @@ def _help_text(name: str) -> str:
     if set(st.reads) - {INPUTS}:
         text += ("\n\nReads the earlier stages' files in the run folder DIR (--out) and writes "
                  "its own; " + ("skipped when up to date." if st.fingerprinted
-                                else "rewritten every time."))
+                                else "rewritten every time.") +
+                 " " + (CHECKS if st.fingerprinted else SUMMARY_CHECKS))
     if EXAMPLES.get(name):
         text += f"\n\n\b\nExample:\n  {EXAMPLES[name]}"
     return text
@@ -123,7 +140,7 @@ def _stage_command(name: str, extra_options=()):
     st = stage(name)
 
     @click.pass_context
-    def cmd(ctx, out_dir, preset, overrides, force=False, **extra):
+    def cmd(ctx, out_dir, preset, overrides, wait, force=False, **extra):
         from ..pipeline.runner import run_command
 
         overrides = list(overrides)
@@ -134,7 +151,8 @@ def _stage_command(name: str, extra_options=()):
             inputs = {k: extra[k] for k in ("image1", "image2", "cameras", "matches_file")}
         cfg = load_config(preset, overrides)
         path = run_command(name, cfg, out_dir, overwrite=force,
-                           progress=_progress(ctx, name) if st.progress else None, inputs=inputs)
+                           progress=_progress(ctx, name) if st.progress else None, inputs=inputs,
+                           wait=wait)
         click.echo(str(path))
     cmd = common(cmd, force=st.fingerprinted)
     for opt in extra_options:     # before the common options in --help
@@ -144,9 +162,11 @@ def _stage_command(name: str, extra_options=()):
 
 RUN_HELP = f"""All stages: {' → '.join(STAGE_NAMES)}.
 
-Stages whose outputs are up to date with their inputs and config are
-skipped (--force redoes them); the normals only for calibrated runs.
-Results: DIR/summary.json, pictures in DIR/render/.
+Stages whose outputs are up to date with their inputs and config (and
+intact: every file there with its checksum) are skipped (--force redoes
+them); the normals only for calibrated runs. Bad inputs or options are
+refused before anything is written; one hafpipe at a time writes DIR
+(--wait). Results: DIR/summary.json, pictures in DIR/render/.
 
 \b
 Examples:
@@ -162,13 +182,14 @@ Examples:
               help="Stop after this stage (the summary is still written).")
 @common
 @click.pass_context
-def run_cmd(ctx, image1, image2, cameras, matches_file, until, out_dir, preset, overrides, force):
+def run_cmd(ctx, image1, image2, cameras, matches_file, until, out_dir, preset, overrides, wait,
+            force):
     # Help: RUN_HELP (the stage order comes from the stage list).
     from ..pipeline.runner import run_pipeline
 
     cfg = load_config(preset, list(overrides))
     path = run_pipeline(image1, image2, out_dir, cfg, cameras=cameras, matches_file=matches_file,
-                        overwrite=force, until=until, progress=_progress(ctx, "run"))
+                        overwrite=force, until=until, progress=_progress(ctx, "run"), wait=wait)
     click.echo(str(path))
 
 

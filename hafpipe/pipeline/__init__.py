@@ -19,24 +19,33 @@ far the data has come::
   (name, output files, what each reads, when it applies); everything else
   derives the order from it;
 * :mod:`~hafpipe.pipeline.workspace` — :class:`Workspace` (the folder, the
-  stage files' paths, stored and expected fingerprints);
-* :mod:`~hafpipe.pipeline.runner` — :func:`run_stage` (fingerprint, skip,
-  timing, atomic writing around a stage's ``run(job)``),
+  stage files' paths, checksum-verified reads, left-over temporary files);
+* :mod:`~hafpipe.pipeline.manifest` — ``.hafpipe-manifest.json``: what each
+  stage ran with and the sha256 of every file it wrote;
+* :mod:`~hafpipe.pipeline.state` — fingerprints, and whether a stage's files
+  are usable (intact, one chain, made with a given configuration);
+* :mod:`~hafpipe.pipeline.lock` — one writer per run folder
+  (``.hafpipe.lock``);
+* :mod:`~hafpipe.pipeline.inputs` — the run's inputs, validated before any
+  write (``inputs.json``);
+* :mod:`~hafpipe.pipeline.runner` — :func:`run_stage` (checks, fingerprint,
+  skip, timing, atomic writing around a stage's ``run(job)``),
   :func:`run_pipeline`, :func:`run_command`;
 * :mod:`~hafpipe.pipeline.makefile` — the batch makefile of a sequence.
 
-A stage is skipped when its output's stored *fingerprint* — a hash of the
-stage's config section, the format version and the fingerprints of the
-files it read — is unchanged. The stages' code is in :mod:`hafpipe.stages`,
+A stage is skipped when its recorded *fingerprint* — a hash of the stage's
+config sections, the format version, the content of the inputs it reads and
+the fingerprints of the files it read — is unchanged and every file it wrote
+is there with its checksum. The stages' code is in :mod:`hafpipe.stages`,
 their files' containers in :mod:`hafpipe.io.runfiles` and
 :mod:`hafpipe.io.results`; formats are in
 ``docs/formats.md``.
 """
 from .chain import NAMES, STAGES, Stage, stage
-from .runner import (StageJob, fingerprint, record_inputs, run_command, run_pipeline,
-                     run_stage, save_config)
+from .inputs import collect_inputs, record_inputs
+from .runner import StageJob, fingerprint, run_command, run_pipeline, run_stage, save_config
 from .workspace import Workspace, file_digest, stable_hash
 
 __all__ = ["STAGES", "NAMES", "Stage", "stage", "StageJob", "Workspace", "fingerprint",
-           "run_stage", "run_pipeline", "run_command", "record_inputs", "save_config",
+           "run_stage", "run_pipeline", "run_command", "record_inputs", "collect_inputs", "save_config",
            "file_digest", "stable_hash"]

@@ -32,6 +32,9 @@ INPUTS = "inputs"
 INPUTS_FILE = "inputs.json"
 INPUTS_PRODUCER = "hafpipe match (or run)"
 
+#: The parts of ``inputs.json`` a stage can read (:attr:`Stage.inputs`).
+INPUT_PARTS = ("images", "cameras", "matches_file")
+
 
 @dataclass(frozen=True)
 class Stage:
@@ -47,7 +50,14 @@ class Stage:
         stored fingerprint; the others are written before it.
     reads : tuple of str
         Stages (or :data:`INPUTS`) whose files it reads: their stored
-        fingerprints enter this stage's fingerprint.
+        fingerprints enter this stage's fingerprint (for :data:`INPUTS`,
+        only the parts named in :attr:`inputs`).
+    inputs : tuple of str
+        The parts of ``inputs.json`` it reads, by content (:data:`INPUT_PARTS`:
+        ``images`` — the two images' sha256, not their paths; ``cameras`` —
+        the two 3×4 matrices; ``matches_file`` — its sha256): what enters its
+        fingerprint, so that a new camera file does not redo the matching and
+        moved images redo nothing.
     containers : tuple of str
         The :mod:`hafpipe.io` container class of each output (``"MatchSet"``).
     format_version : int
@@ -77,6 +87,7 @@ class Stage:
     outputs: tuple[str, ...]
     reads: tuple[str, ...]
     containers: tuple[str, ...] = ()
+    inputs: tuple[str, ...] = ()
     reads_if_present: tuple[str, ...] = ()
     only_if: str | None = None
     config_extra: tuple[str, ...] = ()
@@ -89,6 +100,11 @@ class Stage:
     def output(self) -> str:
         """The file that holds the stage's fingerprint (``outputs[0]``)."""
         return self.outputs[0]
+
+    @property
+    def sections(self) -> tuple[str, ...]:
+        """The config sections it reads: its own and :attr:`config_extra`."""
+        return (self.name, *self.config_extra)
 
     @property
     def format_version(self) -> int:
@@ -109,19 +125,21 @@ class Stage:
 
 
 STAGES: tuple[Stage, ...] = (
-    Stage("match", ("matches.npz",), (INPUTS,), ("MatchSet",), progress=True,
+    Stage("match", ("matches.npz",), (INPUTS,), ("MatchSet",), inputs=("images", "matches_file"),
+          progress=True,
           summary="ASIFT matching: matches.npz, each match with its local affine frame."),
     Stage("fundamental", ("fundamental.npz",), (INPUTS, "match"), ("Fundamental",),
-          config_extra=("cameras",),
+          inputs=("cameras",), config_extra=("cameras",),
           summary="Fundamental matrix: exact from the cameras, else USAC_MAGSAC "
                   "(fundamental.npz)."),
     Stage("segment", ("planes.npz",), ("match", "fundamental"), ("Planes",), progress=True,
           summary="Sequential-RANSAC plane segmentation with the HA 2-AC solver (planes.npz)."),
     Stage("affine", ("affines.npz",), (INPUTS, "match", "fundamental", "segment"), ("AffineSet",),
+          inputs=("images",),
           summary="Affine correspondences per plane: Delaunay/3PT, ASIFT, refined "
                   "(affines.npz)."),
-    Stage("estimate", ("estimates.json",), ("match", "fundamental", "segment", "affine"),
-          ("Estimates",),
+    Stage("estimate", ("estimates.json",), (INPUTS, "match", "fundamental", "segment", "affine"),
+          ("Estimates",), inputs=("images",),
           updates_summary=True,
           summary="H of every plane by every method of estimate.methods (estimates.json). "
                   "hafpipe's own RANSAC scores with MAGSAC++ "
@@ -132,7 +150,7 @@ STAGES: tuple[Stage, ...] = (
           updates_summary=True,
           summary="Plane and per-point surface normals, calibrated runs only (normals.json)."),
     Stage("render", ("render/render.json",), (INPUTS, "match", "fundamental", "segment", "affine"),
-          ("RenderFiles",),
+          ("RenderFiles",), inputs=("images",),
           reads_if_present=("normals",),
           summary="Overlay PNGs, PLY/GLB export and an off-screen 3D rendering (render/)."),
     Stage("summary", ("summary.json",), (INPUTS, "match", "fundamental", "segment"), ("Summary",),

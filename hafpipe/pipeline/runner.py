@@ -6,35 +6,46 @@ and returns its result as the container(s) of its output file(s)
 (:mod:`hafpipe.io.runfiles`), one per :attr:`Stage.outputs
 <hafpipe.pipeline.chain.Stage.outputs>`. :func:`run_stage` around it
 
-1. computes the stage's fingerprint (:func:`fingerprint`) and skips the
-   stage when its file already stores it (unless ``overwrite``);
-2. times ``run`` and stamps each container with the fingerprint and the
+1. checks that every file the stage reads is usable (:func:`hafpipe.
+   pipeline.state.problem`: intact, from one chain of runs and made with
+   this configuration) and refuses otherwise, naming the command to run;
+2. computes the stage's fingerprint (:func:`fingerprint`) and skips the
+   stage when it is up to date: the manifest records that fingerprint and
+   every file it lists is there with its checksum (unless ``overwrite``);
+3. times ``run`` and stamps each container with the fingerprint and the
    seconds;
-3. writes the containers atomically (later outputs first, the one holding
-   the fingerprint last, so that an interrupted write is redone).
+4. writes the containers atomically (later outputs first, the one holding
+   the fingerprint last), then records the stage in the manifest with the
+   sha256 of every file it wrote (:mod:`hafpipe.pipeline.manifest`): an
+   interrupted stage is never recorded, so it is redone.
 
 :func:`run_pipeline` runs the stages of :data:`~hafpipe.pipeline.chain.
 STAGES` in order, the summary last; :func:`run_command` is one stage command.
+Both validate the configuration and the inputs before writing anything, and
+hold the run folder's lock (:mod:`hafpipe.pipeline.lock`) while they work.
 """
 from __future__ import annotations
 
 import dataclasses
 import logging
+import os
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import InputError
-from ..io import cameras as cam_io
-from ..io import images as img_io
 from ..io import schema
 from ..io.runfiles import CONFIG_KIND, Fundamental, RunInputs
-from . import chain
-from .chain import Stage
-from .workspace import Workspace, file_digest, skip_or_log, stable_hash
+from . import chain, lock, state
+from .chain import INPUTS, Stage
+from .inputs import collect_inputs, record_inputs, write_inputs
+from .workspace import Workspace, remove_temp_files
 
 log = logging.getLogger(__name__)
+
+#: The configuration the run folder's files were made with.
+CONFIG_FILE = "config.resolved.json"
 
 Progress = Callable[[str], None]
 
@@ -54,16 +65,26 @@ class StageJob:
     wall : mapping
         Wall seconds of the stages run so far by this invocation (the
         summary reports them).
+    optional : frozenset of str
+        The stages of :attr:`~Stage.reads_if_present` whose files are there
+        and usable: the ones the stage may read (:meth:`has`).
     """
 
     cfg: dict
     ws: Workspace
     progress: Progress | None = None
     wall: Mapping[str, float] = field(default_factory=dict)
+    optional: frozenset = frozenset()
+
+    def has(self, name: str) -> bool:
+        """Whether the optional input ``name`` (a stage of
+        :attr:`~Stage.reads_if_present`) is there to be read."""
+        return name in self.optional
+
 
 
 def _calibrated(ws: Workspace) -> bool:
-    return Fundamental.load(ws.require("fundamental")).calibrated
+    return Fundamental.load(ws.verified("fundamental")).calibrated
 
 
 #: Conditions of :attr:`Stage.only_if`: predicate on the run folder, and
@@ -73,17 +94,94 @@ CONDITIONS: dict[str, tuple[Callable[[Workspace], bool], str]] = {
 }
 
 
+def _optional(stage: Stage, cfg: dict | None, ws: Workspace) -> tuple[str, ...]:
+    """The stages of :attr:`~Stage.reads_if_present` whose files are usable
+    (a present but unusable one is logged and left out)."""
+    found = []
+    for u in stage.reads_if_present:
+        if not ws.exists(u):
+            continue
+        bad = state.problem(ws, u, cfg)
+        if bad is None:
+            found.append(u)
+        else:
+            log.warning("%s: %s not used: %s", stage.name, ws.path(u).name, bad[1])
+    return tuple(found)
+
+
 def fingerprint(stage: Stage, cfg: dict, ws: Workspace) -> str:
     """The fingerprint ``stage``'s output would store now.
 
     A hash of the stage's name, format version, hafpipe version, its config
-    section (and :attr:`~Stage.config_extra`), and the stored fingerprints
-    of :attr:`~Stage.reads` plus those :attr:`~Stage.reads_if_present`
-    whose file exists.
+    sections (its own and :attr:`~Stage.config_extra`), the parts of
+    ``inputs.json`` it reads (:attr:`~Stage.inputs`, by content), and the
+    recorded fingerprints of :attr:`~Stage.reads` plus those
+    :attr:`~Stage.reads_if_present` whose files are usable
+    (:func:`hafpipe.pipeline.state.expected`).
     """
-    upstream = stage.reads + tuple(u for u in stage.reads_if_present if ws.exists(u))
-    extra = {k: cfg[k] for k in stage.config_extra}
-    return ws.fingerprint(stage.name, cfg, upstream, stage.format_version, extra=extra)
+    return state.fingerprint_of(state.expected(stage, cfg, ws, _optional(stage, cfg, ws)))
+
+
+def advice(ws: Workspace, culprit: str, reason: str) -> str:
+    """What to run about ``culprit``'s files (a stage or :data:`INPUTS`)."""
+    if culprit == INPUTS:
+        return f"run `{chain.INPUTS_PRODUCER}` first"
+    cmd = f"{chain.producer(culprit)} --out {ws.root}"
+    if " was made with " in reason:
+        return (f"give this command the options it was made with, or run `{cmd}` "
+                "with these options first")
+    return f"run `{cmd}` first (`hafpipe run` redoes every stale stage)"
+
+
+def check_reads(stage: Stage, cfg: dict | None, ws: Workspace) -> None:
+    """Refuse to run ``stage`` on files it cannot trust.
+
+    Every file of :attr:`~Stage.reads` must be usable
+    (:func:`hafpipe.pipeline.state.problem`): there, intact, from one chain
+    of runs and, with ``cfg``, made with its sections.
+
+    Raises
+    ------
+    InputError
+        One line naming the file, what is wrong with it and the command to
+        run: ``hafpipe estimate needs affines.npz, but affines.npz was made
+        from another planes.npz: run `hafpipe affine --out D` first …``.
+    """
+    memo: dict = {}
+    for u in stage.reads:
+        bad = state.problem(ws, u, cfg, memo)
+        if bad is not None:
+            culprit, reason = bad
+            raise InputError(f"{stage.command} needs {ws.path(u).name}, but {reason}: "
+                             f"{advice(ws, culprit, reason)}")
+
+
+def check_input_files(stage: Stage, ws: Workspace) -> None:
+    """Refuse to run ``stage`` when a file of ``inputs.json`` it reads (the
+    images; the matches file) is gone or no longer the one recorded.
+
+    Raises
+    ------
+    InputError
+        Naming the file and the command that records new inputs.
+    """
+    if not {"images", "matches_file"} & set(stage.inputs):
+        return
+    from .manifest import digest
+
+    inputs = RunInputs.load(ws.verified(INPUTS))
+    files = []
+    if "images" in stage.inputs and not (stage.name == "match" and inputs.matches_file):
+        files += [inputs.image1, inputs.image2]
+    if "matches_file" in stage.inputs and inputs.matches_file:
+        files.append(inputs.matches_file)
+    for rec in files:
+        got = digest(Path(rec["path"]))
+        if got != rec["sha256"]:
+            what = "is missing" if got is None else \
+                f"was changed since {chain.INPUTS_FILE} recorded it (sha256 differs)"
+            raise InputError(f"{stage.command} reads {rec['path']}, which {what}: give the run's "
+                             f"inputs again (`{chain.INPUTS_PRODUCER} … --out {ws.root}`)")
 
 
 def _stamp(container, fp: str | None, seconds: float):
@@ -93,18 +191,49 @@ def _stamp(container, fp: str | None, seconds: float):
     return dataclasses.replace(container, **values)
 
 
+def _written(stage: Stage, containers) -> list[str]:
+    """Every file the stage wrote, relative to the run folder: its outputs and
+    the files its first container lists (the render stage's pictures)."""
+    files = list(stage.outputs)
+    folder = Path(stage.output).parent
+    for name in getattr(containers[0], "files", None) or ():
+        files.append((folder / name).as_posix())
+    return files
+
+
+def _up_to_date(ws: Workspace, stage: Stage, fp: str) -> bool:
+    """Whether the manifest records ``fp`` for ``stage`` with its files intact;
+    logs why not when the stage had run before."""
+    man = ws.manifest
+    if man.entry(stage.name) is None:
+        return False
+    damage = man.damaged(stage.name)
+    if damage:
+        log.warning("%s: %s: redoing it", stage.name, damage)
+        return False
+    if man.fingerprint(stage.name) != fp:
+        log.info("%s: its configuration, inputs or upstream files changed", stage.name)
+        return False
+    return True
+
+
 def run_stage(stage: Stage | str, cfg: dict, ws: Workspace, overwrite: bool = False,
               progress: Progress | None = None, wall: Mapping[str, float] | None = None) -> Path:
     """Run one stage unless its output is up to date; return its output path.
+
+    The caller holds the folder's lock (:func:`run_pipeline` and
+    :func:`run_command` do).
 
     Parameters
     ----------
     stage : Stage or str
         The stage (or its name).
     cfg : dict
-        Resolved configuration.
+        Resolved configuration. For the summary (not fingerprinted) only a
+        fallback: its ``config`` is what the folder's stages ran with
+        (:func:`hafpipe.pipeline.state.recorded_config`).
     ws : Workspace
-        Run folder; the earlier stages' files must be there.
+        Run folder; the earlier stages' files must be there and usable.
     overwrite : bool
         Redo the stage even when it is up to date.
     progress : callable, optional
@@ -116,22 +245,38 @@ def run_stage(stage: Stage | str, cfg: dict, ws: Workspace, overwrite: bool = Fa
     -------
     Path
         The file that holds the fingerprint (:attr:`Stage.output`).
+
+    Raises
+    ------
+    InputError
+        A file the stage reads is missing, damaged, from another run or made
+        with other options (:func:`check_reads`), or the stage's own errors.
     """
     if isinstance(stage, str):
         stage = chain.stage(stage)
     mod = stage.module
     out = ws.path(stage.name)
-    fp = None
+    want = cfg if stage.fingerprinted else None
+    check_reads(stage, want, ws)
+    check_input_files(stage, ws)
+    optional = _optional(stage, want, ws)
+    fp = record = None
     if stage.fingerprinted:
-        fp = fingerprint(stage, cfg, ws)
-        if skip_or_log(ws, stage.name, fp, overwrite):
+        record = state.expected(stage, cfg, ws, optional)
+        fp = state.fingerprint_of(record)
+        if not overwrite and _up_to_date(ws, stage, fp):
+            log.info("%s: up to date (%s)", stage.name, out.name)
+            os.utime(out)  # so that make (which compares times) also sees it current
             return out
     else:
-        log.info("%s: running", stage.name)
+        cfg = state.recorded_config(ws, saved_config(ws) or cfg)
+    log.info("%s: running", stage.name)
     for name in stage.outputs:
         (ws.root / name).parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    result = mod.run(StageJob(cfg, ws, progress if stage.progress else None, dict(wall or {})))
+    job = StageJob(cfg, ws, progress if stage.progress else None, dict(wall or {}),
+                   frozenset(optional))
+    result = mod.run(job)
     seconds = time.perf_counter() - t0
     files = result if isinstance(result, tuple) else (result,)
     if len(files) != len(stage.outputs):
@@ -139,19 +284,32 @@ def run_stage(stage: Stage | str, cfg: dict, ws: Workspace, overwrite: bool = Fa
                         f"{len(stage.outputs)} outputs")
     for container, name in reversed(list(zip(files, stage.outputs))):
         _stamp(container, fp, seconds).save(ws.root / name)
+    if stage.fingerprinted:   # the record last: an interrupted stage is redone
+        ws.manifest.record(stage.name, {**record, "fingerprint": fp}, _written(stage, files))
     log.info("%s: done in %.2f s", stage.name, seconds)
     return out
 
 
+def validated(cfg) -> dict:
+    """``cfg`` checked by :func:`hafpipe.config.validate_config` (InputError
+    naming the key): a hand-built dict is refused before anything is written."""
+    from ..config import validate_config
+
+    return validate_config(cfg)
+
+
 def run_pipeline(image1, image2, out_dir, cfg: dict, cameras=None, matches_file=None,
                  overwrite: bool = False, until: str | None = None,
-                 progress: Progress | None = None) -> Path:
+                 progress: Progress | None = None, wait: float = 0.0) -> Path:
     """Run every stage (through ``until``) on an image pair into ``out_dir``.
 
-    Writes ``inputs.json`` and ``config.resolved.json``, then runs the stages
-    of :data:`~hafpipe.pipeline.chain.STAGES` in order, each skipped when up
-    to date (unless ``overwrite``) or when its :attr:`~Stage.only_if`
-    condition fails; the summary always comes last.
+    Validates the configuration and the inputs first (nothing is written
+    when they are bad); then, holding the folder's lock, removes the
+    temporary files of an interrupted run, writes ``inputs.json`` (if it
+    changed), runs the stages of :data:`~hafpipe.pipeline.chain.STAGES` in
+    order, each skipped when up to date (unless ``overwrite``) or when its
+    :attr:`~Stage.only_if` condition fails, writes ``config.resolved.json``
+    (the configuration the folder's files were made with) and the summary.
 
     Parameters
     ----------
@@ -160,7 +318,8 @@ def run_pipeline(image1, image2, out_dir, cfg: dict, cameras=None, matches_file=
     out_dir : path-like
         Run folder (created if needed).
     cfg : dict
-        Resolved configuration (:func:`hafpipe.config.load_config`).
+        Resolved configuration (:func:`hafpipe.config.load_config`, or a
+        dict :func:`~hafpipe.config.validate_config` accepts).
     cameras : (path, path), optional
         ``.P`` files of the two views.
     matches_file : path-like, optional
@@ -171,41 +330,65 @@ def run_pipeline(image1, image2, out_dir, cfg: dict, cameras=None, matches_file=
         Last stage to run (the summary follows).
     progress : callable, optional
         ``progress(text)``: each stage's name, and the steps of long stages.
+    wait : float
+        Seconds to wait when another hafpipe holds the folder (0: refuse).
 
     Returns
     -------
     Path
         ``summary.json``.
+
+    Raises
+    ------
+    InputError
+        A bad configuration (naming the key) or input, before any write.
+    RunFolderBusyError
+        Another hafpipe is writing ``out_dir``.
     """
+    cfg = validated(cfg)
+    inputs = collect_inputs(image1, image2, cameras, matches_file)
     ws = Workspace(Path(out_dir))
     ws.ensure()
-    record_inputs(ws, image1, image2, cameras, matches_file)
-    save_config(ws, cfg)
-    wall: dict[str, float] = {}
-    for stage in chain.upto(until):
-        if stage.only_if is not None:
-            holds, note = CONDITIONS[stage.only_if]
-            if not holds(ws):
-                log.info("%s: skipped (%s)", stage.name, note)
-                continue
+    with lock.hold(ws.root, wait=wait):
+        remove_temp_files(ws)
+        write_inputs(ws, inputs)
+        wall: dict[str, float] = {}
+        try:
+            for stage in chain.upto(until):
+                if stage.name == "summary":
+                    continue
+                if stage.only_if is not None:
+                    holds, note = CONDITIONS[stage.only_if]
+                    if not holds(ws):
+                        log.info("%s: skipped (%s)", stage.name, note)
+                        continue
+                if progress:
+                    progress(stage.name)
+                t0 = time.perf_counter()
+                run_stage(stage, cfg, ws, overwrite=overwrite, progress=progress, wall=wall)
+                wall[stage.name] = time.perf_counter() - t0
+        finally:
+            save_config(ws, state.recorded_config(ws, cfg))
         if progress:
-            progress(stage.name)
-        t0 = time.perf_counter()
-        run_stage(stage, cfg, ws, overwrite=overwrite, progress=progress, wall=wall)
-        if stage.name != "summary":
-            wall[stage.name] = time.perf_counter() - t0
+            progress("summary")
+        run_stage("summary", cfg, ws, overwrite=overwrite, wall=wall)
     return ws.path("summary")
 
 
 def run_command(name: str, cfg: dict, out_dir, overwrite: bool = False,
-                progress: Progress | None = None, inputs: Mapping | None = None) -> Path:
+                progress: Progress | None = None, inputs: Mapping | None = None,
+                wait: float = 0.0) -> Path:
     """What the command of stage ``name`` does (``hafpipe segment --out DIR`` …).
 
-    Saves the configuration, runs the stage (:func:`run_stage`) and, for
-    stages with :attr:`~Stage.updates_summary`, rewrites ``summary.json``
-    once the estimates exist. An unfingerprinted stage (the summary) only
-    reads the folder: it neither creates it nor rewrites
-    ``config.resolved.json`` (which must stay the config the run used).
+    Validates the configuration (and ``inputs``) first; then, holding the
+    folder's lock, removes the temporary files of an interrupted run, runs
+    the stage (:func:`run_stage`: it refuses when a file it reads is
+    missing, damaged, from another run or made with other options, naming
+    the command to run), rewrites ``config.resolved.json`` (the
+    configuration the folder's files were made with) and, for stages with
+    :attr:`~Stage.updates_summary`, ``summary.json`` once the estimates are
+    usable. An unfingerprinted stage (the summary) only reads the folder: it
+    neither creates it nor rewrites ``config.resolved.json``.
 
     Parameters
     ----------
@@ -220,7 +403,9 @@ def run_command(name: str, cfg: dict, out_dir, overwrite: bool = False,
     progress : callable, optional
     inputs : mapping, optional
         ``image1``, ``image2``, ``cameras``, ``matches_file`` for
-        :func:`record_inputs` (the ``match`` command).
+        :func:`~hafpipe.pipeline.inputs.collect_inputs` (the ``match`` command).
+    wait : float
+        Seconds to wait when another hafpipe holds the folder (0: refuse).
 
     Returns
     -------
@@ -230,86 +415,60 @@ def run_command(name: str, cfg: dict, out_dir, overwrite: bool = False,
     Raises
     ------
     InputError
-        An unfingerprinted stage on a folder that is no run folder (no
+        A bad configuration or input; a file the stage reads that cannot be
+        used; an unfingerprinted stage on a folder that is no run folder (no
         ``inputs.json``).
+    RunFolderBusyError
+        Another hafpipe is writing ``out_dir``.
     """
     stage = chain.stage(name)
+    cfg = validated(cfg)
     ws = Workspace(Path(out_dir))
     if not stage.fingerprinted:
         if not ws.exists(chain.INPUTS):
             raise InputError(f"{out_dir}: not a run folder (no {chain.INPUTS_FILE}; "
                              f"run {chain.INPUTS_PRODUCER} first)")
-        return run_stage(stage, cfg, ws, overwrite=overwrite, progress=progress)
+        with lock.hold(ws.root, wait=wait):
+            remove_temp_files(ws)
+            return run_stage(stage, cfg, ws, overwrite=overwrite, progress=progress)
+    new_inputs = collect_inputs(**inputs) if inputs is not None else None
     ws.ensure()
-    if inputs is not None:
-        record_inputs(ws, **inputs)
-    save_config(ws, cfg)
-    path = run_stage(stage, cfg, ws, overwrite=overwrite, progress=progress)
-    if stage.updates_summary and ws.exists("estimate"):
-        run_stage("summary", cfg, ws)
+    with lock.hold(ws.root, wait=wait):
+        remove_temp_files(ws)
+        if new_inputs is not None:
+            write_inputs(ws, new_inputs)
+        try:
+            path = run_stage(stage, cfg, ws, overwrite=overwrite, progress=progress)
+        finally:
+            if ws.exists(chain.INPUTS):
+                save_config(ws, state.recorded_config(ws, cfg))
+        if stage.updates_summary and state.usable(ws, "estimate"):
+            run_stage("summary", cfg, ws)
     return path
 
 
-def record_inputs(ws: Workspace, image1, image2, cameras=None, matches_file=None) -> RunInputs:
-    """Validate the run's inputs and write ``inputs.json`` (if it changed).
-
-    Images are decoded once here so that a missing, empty or corrupt image is
-    reported before any work; cameras are parsed and checked, each and as a
-    pair (:func:`~hafpipe.io.cameras.check_camera_pair`: finite cameras with
-    distinct centres), before any matching.
-
-    Parameters
-    ----------
-    ws : Workspace
-    image1, image2 : path-like
-    cameras : (path, path), optional
-        ``.P`` files.
-    matches_file : path-like, optional
-
-    Returns
-    -------
-    RunInputs
-        What ``inputs.json`` holds.
-
-    Raises
-    ------
-    InputError
-        A bad image, camera file or matches file; a singular camera or two
-        cameras with the same centre (both files named).
-    """
-    ws.ensure()
-    rec = {"image1": None, "image2": None, "cameras": None, "matches_file": None}
-    for key, path in (("image1", image1), ("image2", image2)):
-        path = Path(path).resolve()
-        grey, _ = img_io.read_image(path)
-        rec[key] = {"path": str(path), "sha256": file_digest(path),
-                    "width": int(grey.shape[1]), "height": int(grey.shape[0])}
-    if cameras is not None:
-        P = cam_io.check_camera_pair(*(cam_io.read_camera(Path(c)) for c in cameras),
-                                     names=tuple(str(c) for c in cameras))
-        rec["cameras"] = {"files": [str(Path(c).resolve()) for c in cameras],
-                          "P1": P[0].tolist(), "P2": P[1].tolist()}
-    if matches_file is not None:
-        mp = Path(matches_file).resolve()
-        if not mp.is_file():
-            raise InputError(f"matches file not found: {matches_file}")
-        rec["matches_file"] = {"path": str(mp), "sha256": file_digest(mp)}
-    new = RunInputs(**rec, fingerprint=stable_hash(rec))
-    old = None
-    if ws.exists("inputs"):
-        try:
-            old = RunInputs.load(ws.path("inputs"))
-        except InputError:
-            old = None
-    if old is None or old.fingerprint != new.fingerprint:
-        new.save(ws.path("inputs"))
-    return new
+def saved_config(ws: Workspace) -> dict | None:
+    """``config.resolved.json``'s configuration, or None when it is missing or unreadable."""
+    path = ws.root / CONFIG_FILE
+    if not path.is_file():
+        return None
+    try:
+        cfg = schema.load_json(path, CONFIG_KIND, 1)["config"]
+    except InputError:
+        return None
+    return cfg if isinstance(cfg, dict) else None
 
 
 def save_config(ws: Workspace, cfg: dict) -> Path:
-    """Write the resolved configuration beside the outputs (``config.resolved.json``)."""
-    return schema.save_json(ws.root / "config.resolved.json", CONFIG_KIND, 1, {"config": cfg})
+    """Write the configuration the run folder's files were made with
+    (``config.resolved.json``), unless the file already holds it."""
+    path = ws.root / CONFIG_FILE
+    if saved_config(ws) == state.normalized(cfg):
+        return path
+    return schema.save_json(path, CONFIG_KIND, 1, {"config": cfg})
 
 
-__all__ = ["StageJob", "CONDITIONS", "fingerprint", "run_stage", "run_pipeline", "run_command",
-           "record_inputs", "save_config"]
+__all__ = ["StageJob", "CONDITIONS", "CONFIG_FILE", "fingerprint", "check_reads", "check_input_files",
+           "run_stage",
+           "run_pipeline", "run_command", "record_inputs", "save_config", "saved_config",
+           "validated"]

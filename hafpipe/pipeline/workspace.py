@@ -1,27 +1,28 @@
-"""The run folder: where each stage's file lives, and fingerprints.
+"""The run folder: where each stage's file lives.
 
 :class:`Workspace` resolves stage names to files through the stage list
-(:mod:`hafpipe.pipeline.chain`); a stage's *fingerprint* is a hash of its
-name, format version, hafpipe version, its config section(s) and the stored
-fingerprints of the files it reads (:meth:`Workspace.fingerprint`). A stage
-whose output already stores the fingerprint it would write is up to date.
+(:mod:`hafpipe.pipeline.chain`) and holds the folder's manifest (the record
+of what each stage wrote, :mod:`hafpipe.pipeline.manifest`); whether a
+stage's files are up to date is :mod:`hafpipe.pipeline.state`'s.
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import logging
-import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-from .. import __version__
 from ..errors import InputError
+from ..io.atomic import TMP_PREFIX
 from . import chain
 
 log = logging.getLogger(__name__)
+
+#: The record of what each stage wrote (:mod:`hafpipe.pipeline.manifest`).
+MANIFEST = ".hafpipe-manifest.json"
+#: The file :meth:`Workspace.ensure` writes and removes to test the folder.
+PROBE = ".hafpipe-write-test"
 
 
 def stable_hash(obj) -> str:
@@ -47,6 +48,7 @@ class Workspace:
     """
 
     root: Path
+    _manifest: object = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         self.root = Path(self.root)
@@ -72,68 +74,78 @@ class Workspace:
             self.root.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise InputError(f"cannot create output folder {self.root}: {exc.strerror}") from None
-        probe = self.root / ".hafpipe-write-test"
+        probe = self.root / PROBE
         try:
             probe.write_bytes(b"")
-            probe.unlink()
+            probe.unlink(missing_ok=True)
         except OSError as exc:
             raise InputError(f"output folder {self.root} is not writable: {exc.strerror}") from None
 
-    # -- fingerprints ------------------------------------------------------
-    def stored_fingerprint(self, stage: str) -> str | None:
-        """The fingerprint stored in a stage's output, or None if absent/unreadable."""
-        p = self.path(stage)
-        if not p.is_file():
-            return None
+    # -- the record of the folder ------------------------------------------
+    @property
+    def manifest(self):
+        """The folder's :class:`~hafpipe.pipeline.manifest.Manifest` (read on first use)."""
+        if self._manifest is None:
+            from .manifest import Manifest
+
+            self._manifest = Manifest(self.root)
+        return self._manifest
+
+    def verified(self, stage: str) -> Path:
+        """``stage``'s file (:meth:`require`), checked against its checksum
+        (:meth:`check`)."""
+        p = self.require(stage)
+        return p if stage == chain.INPUTS else self.check(p, chain.producer(stage))
+
+    def check(self, path: Path, producer: str = "hafpipe run") -> Path:
+        """``path``, after checking it against the sha256 the manifest holds
+        for it (none: unchecked); InputError naming ``producer``, the command
+        that redoes it, when the file was changed since it was written."""
+        path = Path(path)
+        if self._manifest is None and not (self.root / MANIFEST).is_file():
+            return path
+        from .manifest import digest
+
         try:
-            if p.suffix == ".npz":
-                with np.load(p, allow_pickle=False) as z:
-                    return str(z["fingerprint"])
-            return json.loads(p.read_text()).get("fingerprint")
-        except Exception:  # a corrupt file is simply out of date
-            return None
+            rel = path.relative_to(self.root).as_posix()
+        except ValueError:
+            return path
+        want = self.manifest.checksum(rel)
+        if want is not None and digest(path) != want:
+            raise InputError(f"{path} was changed since it was written (sha256 differs): "
+                             f"run `{producer} --out {self.root}` to redo it")
+        return path
 
-    def fingerprint(self, stage: str, cfg: dict | None, upstream: tuple[str, ...],
-                    format_version: int, extra: dict | None = None) -> str:
-        """Hash of what a stage's output depends on.
-
-        Parameters
-        ----------
-        stage : str
-            Stage name; ``cfg[stage]`` is the config part hashed.
-        cfg : dict or None
-            Resolved configuration.
-        upstream : tuple of str
-            Stages whose stored fingerprints are hashed too.
-        format_version : int
-        extra : dict, optional
-            Further values (fundamental: the ``cameras`` section).
-        """
-        parts = {
-            "stage": stage,
-            "format_version": format_version,
-            "hafpipe": __version__,
-            "config": None if cfg is None else cfg.get(stage),
-            "upstream": {u: self.stored_fingerprint(u) for u in upstream},
-            "extra": extra or {},
-        }
-        return stable_hash(parts)
-
-    def up_to_date(self, stage: str, fingerprint: str) -> bool:
-        """Whether ``stage``'s file stores ``fingerprint``."""
-        return self.stored_fingerprint(stage) == fingerprint
+    def stored_fingerprint(self, stage: str) -> str | None:
+        """The fingerprint the manifest records for ``stage`` (None if it has none)."""
+        return self.manifest.fingerprint(stage)
 
 
-def skip_or_log(ws: Workspace, stage: str, fp: str, overwrite: bool) -> bool:
-    """True when the stage can be skipped (output up to date, and not ``overwrite``).
+def remove_temp_files(ws: Workspace) -> list[Path]:
+    """Delete the temporary files an interrupted run left in the folder.
 
-    Logs the decision; an up-to-date output is touched, so that make (which
-    compares times) also sees it current.
+    Only the holder of the folder's lock may call it (another live writer's
+    temporary files would go too): :func:`~hafpipe.pipeline.runner.run_pipeline`
+    and every stage command do, before their first write.
+
+    Returns
+    -------
+    list of Path
+        The files removed (``.hafpipe-tmp-*`` of :mod:`hafpipe.io.atomic`,
+        in the folder and in ``render/``, and a left-over write probe).
     """
-    if not overwrite and ws.up_to_date(stage, fp):
-        log.info("%s: up to date (%s)", stage, ws.path(stage).name)
-        # Touch it, so that make (which compares times) also sees it current.
-        os.utime(ws.path(stage))
-        return True
-    log.info("%s: running", stage)
-    return False
+    found = [p for d in (ws.root, ws.root / "render") if d.is_dir()
+             for p in d.glob(TMP_PREFIX + "*")]
+    probe = ws.root / PROBE
+    found += [probe] if probe.exists() else []
+    removed = []
+    for p in found:
+        try:
+            p.unlink()
+            removed.append(p)
+        except OSError:
+            pass
+    if removed:
+        log.warning("removed %d temporary file(s) an interrupted run left in %s",
+                    len(removed), ws.root)
+    return removed

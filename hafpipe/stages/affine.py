@@ -179,7 +179,7 @@ def patch_radius(size1: np.ndarray, section: dict) -> np.ndarray:
 
 def load(ws) -> AffineSet:
     """``affines.npz`` of the run folder ``ws``."""
-    return AffineSet.load(ws.require("affine"))
+    return AffineSet.load(ws.verified("affine"))
 
 
 def select(aff, source: str, n: int):

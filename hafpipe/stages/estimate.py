@@ -239,7 +239,7 @@ def run(job) -> Estimates:
 
 def load(ws) -> Estimates:
     """The run folder's ``estimates.json`` (checked kind and version)."""
-    return Estimates.load(ws.require("estimate"))
+    return Estimates.load(ws.verified("estimate"))
 
 
 def best_method(rec: dict, prefer=("haf", "ha", "3pt", "magsac", "opencv", "dlt", "rhe-min"),

@@ -164,4 +164,4 @@ def robust_fundamental(x1, x2, section) -> np.ndarray:
 
 def load(ws) -> Fundamental:
     """``fundamental.npz`` of the run folder ``ws``."""
-    return Fundamental.load(ws.require("fundamental"))
+    return Fundamental.load(ws.verified("fundamental"))

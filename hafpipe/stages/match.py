@@ -1,7 +1,7 @@
 """Stage ``match``: putative correspondences, each with its ASIFT affine.
 
 Reads ``inputs.json`` (what the run is about, written by
-:func:`hafpipe.pipeline.runner.record_inputs`) and returns the matches for
+:func:`hafpipe.pipeline.inputs.record_inputs`) and returns the matches for
 ``matches.npz``. With an external matches file no matching is done: its
 correspondences (and labels) are used, without affines.
 """
@@ -22,7 +22,7 @@ log = logging.getLogger(__name__)
 
 def load_inputs(ws) -> RunInputs:
     """``inputs.json`` of the run folder ``ws`` (written by ``hafpipe match``/``run``)."""
-    return RunInputs.load(ws.require("inputs"))
+    return RunInputs.load(ws.verified("inputs"))
 
 
 def run(job) -> MatchSet:
@@ -112,4 +112,4 @@ def check_match_memory(inputs: RunInputs, cfg: dict) -> None:
 
 def load(ws) -> MatchSet:
     """``matches.npz`` of the run folder ``ws``."""
-    return MatchSet.load(ws.require("match"))
+    return MatchSet.load(ws.verified("match"))

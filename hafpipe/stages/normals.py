@@ -55,7 +55,7 @@ def run(job) -> tuple[Normals, PointNormals]:
                          "`hafpipe match`/`run`, or [cameras] K1 in the config")
     K1, K2, R, t = f.calibration
     m = match_stage.load(ws)
-    est = Estimates.load(ws.require("estimate"))
+    est = Estimates.load(ws.verified("estimate"))
     aff = affine_stage.load(ws)
     n = len(m.x1)
     source = estimate_stage.resolve_source(aff, None, section["affine_source"])
@@ -104,9 +104,9 @@ def run(job) -> tuple[Normals, PointNormals]:
 
 def load(ws) -> Normals:
     """``normals.json`` of the run folder ``ws``."""
-    return Normals.load(ws.require("normals"))
+    return Normals.load(ws.verified("normals"))
 
 
 def load_points(ws) -> PointNormals:
     """``point_normals.npz`` of the run folder ``ws``."""
-    return PointNormals.load(ws.root / "point_normals.npz")
+    return PointNormals.load(ws.check(ws.root / "point_normals.npz", "hafpipe normals"))

@@ -79,7 +79,7 @@ def run(job) -> RenderFiles:
     if section["overlays"]:
         save("matches.png", viz.draw_matches(c1, c2, x1, x2, labels))
         save("planes.png", viz.draw_plane_meshes(c1, x1, labels, aff.plane_triangles()))
-    normals = _plane_normals(ws)
+    normals = _plane_normals(job)
     if f.calibrated and normals:
         from ..geometry.cameras import triangulate_optimal
 
@@ -144,14 +144,14 @@ def _map_points(T: np.ndarray, x: np.ndarray) -> np.ndarray:
     return x * np.diag(T)[:2] + T[:2, 2]
 
 
-def _plane_normals(ws) -> dict:
-    if not ws.exists("normals"):
+def _plane_normals(job) -> dict:
+    if not job.has("normals"):   # absent, or not usable (another run's)
         return {}
     from . import normals as normals_stage
 
-    return normals_stage.load(ws).by_id()
+    return normals_stage.load(job.ws).by_id()
 
 
 def load(ws) -> RenderFiles:
     """``render/render.json`` of the run folder ``ws``."""
-    return RenderFiles.load(ws.require("render"))
+    return RenderFiles.load(ws.verified("render"))

@@ -162,4 +162,4 @@ def search(m, candidates, A, F, section, min_support, progress):
 
 def load(ws) -> Planes:
     """``planes.npz`` of the run folder ``ws``."""
-    return Planes.load(ws.require("segment"))
+    return Planes.load(ws.verified("segment"))

@@ -20,10 +20,11 @@ def run(job) -> Summary:
     Parameters
     ----------
     job : hafpipe.pipeline.runner.StageJob
-        The configuration (copied into the summary), the run folder (the
-        inputs, matches, F and planes must be there; ACs, estimates and
-        normals are reported when present) and ``job.wall``, the wall times
-        of this invocation's stages.
+        The configuration the folder's files were made with (copied into
+        the summary), the run folder (the inputs, matches, F and planes must
+        be there; ACs, estimates and normals are reported when usable:
+        ``job.has``, never a file of another run) and ``job.wall``, the
+        wall times of this invocation's stages.
 
     Returns
     -------
@@ -35,13 +36,13 @@ def run(job) -> Summary:
     m = match.load(ws)
     f = fundamental.load(ws)
     seg = segment.load(ws)
-    est = Estimates.load(ws.require("estimate")) if ws.exists("estimate") else Estimates()
-    nrm = Normals.load(ws.require("normals")) if ws.exists("normals") else Normals()
+    est = Estimates.load(ws.verified("estimate")) if job.has("estimate") else Estimates()
+    nrm = Normals.load(ws.verified("normals")) if job.has("normals") else Normals()
     normals = {p["id"]: p for p in nrm.planes}
     stage_seconds = {"match": m.seconds, "fundamental": f.seconds, "segment": seg.seconds}
-    if ws.exists("affine"):
+    if job.has("affine"):
         stage_seconds["affine"] = affine.load(ws).seconds
-    if ws.exists("estimate"):
+    if job.has("estimate"):
         stage_seconds["estimate"] = est.seconds
     if normals:
         stage_seconds["normals"] = nrm.seconds
@@ -67,4 +68,4 @@ def run(job) -> Summary:
 
 def load(ws) -> Summary:
     """``summary.json`` of the run folder ``ws``."""
-    return Summary.load(ws.require("summary"))
+    return Summary.load(ws.verified("summary"))
