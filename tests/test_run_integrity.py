@@ -102,41 +102,61 @@ def assert_consistent(folder: Path):
 # -- one writer per run folder ------------------------------------------------------
 
 HOLD = """
-import sys, time
+import sys
 from hafpipe.pipeline.lock import hold
 with hold(sys.argv[1], command="hafpipe run a.png b.png --out D"):
     print("held", flush=True)
-    time.sleep(float(sys.argv[2]))
+    sys.stdin.readline()
 """
+"""A writer holding the folder until told to stop (a real process; the lock
+as ``hafpipe run`` takes it), so that the refusal is tested without a race."""
 
 
 def test_a_second_writer_is_refused_at_once_or_waits(run_dir, matches_file, tmp_path):
     out = tmp_path / "busy"
     shutil.copytree(run_dir, out)
-    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(out), "4"], text=True,
-                              stdout=subprocess.PIPE, env={**os.environ, "PYTHONPATH": str(ROOT)})
-    assert holder.stdout.readline().strip() == "held"
-    planted = out / ".hafpipe-tmp-planes.npz-live"   # the holder's temporary file
-    planted.write_bytes(b"partial")
-    before = snapshot(out)
-    t0 = time.monotonic()
-    p = hafpipe("segment", "--out", out, "--config", "fast", "--set", "segment.threshold=2.5")
-    _, err = p.communicate(timeout=60)
-    assert p.returncode == 4, err
-    assert err.count("\n") == 1 and "Traceback" not in err
-    assert f"is in use by pid {holder.pid}" in err
-    assert "`hafpipe run a.png b.png --out D`" in err and "since " in err and "--wait" in err
-    assert time.monotonic() - t0 < 3.5          # at once, not after the holder's 4 s
-    assert snapshot(out) == before              # nothing touched, the live temp file kept
-    # --wait: the third writer waits for the holder, then runs.
-    planted.unlink()
-    p = hafpipe("run", SAMPLES / "corner_1.png", SAMPLES / "corner_2.png", "--matches",
-                matches_file, "--cameras", *CAMERAS, "--out", out, "--config", "fast",
-                "--set", "render.render_3d=false", "--wait", "60")
-    _, err = p.communicate(timeout=120)
-    assert holder.wait(timeout=10) == 0
-    assert p.returncode == 0, err
-    assert "is in use by pid" in err and "waiting up to 60 s" in err
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(out)], text=True,
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                              env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        planted = out / ".hafpipe-tmp-planes.npz-live"   # the holder's temporary file
+        planted.write_bytes(b"partial")
+        before = snapshot(out)
+        # Refused while the holder holds on (it would hang if it waited).
+        p = hafpipe("segment", "--out", out, "--config", "fast", "--set",
+                    "segment.threshold=2.5")
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 4, err
+        assert err.count("\n") == 1 and "Traceback" not in err
+        assert f"is in use by pid {holder.pid}" in err
+        assert "`hafpipe run a.png b.png --out D`" in err and "since " in err
+        assert "--wait" in err
+        p = hafpipe("summary", "--out", out)         # the summary takes the lock too
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 4 and f"is in use by pid {holder.pid}" in err, err
+        assert snapshot(out) == before              # nothing touched, the live temp file kept
+        planted.unlink()
+        # --wait: the next writer waits for the holder, then runs.
+        log = tmp_path / "waiting.txt"
+        with open(log, "w") as errfile:
+            p = subprocess.Popen(
+                [sys.executable, "-m", "hafpipe", "run", str(SAMPLES / "corner_1.png"),
+                 str(SAMPLES / "corner_2.png"), "--matches", str(matches_file), "--cameras",
+                 *map(str, CAMERAS), "--out", str(out), "--config", "fast",
+                 "--set", "render.render_3d=false", "--wait", "120"],
+                stdout=subprocess.DEVNULL, stderr=errfile,
+                env={**os.environ, "PYTHONPATH": str(ROOT)})
+            t0 = time.monotonic()
+            while "waiting up to 120 s" not in log.read_text():
+                assert p.poll() is None and time.monotonic() - t0 < 60, log.read_text()
+                time.sleep(0.05)
+            assert f"is in use by pid {holder.pid}" in log.read_text()
+            holder.communicate("\n", timeout=10)
+            assert p.wait(timeout=120) == 0, log.read_text()
+    finally:
+        if holder.poll() is None:
+            holder.kill()
     saved = assert_consistent(out)
     assert saved["match"]["max_tilt"] == 2.0 and not saved["render"]["render_3d"]
     assert (out / LOCK_FILE).read_text() == ""
@@ -231,13 +251,28 @@ def test_summary_never_mixes_runs_nor_rewrites_the_config(copy, caplog):
     assert s.config == json.loads(before)["config"]
 
 
-def test_summary_refuses_a_required_file_of_another_run(copy):
+def test_summary_refuses_a_required_file_of_another_run(copy, tmp_path, capsys):
     from hafpipe.cli.app import main
 
-    (copy / ".hafpipe-manifest.json").unlink()     # e.g. planes.npz copied from elsewhere
+    other = tmp_path / "other"
+    shutil.copytree(copy, other)
+    run_command("segment", config("segment.max_planes=2"), other)
+    shutil.copy(other / "planes.npz", copy / "planes.npz")   # planes of another run
+    before = snapshot(copy)
     with pytest.raises(SystemExit) as exc:
         main(["summary", "--out", str(copy)])
     assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "planes.npz was changed since it was written" in err
+    assert "run `hafpipe segment --out" in err
+    assert snapshot(copy) == before
+
+
+def test_stage_command_on_a_folder_that_is_no_run(tmp_path):
+    missing = tmp_path / "nope"
+    with pytest.raises(InputError, match="not a run folder"):
+        run_command("segment", config(), missing)
+    assert not missing.exists()
 
 
 # -- content checksums --------------------------------------------------------------

@@ -387,8 +387,9 @@ def run_command(name: str, cfg: dict, out_dir, overwrite: bool = False,
     the command to run), rewrites ``config.resolved.json`` (the
     configuration the folder's files were made with) and, for stages with
     :attr:`~Stage.updates_summary`, ``summary.json`` once the estimates are
-    usable. An unfingerprinted stage (the summary) only reads the folder: it
-    neither creates it nor rewrites ``config.resolved.json``.
+    usable. Only the ``match`` command (given ``inputs``) creates a run
+    folder; an unfingerprinted stage (the summary) only reads the folder and
+    never rewrites ``config.resolved.json``.
 
     Parameters
     ----------
@@ -416,18 +417,18 @@ def run_command(name: str, cfg: dict, out_dir, overwrite: bool = False,
     ------
     InputError
         A bad configuration or input; a file the stage reads that cannot be
-        used; an unfingerprinted stage on a folder that is no run folder (no
-        ``inputs.json``).
+        used; a folder that is no run folder (no ``inputs.json``, and no
+        ``inputs`` given): nothing is created then.
     RunFolderBusyError
         Another hafpipe is writing ``out_dir``.
     """
     stage = chain.stage(name)
     cfg = validated(cfg)
     ws = Workspace(Path(out_dir))
+    if inputs is None and not ws.exists(chain.INPUTS):   # nothing created then
+        raise InputError(f"{out_dir}: not a run folder (no {chain.INPUTS_FILE}; "
+                         f"run {chain.INPUTS_PRODUCER} first)")
     if not stage.fingerprinted:
-        if not ws.exists(chain.INPUTS):
-            raise InputError(f"{out_dir}: not a run folder (no {chain.INPUTS_FILE}; "
-                             f"run {chain.INPUTS_PRODUCER} first)")
         with lock.hold(ws.root, wait=wait):
             remove_temp_files(ws)
             return run_stage(stage, cfg, ws, overwrite=overwrite, progress=progress)
