@@ -408,3 +408,37 @@ def test_stage_command_refuses_a_changed_image(matches_file, tmp_path):
     with pytest.raises(InputError, match=r"hafpipe render reads .*corner_1\.png, which was "
                                          r"changed since inputs\.json recorded it"):
         run_command("render", cfg, out, overwrite=True)
+
+
+def test_uncalibrated_rerun_does_not_report_the_old_normals(copy, matches_file, caplog):
+    """Cameras dropped: normals.json (of the calibrated run) stays on disk but
+    is another chain's — neither drawn nor reported (before: both)."""
+    with caplog.at_level(logging.WARNING, logger="hafpipe"):
+        run(copy, matches_file, cameras=None)
+    s = Summary.load(copy / "summary.json")
+    assert not s.calibrated and s.n_planes == 3
+    assert all("normal" not in p for p in s.planes) and "normals" not in s.stage_seconds
+    assert "render: normals.json not used: normals.json was made from another " \
+           "fundamental.npz" in caplog.text
+    ws = Workspace(copy)
+    assert problem(ws, "normals") is not None      # kept on disk, as another chain's
+    assert all(problem(ws, n) is None for n in NAMES if n != "normals")
+
+
+def test_corrupt_manifest_redoes_every_stage(copy, matches_file, caplog):
+    (copy / ".hafpipe-manifest.json").write_text("{ not json")
+    with caplog.at_level(logging.INFO, logger="hafpipe"):
+        run(copy, matches_file)
+    assert "every stage will be redone" in caplog.text
+    assert stage_lines(caplog, "running") == [s.name for s in STAGES]
+    assert_consistent(copy)
+
+
+def test_lock_holder_description():
+    from hafpipe.pipeline.lock import command_line, describe
+
+    assert command_line(["/x/hafpipe/__main__.py", "run", "a b.png"]) == "hafpipe run 'a b.png'"
+    assert command_line(["/usr/bin/hafpipe", "summary"]) == "hafpipe summary"
+    assert describe({"pid": 7, "host": "h", "command": "hafpipe run", "since": "T"}) == \
+        "pid 7 on h (`hafpipe run`, since T)"
+    assert describe(None) == "another hafpipe process"

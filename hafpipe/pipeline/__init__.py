@@ -24,6 +24,8 @@ far the data has come::
   stage ran with and the sha256 of every file it wrote;
 * :mod:`~hafpipe.pipeline.state` — fingerprints, and whether a stage's files
   are usable (intact, one chain, made with a given configuration);
+* :mod:`~hafpipe.pipeline.checks` — what a stage checks before it runs
+  (its input files usable, else a one-line error naming the command to run);
 * :mod:`~hafpipe.pipeline.lock` — one writer per run folder
   (``.hafpipe.lock``);
 * :mod:`~hafpipe.pipeline.inputs` — the run's inputs, validated before any

@@ -36,9 +36,10 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..io import schema
-from ..io.runfiles import CONFIG_KIND, Fundamental, RunInputs
+from ..io.runfiles import CONFIG_KIND, Fundamental
 from . import chain, lock, state
-from .chain import INPUTS, Stage
+from .chain import Stage
+from .checks import check_input_files, check_reads, optional_reads
 from .inputs import collect_inputs, record_inputs, write_inputs
 from .workspace import Workspace, remove_temp_files
 
@@ -94,21 +95,6 @@ CONDITIONS: dict[str, tuple[Callable[[Workspace], bool], str]] = {
 }
 
 
-def _optional(stage: Stage, cfg: dict | None, ws: Workspace) -> tuple[str, ...]:
-    """The stages of :attr:`~Stage.reads_if_present` whose files are usable
-    (a present but unusable one is logged and left out)."""
-    found = []
-    for u in stage.reads_if_present:
-        if not ws.exists(u):
-            continue
-        bad = state.problem(ws, u, cfg)
-        if bad is None:
-            found.append(u)
-        else:
-            log.warning("%s: %s not used: %s", stage.name, ws.path(u).name, bad[1])
-    return tuple(found)
-
-
 def fingerprint(stage: Stage, cfg: dict, ws: Workspace) -> str:
     """The fingerprint ``stage``'s output would store now.
 
@@ -119,69 +105,7 @@ def fingerprint(stage: Stage, cfg: dict, ws: Workspace) -> str:
     :attr:`~Stage.reads_if_present` whose files are usable
     (:func:`hafpipe.pipeline.state.expected`).
     """
-    return state.fingerprint_of(state.expected(stage, cfg, ws, _optional(stage, cfg, ws)))
-
-
-def advice(ws: Workspace, culprit: str, reason: str) -> str:
-    """What to run about ``culprit``'s files (a stage or :data:`INPUTS`)."""
-    if culprit == INPUTS:
-        return f"run `{chain.INPUTS_PRODUCER}` first"
-    cmd = f"{chain.producer(culprit)} --out {ws.root}"
-    if " was made with " in reason:
-        return (f"give this command the options it was made with, or run `{cmd}` "
-                "with these options first")
-    return f"run `{cmd}` first (`hafpipe run` redoes every stale stage)"
-
-
-def check_reads(stage: Stage, cfg: dict | None, ws: Workspace) -> None:
-    """Refuse to run ``stage`` on files it cannot trust.
-
-    Every file of :attr:`~Stage.reads` must be usable
-    (:func:`hafpipe.pipeline.state.problem`): there, intact, from one chain
-    of runs and, with ``cfg``, made with its sections.
-
-    Raises
-    ------
-    InputError
-        One line naming the file, what is wrong with it and the command to
-        run: ``hafpipe estimate needs affines.npz, but affines.npz was made
-        from another planes.npz: run `hafpipe affine --out D` first …``.
-    """
-    memo: dict = {}
-    for u in stage.reads:
-        bad = state.problem(ws, u, cfg, memo)
-        if bad is not None:
-            culprit, reason = bad
-            raise InputError(f"{stage.command} needs {ws.path(u).name}, but {reason}: "
-                             f"{advice(ws, culprit, reason)}")
-
-
-def check_input_files(stage: Stage, ws: Workspace) -> None:
-    """Refuse to run ``stage`` when a file of ``inputs.json`` it reads (the
-    images; the matches file) is gone or no longer the one recorded.
-
-    Raises
-    ------
-    InputError
-        Naming the file and the command that records new inputs.
-    """
-    if not {"images", "matches_file"} & set(stage.inputs):
-        return
-    from .manifest import digest
-
-    inputs = RunInputs.load(ws.verified(INPUTS))
-    files = []
-    if "images" in stage.inputs and not (stage.name == "match" and inputs.matches_file):
-        files += [inputs.image1, inputs.image2]
-    if "matches_file" in stage.inputs and inputs.matches_file:
-        files.append(inputs.matches_file)
-    for rec in files:
-        got = digest(Path(rec["path"]))
-        if got != rec["sha256"]:
-            what = "is missing" if got is None else \
-                f"was changed since {chain.INPUTS_FILE} recorded it (sha256 differs)"
-            raise InputError(f"{stage.command} reads {rec['path']}, which {what}: give the run's "
-                             f"inputs again (`{chain.INPUTS_PRODUCER} … --out {ws.root}`)")
+    return state.fingerprint_of(state.expected(stage, cfg, ws, optional_reads(stage, cfg, ws)))
 
 
 def _stamp(container, fp: str | None, seconds: float):
@@ -259,7 +183,7 @@ def run_stage(stage: Stage | str, cfg: dict, ws: Workspace, overwrite: bool = Fa
     want = cfg if stage.fingerprinted else None
     check_reads(stage, want, ws)
     check_input_files(stage, ws)
-    optional = _optional(stage, want, ws)
+    optional = optional_reads(stage, want, ws)
     fp = record = None
     if stage.fingerprinted:
         record = state.expected(stage, cfg, ws, optional)
@@ -469,7 +393,6 @@ def save_config(ws: Workspace, cfg: dict) -> Path:
     return schema.save_json(path, CONFIG_KIND, 1, {"config": cfg})
 
 
-__all__ = ["StageJob", "CONDITIONS", "CONFIG_FILE", "fingerprint", "check_reads", "check_input_files",
-           "run_stage",
+__all__ = ["StageJob", "CONDITIONS", "CONFIG_FILE", "fingerprint", "run_stage",
            "run_pipeline", "run_command", "record_inputs", "save_config", "saved_config",
            "validated"]
