@@ -251,21 +251,36 @@ def test_summary_never_mixes_runs_nor_rewrites_the_config(copy, caplog):
     assert s.config == json.loads(before)["config"]
 
 
-def test_summary_refuses_a_required_file_of_another_run(copy, tmp_path, capsys):
+def test_summary_refuses_a_required_file_of_another_run(copy, tmp_path, capsys, caplog):
     from hafpipe.cli.app import main
 
     other = tmp_path / "other"
     shutil.copytree(copy, other)
     run_command("segment", config("segment.max_planes=2"), other)
-    shutil.copy(other / "planes.npz", copy / "planes.npz")   # planes of another run
+    run_command("fundamental", config("fundamental.threshold=0.5"), other)
+    # Planes of another run: left out, with a warning.
+    shutil.copy(other / "planes.npz", copy / "planes.npz")
+    with caplog.at_level(logging.WARNING, logger="hafpipe"):
+        run_command("summary", config(), copy)
+    assert Summary.load(copy / "summary.json").planes == []
+    assert "planes.npz not used: planes.npz was changed since it was written" in caplog.text
+    # F of another run: refused, naming the command.
+    shutil.copy(other / "fundamental.npz", copy / "fundamental.npz")
     before = snapshot(copy)
     with pytest.raises(SystemExit) as exc:
         main(["summary", "--out", str(copy)])
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "planes.npz was changed since it was written" in err
-    assert "run `hafpipe segment --out" in err
+    assert err.count("\n") == 1 and "fundamental.npz was changed since it was written" in err
+    assert "run `hafpipe fundamental --out" in err
     assert snapshot(copy) == before
+
+
+def test_until_fundamental_still_writes_the_summary(matches_file, tmp_path):
+    out = tmp_path / "early"
+    s = Summary.load(run(out, matches_file, until="fundamental"))   # before: planes.npz missing
+    assert s.n_planes == 0 and s.planes == [] and "segment" not in s.stage_seconds
+    assert s.calibrated and s.n_matches == 750
 
 
 def test_stage_command_on_a_folder_that_is_no_run(tmp_path):

@@ -153,8 +153,8 @@ STAGES: tuple[Stage, ...] = (
           ("RenderFiles",), inputs=("images",),
           reads_if_present=("normals",),
           summary="Overlay PNGs, PLY/GLB export and an off-screen 3D rendering (render/)."),
-    Stage("summary", ("summary.json",), (INPUTS, "match", "fundamental", "segment"), ("Summary",),
-          reads_if_present=("affine", "estimate", "normals"), fingerprinted=False,
+    Stage("summary", ("summary.json",), (INPUTS, "match", "fundamental"), ("Summary",),
+          reads_if_present=("segment", "affine", "estimate", "normals"), fingerprinted=False,
           summary="Collect the run folder's results into DIR/summary.json."),
 )
 """Every stage, in the order they run; the summary is the last."""

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import logging
 
+import numpy as np
+
 from ..diagnostics import run_warnings
 from ..io.results import Estimates, Normals, Summary
 from . import affine, fundamental, match, segment
@@ -21,8 +23,8 @@ def run(job) -> Summary:
     ----------
     job : hafpipe.pipeline.runner.StageJob
         The configuration the folder's files were made with (copied into
-        the summary), the run folder (the inputs, matches, F and planes must
-        be there; ACs, estimates and normals are reported when usable:
+        the summary), the run folder (the inputs, matches and F must be
+        there; planes, ACs, estimates and normals are reported when usable:
         ``job.has``, never a file of another run) and ``job.wall``, the
         wall times of this invocation's stages.
 
@@ -35,11 +37,13 @@ def run(job) -> Summary:
     inputs = match.load_inputs(ws)
     m = match.load(ws)
     f = fundamental.load(ws)
-    seg = segment.load(ws)
+    seg = segment.load(ws) if job.has("segment") else None   # none after --until fundamental
     est = Estimates.load(ws.verified("estimate")) if job.has("estimate") else Estimates()
     nrm = Normals.load(ws.verified("normals")) if job.has("normals") else Normals()
     normals = {p["id"]: p for p in nrm.planes}
-    stage_seconds = {"match": m.seconds, "fundamental": f.seconds, "segment": seg.seconds}
+    stage_seconds = {"match": m.seconds, "fundamental": f.seconds}
+    if seg is not None:
+        stage_seconds["segment"] = seg.seconds
     if job.has("affine"):
         stage_seconds["affine"] = affine.load(ws).seconds
     if job.has("estimate"):
@@ -55,7 +59,8 @@ def run(job) -> Summary:
             p["normal"] = normals[rec["id"]]["normal"]
             p["normal_method"] = normals[rec["id"]]["method"]
         planes.append(p)
-    warnings = run_warnings(inputs, m, f, seg.labels, normal_planes=normals)
+    labels = seg.labels if seg is not None else np.full(len(m), -1, dtype=np.int64)
+    warnings = run_warnings(inputs, m, f, labels, normal_planes=normals)
     for w in warnings:
         log.warning("%s", w)
     return Summary(
