@@ -38,12 +38,14 @@ bench: $(STAMP)
 	$(HAFPIPE) bench rhe --out docs/bench
 	$(HAFPIPE) bench affine-speed --out docs/bench
 
-## eval: the public benchmarks in ../shared/data → docs/results/
+## eval: the public benchmarks in ../shared/data → docs/results/ (eval planes keeps its
+##   run folders in docs/results/cache/planes-model_house/: a rerun skips what is done)
 DATA ?= ../shared/data
 eval: $(STAMP)
 	$(HAFPIPE) eval vgg $(DATA)/vgg/model_house --out docs/results --json docs/results/vgg.json
 	$(HAFPIPE) eval adelaide $(DATA)/adelaidermf_h --out docs/results --json docs/results/adelaide.json
 	$(HAFPIPE) eval homogr $(DATA)/homogr --out docs/results --seeds 5 --sweep 1,3,4,6 --json docs/results/homogr.json
+	$(HAFPIPE) eval planes $(DATA)/vgg/model_house --out docs/results --json docs/results/planes.json
 
 ## data-samples: regenerate data_samples/ (deterministic; --check compares bytes)
 data-samples: $(STAMP)

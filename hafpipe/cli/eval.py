@@ -247,3 +247,73 @@ def homogr_command(directory, out_dir, json_path, config, methods, seeds, pairs,
     paths = homogr.run(directory, out_dir, methods=methods, config=cfg, pairs=pairs,
                        json_path=json_path, cache_dir=cache_dir, progress=_progress)
     click.echo(f"wrote {paths['md']}")
+
+
+# --------------------------------------------------------------------------
+# planes
+# --------------------------------------------------------------------------
+def _planes_default(name: str):
+    from ..eval.planes import PlanesConfig
+
+    return getattr(PlanesConfig, name)
+
+
+@eval_group.command("planes")
+@report_options("Write the JSON here [default: OUT/planes.json].")
+@config_option
+@click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
+              help="Override a config option of the runs (repeatable), as `hafpipe run --set`.")
+@click.option("--methods", type=NameList(), default=None,
+              help="Comma-separated estimate methods of the runs (estimate.methods) "
+                   "[default: the config's].")
+@click.option("--pairs", type=click.IntRange(min=1), default=None,
+              help="Evaluate only the first N consecutive pairs.")
+@click.option("--runs", "runs_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=None, help="Folder of the run folders, one <a>-<b> per pair "
+                                 "[default: OUT/cache/planes-NAME].")
+@click.option("--force", is_flag=True, help="Redo every stage of every run (after editing "
+                                            "hafpipe's code).")
+@click.option("--render", is_flag=True, help="Also draw the pictures (render/ in each run "
+                                             "folder: normals.png shows the planes at a glance).")
+@click.option("--min-points", type=click.IntRange(min=3),
+              default=_planes_default("min_points"), show_default=True,
+              help="3D points a ground-truth plane needs to be scored.")
+@click.option("--support-px", type=click.FloatRange(min=0, min_open=True),
+              default=_planes_default("support_px"), show_default=True,
+              help="Transfer error under a ground-truth H of a match supporting that plane (px).")
+@click.option("--region-margin", "region_margin_px", type=click.FloatRange(min=0),
+              default=_planes_default("region_margin_px"), show_default=True,
+              help="Dilation of a ground-truth plane's projected region in image 1 (px).")
+def planes_command(directory, out_dir, json_path, config, overrides, methods, pairs, runs_dir,
+                   force, render, min_points, support_px, region_margin_px):
+    """The main job end to end: `hafpipe run` on every consecutive calibrated
+    pair of a VGG sequence, its planes and normals against the 3D points' planes.
+
+    Each pair <a>-<b> runs in its own run folder under --runs (a rerun skips
+    what is up to date). Ground-truth planes: sequential RANSAC on the 3D
+    points (threshold 0.03 × the scene scale), scored with ≥ --min-points
+    points; per pair their points seen in both views. A found plane is on a
+    ground-truth plane when most of its inliers support it (within
+    --support-px of the plane's ground-truth H, inside its projected region
+    + --region-margin); reports per ground-truth plane and pair: found, the
+    normal's error in the camera-1 frame, the coverage of its corners by the
+    found plane's mesh; and every spurious plane (split, mixture, off-plane).
+    Writes planes.md, planes.csv and planes.json into --out.
+
+    DIRECTORY is one calibrated sequence in the VGG layout (images, .P
+    cameras, corners, nview-corners, p3d; see `hafpipe eval vgg --help` and
+    docs/formats.md, "Data sets").
+
+    \b
+    Examples:
+      hafpipe eval planes ../shared/data/vgg/model_house --out docs/results --json docs/results/planes.json
+      hafpipe eval planes ../shared/data/vgg/model_house --config fast --pairs 1 --render --out /tmp/eval
+    """
+    from ..eval import planes
+
+    cfg = planes.PlanesConfig(preset=config, overrides=tuple(overrides), pairs=pairs,
+                              render=render, min_points=min_points, support_px=support_px,
+                              region_margin_px=region_margin_px)
+    paths = planes.run(directory, out_dir, methods=methods, config=cfg, json_path=json_path,
+                       runs_dir=runs_dir, force=force, progress=_progress)
+    click.echo(f"wrote {paths['md']}")

@@ -49,7 +49,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["CONSISTENCY_TOL_PX", "TruthOptions", "PointPlaneEstimator", "WorldPlane",
            "PlaneTruth", "PairTruth", "SequenceTruth", "scene_scale", "fit_world_planes",
-           "plane_homography", "pair_truth", "read_truth"]
+           "plane_in_camera", "plane_homography", "pair_truth", "read_truth"]
 
 #: The ground-truth H must map projections of on-plane points this well (px).
 CONSISTENCY_TOL_PX = 1e-6
@@ -228,6 +228,46 @@ def fit_world_planes(X, options: TruthOptions = TruthOptions()) -> list[WorldPla
 # --------------------------------------------------------------------------
 # ground truth of a view pair
 # --------------------------------------------------------------------------
+def plane_in_camera(cam, n, d, orient: bool = True) -> tuple[np.ndarray, float]:
+    """The world plane ``nᵀ X = d`` in a camera's coordinates: ``n_cᵀ X_c = d_c``.
+
+    ``X_c = R X + t`` with R orthogonal — a rotation, or a reflection for a
+    mirrored world frame (``det P[:, :3] < 0``, Model House): then
+    ``n_c = R n`` and ``d_c = d + n_cᵀ t``. Normals are directions, so R
+    maps them as it maps points (no cross product, whose sign a reflection
+    would flip, is involved).
+
+    Parameters
+    ----------
+    cam : :class:`hafpipe.geometry.cameras.Camera`.
+    n : (3,) world normal; d : float.
+    orient : flip the result to ``d_c > 0`` (normal pointing away from the
+        camera, the pipeline's ``normals.json`` convention).
+
+    Returns
+    -------
+    n_c : (3,) unit normal, d_c : float.
+
+    Raises
+    ------
+    InputError
+        The plane passes through the camera's centre.
+    """
+    n = np.asarray(n, dtype=np.float64)
+    norm = float(np.linalg.norm(n))
+    if not norm > 0:
+        raise InputError("the plane's normal is zero")
+    if norm != 1.0:
+        n, d = n / norm, d / norm
+    n_c = cam.R @ n
+    d_c = float(d + n_c @ cam.t)
+    if abs(d_c) < 1e-12 * max(1.0, float(np.linalg.norm(cam.t))):
+        raise InputError("the plane passes through the camera's centre")
+    if orient and d_c < 0:
+        n_c, d_c = -n_c, -d_c
+    return n_c, d_c
+
+
 def plane_homography(cam1, cam2, n, d) -> np.ndarray:
     """Homography (image 1 → image 2) of the world plane ``nᵀ X = d``.
 
@@ -247,11 +287,7 @@ def plane_homography(cam1, cam2, n, d) -> np.ndarray:
     """
     from ..geometry.cameras import relative_pose
 
-    n = np.asarray(n, dtype=np.float64)
-    n1 = cam1.R @ n
-    d1 = float(d + n1 @ cam1.t)
-    if abs(d1) < 1e-12 * max(1.0, np.linalg.norm(cam1.t)):
-        raise InputError("the plane passes through the first camera's centre")
+    n1, d1 = plane_in_camera(cam1, n, d, orient=False)
     R, t = relative_pose(cam1, cam2)
     return homography_from_plane(cam1.K, cam2.K, R, t, n1, d1)
 

@@ -15,6 +15,9 @@ come from :mod:`hafpipe.datasets`; the click commands are in
   pairs (:mod:`hafpipe.datasets.homogr`);
 * :mod:`~hafpipe.eval.adelaide` — multi-plane segmentation on AdelaideRMF
   (:mod:`hafpipe.datasets.adelaide`);
+* :mod:`~hafpipe.eval.planes` — the main job end to end: ``hafpipe run`` on
+  every pair of a calibrated VGG sequence, its planes and normals against
+  the planes of the 3D points (rules: :mod:`~hafpipe.eval.planes_match`);
 * :mod:`~hafpipe.eval.pairs` — the pipeline's correspondences of an image
   pair (ASIFT matches and refined ACs), cached for reruns.
 """
