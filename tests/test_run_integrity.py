@@ -251,36 +251,46 @@ def test_summary_never_mixes_runs_nor_rewrites_the_config(copy, caplog):
     assert s.config == json.loads(before)["config"]
 
 
-def test_summary_refuses_a_required_file_of_another_run(copy, tmp_path, capsys, caplog):
+def test_summary_refuses_a_required_file_of_another_run(copy, matches_file, tmp_path, capsys,
+                                                       caplog):
     from hafpipe.cli.app import main
 
     other = tmp_path / "other"
     shutil.copytree(copy, other)
-    run_command("segment", config("segment.max_planes=2"), other)
+    run_command("match", config(), other, overwrite=True, inputs={
+        "image1": SAMPLES / "corner_1.png", "image2": SAMPLES / "corner_2.png",
+        "cameras": CAMERAS, "matches_file": matches_file})
     run_command("fundamental", config("fundamental.threshold=0.5"), other)
-    # Planes of another run: left out, with a warning.
-    shutil.copy(other / "planes.npz", copy / "planes.npz")
+    run_command("segment", config("fundamental.threshold=0.5", "segment.max_planes=2"), other)
+    # F and planes of another run: left out, with a warning.
+    for name in ("fundamental.npz", "planes.npz"):
+        shutil.copy(other / name, copy / name)
     with caplog.at_level(logging.WARNING, logger="hafpipe"):
         run_command("summary", config(), copy)
-    assert Summary.load(copy / "summary.json").planes == []
-    assert "planes.npz not used: planes.npz was changed since it was written" in caplog.text
-    # F of another run: refused, naming the command.
-    shutil.copy(other / "fundamental.npz", copy / "fundamental.npz")
+    s = Summary.load(copy / "summary.json")
+    assert s.planes == [] and s.fundamental is None
+    assert "summary: fundamental.npz not used: fundamental.npz was changed since" in caplog.text
+    assert "summary: planes.npz not used: planes.npz was changed since" in caplog.text
+    # Matches of another run: refused, naming the command.
+    shutil.copy(other / "matches.npz", copy / "matches.npz")
     before = snapshot(copy)
     with pytest.raises(SystemExit) as exc:
         main(["summary", "--out", str(copy)])
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "fundamental.npz was changed since it was written" in err
-    assert "run `hafpipe fundamental --out" in err
+    assert err.count("\n") == 1 and "matches.npz was changed since it was written" in err
+    assert "run `hafpipe match IMAGE1 IMAGE2 [--cameras P1 P2] [--matches FILE] --out" in err
     assert snapshot(copy) == before
 
 
-def test_until_fundamental_still_writes_the_summary(matches_file, tmp_path):
+def test_until_match_or_fundamental_still_writes_the_summary(matches_file, tmp_path):
     out = tmp_path / "early"
-    s = Summary.load(run(out, matches_file, until="fundamental"))   # before: planes.npz missing
+    # Before: "planes.npz is missing" (exit 2) after the stages had run.
+    s = Summary.load(run(out, matches_file, until="match"))
+    assert s.fundamental is None and not s.calibrated and s.n_matches == 750
+    s = Summary.load(run(out, matches_file, until="fundamental"))
     assert s.n_planes == 0 and s.planes == [] and "segment" not in s.stage_seconds
-    assert s.calibrated and s.n_matches == 750
+    assert s.calibrated and s.fundamental["source"] == "cameras"
 
 
 def test_stage_command_on_a_folder_that_is_no_run(tmp_path):

@@ -114,8 +114,8 @@ CHECKS = ("Refuses, naming the command to run, when a file it reads is missing, 
           "since it was written, comes from another run or was made with other options than "
           "this command's.")
 SUMMARY_CHECKS = ("Reports files of one run only: refuses, naming the command to run, when the "
-                  "inputs, matches or F are missing, changed since written or from "
-                  "another run, and leaves out such planes, ACs, estimates or normals. Its config is the "
+                  "inputs or matches are missing, changed since written or from another run, "
+                  "and leaves out such F, planes, ACs, estimates or normals. Its config is the "
                   "one the files were made with (never written to config.resolved.json).")
 
 

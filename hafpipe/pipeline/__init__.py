@@ -49,5 +49,5 @@ from .runner import StageJob, fingerprint, run_command, run_pipeline, run_stage,
 from .workspace import Workspace, file_digest, stable_hash
 
 __all__ = ["STAGES", "NAMES", "Stage", "stage", "StageJob", "Workspace", "fingerprint",
-           "run_stage", "run_pipeline", "run_command", "record_inputs", "collect_inputs", "save_config",
-           "file_digest", "stable_hash"]
+           "run_stage", "run_pipeline", "run_command", "record_inputs", "collect_inputs",
+           "save_config", "file_digest", "stable_hash"]

@@ -153,8 +153,9 @@ STAGES: tuple[Stage, ...] = (
           ("RenderFiles",), inputs=("images",),
           reads_if_present=("normals",),
           summary="Overlay PNGs, PLY/GLB export and an off-screen 3D rendering (render/)."),
-    Stage("summary", ("summary.json",), (INPUTS, "match", "fundamental"), ("Summary",),
-          reads_if_present=("segment", "affine", "estimate", "normals"), fingerprinted=False,
+    Stage("summary", ("summary.json",), (INPUTS, "match"), ("Summary",),
+          reads_if_present=("fundamental", "segment", "affine", "estimate", "normals"),
+          fingerprinted=False,
           summary="Collect the run folder's results into DIR/summary.json."),
 )
 """Every stage, in the order they run; the summary is the last."""
@@ -182,6 +183,15 @@ def output_file(name: str) -> str:
 def producer(name: str) -> str:
     """The command that writes ``name``'s file (for "run … first" messages)."""
     return INPUTS_PRODUCER if name == INPUTS else stage(name).command
+
+
+def redo_command(name: str, root) -> str:
+    """The command line that (re)writes ``name``'s file in the run folder
+    ``root``, for messages: ``hafpipe segment --out DIR``; the match (and the
+    inputs) need the images again: ``hafpipe match IMAGE1 IMAGE2 … --out DIR``."""
+    if name in (INPUTS, "match"):
+        return f"hafpipe match IMAGE1 IMAGE2 [--cameras P1 P2] [--matches FILE] --out {root}"
+    return f"{stage(name).command} --out {root}"
 
 
 def upto(last: str | None) -> tuple[Stage, ...]:

@@ -45,8 +45,8 @@ def optional_reads(stage: Stage, cfg: dict | None, ws: Workspace) -> tuple[str, 
 def advice(ws: Workspace, culprit: str, reason: str) -> str:
     """What to run about ``culprit``'s files (a stage or :data:`INPUTS`)."""
     if culprit == INPUTS:
-        return f"run `{chain.INPUTS_PRODUCER}` first"
-    cmd = f"{chain.producer(culprit)} --out {ws.root}"
+        return f"run `{chain.redo_command(INPUTS, ws.root)}` (or `hafpipe run`) first"
+    cmd = chain.redo_command(culprit, ws.root)
     if " was made with " in reason:
         return (f"give this command the options it was made with, or run `{cmd}` "
                 "with these options first")
@@ -100,8 +100,9 @@ def check_input_files(stage: Stage, ws: Workspace) -> None:
         got = digest(Path(rec["path"]))
         if got is not None and got != rec["sha256"]:   # a missing one: the stage says so
             what = f"was changed since {chain.INPUTS_FILE} recorded it (sha256 differs)"
-            raise InputError(f"{stage.command} reads {rec['path']}, which {what}: give the run's "
-                             f"inputs again (`{chain.INPUTS_PRODUCER} … --out {ws.root}`)")
+            redo = chain.redo_command(INPUTS, ws.root)
+            raise InputError(f"{stage.command} reads {rec['path']}, which {what}: give the "
+                             f"run's inputs again (`{redo}`, or `hafpipe run`)")
 
 
 

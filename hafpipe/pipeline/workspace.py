@@ -95,12 +95,13 @@ class Workspace:
         """``stage``'s file (:meth:`require`), checked against its checksum
         (:meth:`check`)."""
         p = self.require(stage)
-        return p if stage == chain.INPUTS else self.check(p, chain.producer(stage))
+        return p if stage == chain.INPUTS else self.check(p, stage)
 
-    def check(self, path: Path, producer: str = "hafpipe run") -> Path:
+    def check(self, path: Path, stage: str | None = None) -> Path:
         """``path``, after checking it against the sha256 the manifest holds
-        for it (none: unchecked); InputError naming ``producer``, the command
-        that redoes it, when the file was changed since it was written."""
+        for it (none: unchecked); InputError naming the command that redoes
+        it (``stage``'s; ``hafpipe run`` for None), when the file was changed
+        since it was written."""
         path = Path(path)
         if self._manifest is None and not (self.root / MANIFEST).is_file():
             return path
@@ -112,8 +113,9 @@ class Workspace:
             return path
         want = self.manifest.checksum(rel)
         if want is not None and digest(path) != want:
+            redo = chain.redo_command(stage, self.root) if stage else "hafpipe run …"
             raise InputError(f"{path} was changed since it was written (sha256 differs): "
-                             f"run `{producer} --out {self.root}` to redo it")
+                             f"run `{redo}` to redo it")
         return path
 
     def stored_fingerprint(self, stage: str) -> str | None:

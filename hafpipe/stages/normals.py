@@ -109,4 +109,4 @@ def load(ws) -> Normals:
 
 def load_points(ws) -> PointNormals:
     """``point_normals.npz`` of the run folder ``ws``."""
-    return PointNormals.load(ws.check(ws.root / "point_normals.npz", "hafpipe normals"))
+    return PointNormals.load(ws.check(ws.root / "point_normals.npz", "normals"))

@@ -6,6 +6,7 @@ fingerprint), so that ``wall_seconds`` describes the invocation that wrote it.
 from __future__ import annotations
 
 import logging
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -15,6 +16,10 @@ from . import affine, fundamental, match, segment
 
 log = logging.getLogger(__name__)
 
+#: What the warnings see of a run without F yet (``--until match``): an
+#: uncalibrated run, so only the checks that need no F are made.
+NO_FUNDAMENTAL = SimpleNamespace(calibrated=False)
+
 
 def run(job) -> Summary:
     """Collect the run folder's results, and warn of suspicious ones.
@@ -23,8 +28,8 @@ def run(job) -> Summary:
     ----------
     job : hafpipe.pipeline.runner.StageJob
         The configuration the folder's files were made with (copied into
-        the summary), the run folder (the inputs, matches and F must be
-        there; planes, ACs, estimates and normals are reported when usable:
+        the summary), the run folder (the inputs and matches must be there;
+        F, planes, ACs, estimates and normals are reported when usable:
         ``job.has``, never a file of another run) and ``job.wall``, the
         wall times of this invocation's stages.
 
@@ -36,12 +41,14 @@ def run(job) -> Summary:
     ws = job.ws
     inputs = match.load_inputs(ws)
     m = match.load(ws)
-    f = fundamental.load(ws)
+    f = fundamental.load(ws) if job.has("fundamental") else None   # none after --until match
     seg = segment.load(ws) if job.has("segment") else None   # none after --until fundamental
     est = Estimates.load(ws.verified("estimate")) if job.has("estimate") else Estimates()
     nrm = Normals.load(ws.verified("normals")) if job.has("normals") else Normals()
     normals = {p["id"]: p for p in nrm.planes}
-    stage_seconds = {"match": m.seconds, "fundamental": f.seconds}
+    stage_seconds = {"match": m.seconds}
+    if f is not None:
+        stage_seconds["fundamental"] = f.seconds
     if seg is not None:
         stage_seconds["segment"] = seg.seconds
     if job.has("affine"):
@@ -60,13 +67,15 @@ def run(job) -> Summary:
             p["normal_method"] = normals[rec["id"]]["method"]
         planes.append(p)
     labels = seg.labels if seg is not None else np.full(len(m), -1, dtype=np.int64)
-    warnings = run_warnings(inputs, m, f, labels, normal_planes=normals)
+    warnings = run_warnings(inputs, m, f if f is not None else NO_FUNDAMENTAL, labels,
+                            normal_planes=normals)
     for w in warnings:
         log.warning("%s", w)
     return Summary(
         inputs=inputs.as_dict(), n_matches=len(m), match_source=m.source,
-        fundamental={"F": f.F.tolist(), "source": f.source, "n_inliers": int(f.inliers.sum())},
-        calibrated=f.calibrated, n_planes=len(planes), planes=planes,
+        fundamental=None if f is None else {"F": f.F.tolist(), "source": f.source,
+                                            "n_inliers": int(f.inliers.sum())},
+        calibrated=f is not None and f.calibrated, n_planes=len(planes), planes=planes,
         stage_seconds={k: None if v is None else float(v) for k, v in stage_seconds.items()},
         wall_seconds=dict(job.wall), config=job.cfg, warnings=warnings)
 
