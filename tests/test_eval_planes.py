@@ -316,3 +316,38 @@ def test_model_house_first_pair(tmp_path):
         assert rows[k]["found"] and rows[k]["normal_error_deg"] < 2.0
         assert rows[k]["coverage"] > 0.5
     assert (tmp_path / "planes.md").read_text().startswith("# The main job end to end")
+
+
+def test_a_failed_run_finds_nothing(tmp_path, monkeypatch):
+    """A pair whose run ends in NoPlaneError (exit code 3 of ``hafpipe run``)
+    is reported, with every ground-truth plane of it missed; the other pairs
+    go on."""
+    import cv2
+
+    import hafpipe.pipeline as pipeline
+    from hafpipe.errors import NoPlaneError
+
+    root = tmp_path / "seq"
+    write_sequence(root, images=False)
+    (root / "images").mkdir()
+    for v in range(3):
+        cv2.imwrite(str(root / "images" / f"synth.{v:03d}.png"), np.zeros((32, 32), np.uint8))
+    calls = []
+
+    def failing(image1, image2, out_dir, cfg, **kw):
+        calls.append(Path(out_dir).name)
+        raise NoPlaneError("no plane with enough support")
+
+    monkeypatch.setattr(pipeline, "run_pipeline", failing)
+    result = planes.evaluate(root, config=planes.PlanesConfig(min_points=20),
+                             runs_dir=tmp_path / "runs")
+    assert calls == ["000-001", "001-002"]
+    assert [(r.pair, r.ok) for r in result.runs] == [("000-001", False), ("001-002", False)]
+    assert "no plane" in result.runs[0].error
+    assert len(result.per_plane) == 6 and not any(r["found"] for r in result.per_plane)
+    assert result.spurious == []
+    from hafpipe.eval import planes_report
+
+    s = planes_report.summary(result)
+    assert s["n_pairs_failed"] == 2 and s["n_found"] == 0 and not s["target_met"]
+    assert "failed: no plane" in planes_report.markdown(result)

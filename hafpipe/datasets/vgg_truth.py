@@ -257,7 +257,7 @@ def plane_in_camera(cam, n, d, orient: bool = True) -> tuple[np.ndarray, float]:
     norm = float(np.linalg.norm(n))
     if not norm > 0:
         raise InputError("the plane's normal is zero")
-    if norm != 1.0:
+    if abs(norm - 1.0) > 1e-12:     # a unit normal is used as given (bit for bit)
         n, d = n / norm, d / norm
     n_c = cam.R @ n
     d_c = float(d + n_c @ cam.t)
