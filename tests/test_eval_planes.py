@@ -185,6 +185,21 @@ def test_matching_found_split_mixture_off_plane_and_unscored():
         pytest.approx(0.35) and mix["shares"]["none"] == pytest.approx(0.25)
     assert "split" in next(s for s in out.spurious if s["plane"] == 1)["reason"]
     assert out.unscored == [{"plane": 5, "n_inliers": 80, "gt_plane": "P3", "share": 1.0}]
+    # The report's re-scoring at other support thresholds: at its own
+    # threshold the same figures; at 0.01 px plane 0's noisy matches (σ 0.5 px)
+    # support nothing: plane 0 is off-plane, and the exact plane 1 finds P0.
+    from hafpipe.eval import planes_report
+
+    res = planes.PlanesResult(sequence="s", command="", world_planes=[],
+                              config=planes.PlanesConfig(), per_plane=[
+                                  {"pair": "p", **r} for r in out.per_plane],
+                              spurious=[{"pair": "p", **r} for r in out.spurious],
+                              scored_inputs=[("p", found, gts)])
+    sens = dict(planes_report.sensitivity(res, (0.01,)))
+    assert sorted(sens) == [0.01, 3.0] and sens[3.0] == planes_report.summary(res)
+    assert sens[3.0]["spurious_by_kind"] == {"split": 1, "mixture": 1, "off-plane": 1}
+    assert sens[0.01]["n_found"] == 2
+    assert sens[0.01]["spurious_by_kind"] == {"off-plane": 2, "mixture": 1}
     # Nothing found: every plane missed, the nearest normal reported.
     none = pm.match_planes([found[4]], gts)
     assert [r["found"] for r in none.per_plane] == [False, False]
@@ -256,9 +271,6 @@ def test_eval_planes_on_rendered_sequence(tmp_path):
             if p.name != "summary.json"} == {k: v for k, v in inodes.items()
                                              if k != "summary.json"}
     again = json.loads(js.read_text())
-    for d in (doc, again):
-        for p in d["pairs"]:
-            p.pop("seconds")
     assert again == doc
 
 

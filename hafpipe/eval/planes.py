@@ -47,8 +47,9 @@ every spurious found plane with its reason. ``mean_normal_error_deg`` is
 the mean over the found planes.
 
 Outputs (:func:`run`, formatted by :mod:`hafpipe.eval.planes_report`):
-``planes.md``, ``planes.csv`` (one row per scored ground-truth plane and
-pair and per spurious plane) and ``planes.json`` (``per_plane``,
+``planes.md`` (with the headline figures re-scored at other support
+thresholds, to show how much the verdict hangs on it), ``planes.csv`` (one
+row per scored ground-truth plane and pair and per spurious plane) and ``planes.json`` (``per_plane``,
 ``spurious``, ``unscored``, ``pairs``, ``mean_normal_error_deg``,
 ``summary``, ``config``; docs/formats.md, "Evaluation outputs").
 """
@@ -126,7 +127,12 @@ class PlanesConfig(TruthOptions, MatchOptions):
 
 @dataclass
 class PairRun:
-    """One pair's run: its folder, whether it completed, and its found planes."""
+    """One pair's run: its folder, whether it completed, and its found planes.
+
+    ``seconds`` is the wall time of this evaluation's call (seconds when the
+    stages were up to date), ``stage_seconds`` the stages' own times as their
+    files record them (the cost of the run when it was made).
+    """
 
     pair: str
     run_dir: Path
@@ -135,6 +141,7 @@ class PairRun:
     n_matches: int | None = None
     n_found: int = 0
     seconds: float = 0.0
+    stage_seconds: float | None = None
 
 
 @dataclass
@@ -151,6 +158,7 @@ class PlanesResult:
     unscored: list = field(default_factory=list)
     pipeline_config: dict = field(default_factory=dict)
     seconds: float = 0.0
+    scored_inputs: list = field(default_factory=list, repr=False)  # (pair, found, planes)
 
 
 # --------------------------------------------------------------------------
@@ -189,7 +197,7 @@ def pair_ground_truth(gt, view1, view2, min_points: int = 60) -> list[GroundTrut
 # --------------------------------------------------------------------------
 # a run folder's planes
 # --------------------------------------------------------------------------
-def found_planes(run_dir) -> tuple[list[FoundPlane], int]:
+def found_planes(run_dir) -> tuple[list[FoundPlane], int, float]:
     """The planes a run reported, with their inliers, normals and regions.
 
     Parameters
@@ -199,7 +207,8 @@ def found_planes(run_dir) -> tuple[list[FoundPlane], int]:
 
     Returns
     -------
-    (list of :class:`~hafpipe.eval.planes_match.FoundPlane`, number of matches)
+    (list of :class:`~hafpipe.eval.planes_match.FoundPlane`, number of
+    matches, the sum of the stages' recorded seconds)
     """
     from ..features.delaunay import delaunay_triangles
     from ..io.results import Normals
@@ -224,7 +233,8 @@ def found_planes(run_dir) -> tuple[list[FoundPlane], int]:
                               normal=vec(p.get("normal", nrm.get("normal"))),
                               normal_from_points=vec(nrm.get("normal_from_points")),
                               triangles=delaunay_triangles(x1, factor)))
-    return out, len(m.x1)
+    spent = float(sum(v for v in s.stage_seconds.values() if v is not None))
+    return out, len(m.x1), spent
 
 
 def _run_pair(view1, view2, run_dir, cfg, config: PlanesConfig, force: bool,
@@ -305,12 +315,13 @@ def evaluate(data, methods=None, config: PlanesConfig = PlanesConfig(), *, runs_
             pr = _run_pair(v1, v2, root / name, cfg, config, force, progress)
             found = []
             if pr.ok:
-                found, pr.n_matches = found_planes(pr.run_dir)
+                found, pr.n_matches, pr.stage_seconds = found_planes(pr.run_dir)
                 pr.n_found = len(found)
             matching = match_planes(found, planes, config)
             for key in ("per_plane", "spurious", "unscored"):
                 getattr(result, key).extend({"pair": name, **r} for r in getattr(matching, key))
             result.runs.append(pr)
+            result.scored_inputs.append((name, found, planes))
             if progress:
                 nf = sum(r["found"] for r in matching.per_plane)
                 progress(f"{name}: {nf}/{len(matching.per_plane)} ground-truth planes found, "

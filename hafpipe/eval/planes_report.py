@@ -3,13 +3,18 @@
 and JSON document (docs/formats.md, "Evaluation outputs")."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from .. import report
+from .planes_match import match_planes
 
-__all__ = ["summary", "json_summary", "csv_rows", "markdown"]
+__all__ = ["summary", "sensitivity", "json_summary", "csv_rows", "markdown"]
+
+#: The support thresholds (px) the report re-scores the same runs at.
+SENSITIVITY_PX = (2.0, 5.0)
 
 
 def _finite(values) -> list[float]:
@@ -54,6 +59,26 @@ def summary(result) -> dict:
     }
 
 
+def sensitivity(result, support_px=SENSITIVITY_PX) -> list[tuple[float, dict]]:
+    """The headline figures of the same runs re-scored at other ``support_px``.
+
+    Returns
+    -------
+    list of (support_px, :func:`summary` dict), the evaluation's own
+    threshold included, in increasing order.
+    """
+    out = []
+    for px in sorted({*support_px, result.config.support_px}):
+        cfg = dataclasses.replace(result.config, support_px=px)
+        again = dataclasses.replace(result, config=cfg, per_plane=[], spurious=[], unscored=[])
+        for name, found, planes in result.scored_inputs:
+            m = match_planes(found, planes, cfg)
+            again.per_plane += [{"pair": name, **r} for r in m.per_plane]
+            again.spurious += [{"pair": name, **r} for r in m.spurious]
+        out.append((px, summary(again)))
+    return out
+
+
 def json_summary(result) -> dict:
     """The JSON document (keys ``per_plane``, ``spurious``, ``mean_normal_error_deg``, …)."""
     s = summary(result)
@@ -69,7 +94,8 @@ def json_summary(result) -> dict:
         "mean_normal_error_deg": s["mean_normal_error_deg"],
         "summary": s,
         "pairs": [{"pair": r.pair, "ok": r.ok, "error": r.error, "n_matches": r.n_matches,
-                   "n_found_planes": r.n_found, "seconds": r.seconds} for r in result.runs],
+                   "n_found_planes": r.n_found, "stage_seconds": r.stage_seconds}
+                  for r in result.runs],
         "ground_truth_planes": [{"plane": f"P{k}", "n_points": len(p.points),
                                  "normal_world": [float(v) for v in p.n], "d": float(p.d),
                                  "rms": float(p.rms),
@@ -98,6 +124,20 @@ def csv_rows(result) -> list[dict]:
     return rows
 
 
+def _sensitivity_text(result) -> str:
+    """The summary at other support thresholds (empty without stored inputs)."""
+    if not result.scored_inputs:
+        return ""
+    rows = [[f"{px:g}" + (" (this report)" if px == result.config.support_px else ""),
+             f"{s['n_found']}/{s['n_gt_planes']}", f"{s['n_within_target']}/{s['n_gt_planes']}",
+             _deg(s["mean_normal_error_deg"]), str(s["n_spurious"])]
+            for px, s in sensitivity(result)]
+    return ("Re-scored at other support thresholds (same runs, same rules):\n\n"
+            + report.markdown_table(["support (px)", "found", f"within "
+                                     f"{result.config.target_deg:g}°", "mean normal error",
+                                     "spurious"], rows) + "\n")
+
+
 def _deg(v) -> str:
     return report.fmt(v, 2) + "°" if v is not None and math.isfinite(v) else "—"
 
@@ -109,8 +149,9 @@ def markdown(result) -> str:
     s = summary(result)
     lines = [f"# The main job end to end: planes and normals on {result.sequence}\n",
              report.run_header(result.command),
-             f"Time: {result.seconds:.0f} s for {s['n_pairs']} pairs (up-to-date runs are "
-             "skipped: a rerun costs seconds).\n",
+             f"Time: {result.seconds:.0f} s for {s['n_pairs']} pairs in this invocation "
+             "(up-to-date stages are skipped); the runs' own stage times: "
+             f"{sum(r.stage_seconds or 0.0 for r in result.runs):.0f} s.\n",
              "Protocol: `hafpipe/eval/planes.py` and `hafpipe/eval/planes_match.py` "
              "(docstrings). `hafpipe run` (the same code) on every consecutive calibrated "
              "pair, from the images and the cameras; ground-truth planes by sequential "
@@ -143,6 +184,7 @@ def markdown(result) -> str:
                   f"{o.target_deg:g}°, no spurious plane)", "met" if s["target_met"]
                   else "not met"),
              ]) + "\n",
+             _sensitivity_text(result),
              "## Ground-truth planes (world frame of the P matrices)\n",
              report.markdown_table(
                  ["plane", "3D points", "normal (world)", "d", "RMS distance", "scored"],
@@ -181,9 +223,9 @@ def markdown(result) -> str:
     failed = [r for r in result.runs if not r.ok]
     lines.append("\n## Runs\n")
     lines.append(report.markdown_table(
-        ["pair", "matches", "planes found", "seconds", "run"],
+        ["pair", "matches", "planes found", "stage seconds", "run"],
         [[r.pair, r.n_matches if r.n_matches is not None else "—", r.n_found,
-          f"{r.seconds:.1f}", "ok" if r.ok else f"failed: {r.error}"] for r in result.runs],
+          f(r.stage_seconds, 1), "ok" if r.ok else f"failed: {r.error}"] for r in result.runs],
         align="lrrrl"))
     if failed:
         lines.append("\nA failed run finds no plane.\n")
