@@ -363,3 +363,14 @@ def test_a_failed_run_finds_nothing(tmp_path, monkeypatch):
     s = planes_report.summary(result)
     assert s["n_pairs_failed"] == 2 and s["n_found"] == 0 and not s["target_met"]
     assert "failed: no plane" in planes_report.markdown(result)
+
+
+def test_pipeline_config_of_the_runs():
+    """The preset, then --methods as estimate.methods, then --set; bad ones refused."""
+    cfg = planes.pipeline_config(planes.PlanesConfig(preset="fast",
+                                                     overrides=("match.max_tilt=3.0",)),
+                                 methods=["ha", "haf@delaunay"])
+    assert cfg["estimate"]["methods"] == ["ha", "haf@delaunay"]
+    assert cfg["match"]["max_tilt"] == 3.0 and cfg["render"]["render_3d"] is False
+    with pytest.raises(InputError, match="estimate.methods"):
+        planes.pipeline_config(planes.PlanesConfig(), methods=["nonsense"])

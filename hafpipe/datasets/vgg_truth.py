@@ -231,11 +231,9 @@ def fit_world_planes(X, options: TruthOptions = TruthOptions()) -> list[WorldPla
 def plane_in_camera(cam, n, d, orient: bool = True) -> tuple[np.ndarray, float]:
     """The world plane ``nᵀ X = d`` in a camera's coordinates: ``n_cᵀ X_c = d_c``.
 
-    ``X_c = R X + t`` with R orthogonal — a rotation, or a reflection for a
-    mirrored world frame (``det P[:, :3] < 0``, Model House): then
-    ``n_c = R n`` and ``d_c = d + n_cᵀ t``. Normals are directions, so R
-    maps them as it maps points (no cross product, whose sign a reflection
-    would flip, is involved).
+    ``X_c = R X + t`` with R orthogonal (a reflection for a mirrored world
+    frame, ``det P[:, :3] < 0``, Model House): ``n_c = R n``,
+    ``d_c = d + n_cᵀ t`` — no cross product, whose sign a reflection flips.
 
     Parameters
     ----------
