@@ -15,6 +15,7 @@ from ..errors import (EXIT_BUSY, EXIT_NO_PLANE, EXIT_USER_ERROR, HafpipeError, N
                       RunFolderBusyError)
 from ..pipeline.chain import STAGES
 from .params import LazyGroup
+from .progress import MODES as PROGRESS_MODES
 
 # name -> "module:attribute" of a click command (or group); one command per
 # stage of the stage list (hafpipe.pipeline.chain, cheap to import).
@@ -30,10 +31,14 @@ COMMANDS = {
 @click.group(cls=LazyGroup, lazy=COMMANDS,
              context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("-v", "--verbose", count=True, help="More log output (repeatable).")
-@click.option("-q", "--quiet", is_flag=True, help="Only errors.")
+@click.option("-q", "--quiet", is_flag=True, help="Only errors (no progress either).")
+@click.option("--progress", "progress", type=click.Choice(PROGRESS_MODES), default="auto",
+              show_default=True, envvar="HAFPIPE_PROGRESS", show_envvar=True,
+              help="How long steps show on stderr: bar = a bar with rate and time left, "
+                   "plain = one line per step, auto = bar on a terminal, plain otherwise.")
 @click.version_option(package_name="hafpipe")
 @click.pass_context
-def cli(ctx, verbose, quiet):
+def cli(ctx, verbose, quiet, progress):
     """hafpipe — planes of a scene from two images via local affine correspondences.
 
     \b
@@ -46,6 +51,12 @@ def cli(ctx, verbose, quiet):
     3 no common plane in the pair (too few matches, no plane found);
     4 the run folder is in use by another hafpipe (see --wait).
     Errors are one line on stderr: "hafpipe: error: <message>".
+
+    Progress goes to stderr. On a terminal, matching (per simulated view),
+    the segment, affine and estimate stages and every eval/bench loop show
+    a bar with count, rate and time left; otherwise (a log, make, a pipe)
+    one plain line per step ("[run] match", …). --progress chooses; -q
+    shows neither.
     """
     level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
@@ -55,6 +66,7 @@ def cli(ctx, verbose, quiet):
         cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
     ctx.ensure_object(dict)
     ctx.obj["quiet"] = quiet
+    ctx.obj["progress"] = progress
 
 
 def main(argv=None):

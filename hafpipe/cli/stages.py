@@ -15,6 +15,7 @@ import click
 from ..config import load_config
 from ..methods.registry import AC_SOURCES
 from ..pipeline.chain import INPUTS, NAMES, STAGES, stage
+from .progress import reporter
 
 STAGE_NAMES = [s.name for s in STAGES]
 
@@ -57,13 +58,8 @@ def pair_inputs(f):
 
 
 def _progress(ctx, label):
-    quiet = (ctx.obj or {}).get("quiet", False)
-    if quiet:
-        return None
-
-    def report(step):
-        click.echo(f"[{label}] {step}", err=True)
-    return report
+    # "[label] line" on stderr, bars on a terminal, None with -q (hafpipe.cli.progress).
+    return reporter(label)
 
 
 EXAMPLES = {

@@ -76,6 +76,7 @@ import cv2
 import numpy as np
 
 from ..errors import InputError
+from ..progress import step
 from .match_config import (MAX_TILT, METHODS, MIN_IMAGE_SIDE, WORKING_SIZE, MatchConfig,
                            _as_config)
 from .matching import MatchTable, dedup_matches, match_features
@@ -90,7 +91,9 @@ __all__ = [
 
 #: Progress callback: ``progress(message)``, called after each stage with a
 #: one-line message that starts with the stage name (``detect1``, ``detect2``,
-#: ``match``) — the same one-argument form as the CLI's stage reporter.
+#: ``match``) — the same one-argument form as the CLI's stage reporter; one
+#: with a ``step`` method (:class:`hafpipe.progress.Progress`) also hears of
+#: each simulated view detected.
 ProgressCallback = Callable[[str], None]
 
 
@@ -237,20 +240,53 @@ def detect(image, method: str = "asift", max_tilt: float = 4.0,
     return _detect(image, cfg)
 
 
-def _detect(image: np.ndarray, cfg: MatchConfig) -> Features:
+def _views_at_once() -> int:
+    """Simulated views one ``cv2.AffineFeature`` call detects: OpenCV runs a
+    call's views in parallel, so as many as it has threads (≥ 1)."""
+    return max(1, cv2.getNumThreads())
+
+
+def _detect_views(image: np.ndarray, sift, cfg: MatchConfig, tilts, rolls, progress, label):
+    """ASIFT keypoints and descriptors, a few simulated views per
+    ``cv2.AffineFeature`` call, reporting each call's views as steps.
+
+    The same keypoints and descriptors, in the same order, as one call over
+    all the views (each view is detected on its own either way; tested),
+    with ``class_id`` the index of the view in ``tilts``/``rolls``.
+    """
+    detector = cv2.AffineFeature.create(sift, maxTilt=cfg.n_tilts, minTilt=0,
+                                        tiltStep=float(cfg.tilt_step),
+                                        rotateStepBase=float(cfg.roll_step))
+    t32, r32 = tilts.astype(np.float32).tolist(), rolls.astype(np.float32).tolist()
+    n_views, chunk = len(t32), _views_at_once()
+    kps, descs = [], []
+    step(progress, 0, n_views, label, "view")
+    for lo in range(0, n_views, chunk):
+        hi = min(n_views, lo + chunk)
+        detector.setViewParams(t32[lo:hi], r32[lo:hi])
+        k, d = detector.detectAndCompute(image, None)
+        for kp in k:
+            kp.class_id += lo
+        kps.extend(k)
+        if d is not None and len(k):
+            descs.append(d)
+        step(progress, hi, n_views, label, "view")
+    return kps, (np.concatenate(descs) if descs else None)
+
+
+def _detect(image: np.ndarray, cfg: MatchConfig, progress=None, label: str = "detect") -> Features:
     sift = cv2.SIFT.create(nfeatures=int(cfg.n_features),
                            contrastThreshold=float(cfg.contrast_threshold))
     if cfg.method == "asift" and cfg.n_tilts > 0:
         tilts, rolls = view_params(cfg.n_tilts, cfg.tilt_step, cfg.roll_step)
-        detector = cv2.AffineFeature.create(sift, maxTilt=cfg.n_tilts, minTilt=0,
-                                            tiltStep=float(cfg.tilt_step),
-                                            rotateStepBase=float(cfg.roll_step))
-        detector.setViewParams(tilts.astype(np.float32).tolist(),
-                               rolls.astype(np.float32).tolist())
+        kps, desc = _detect_views(image, sift, cfg, tilts, rolls, progress, label)
+        per_view = True
     else:  # plain SIFT is the single view t = 1, φ = 0
         tilts, rolls = np.ones(1), np.zeros(1)
-        detector = sift
-    kps, desc = detector.detectAndCompute(image, None)
+        step(progress, 0, 1, label, "view")
+        kps, desc = sift.detectAndCompute(image, None)
+        step(progress, 1, 1, label, "view")
+        per_view = False
     n = len(kps)
     if n == 0 or desc is None:
         return Features(np.zeros((0, 2)), np.zeros((0, 2, 2)),
@@ -262,7 +298,7 @@ def _detect(image: np.ndarray, cfg: MatchConfig) -> Features:
     angle = np.array([kp.angle for kp in kps], dtype=np.float64)
     response = np.array([kp.response for kp in kps], dtype=np.float64)
     view = (np.array([kp.class_id for kp in kps], dtype=np.int32)
-            if detector is not sift else np.zeros(n, np.int32))
+            if per_view else np.zeros(n, np.int32))
     if view.min() < 0 or view.max() >= tilts.shape[0]:  # pragma: no cover
         raise RuntimeError("AffineFeature returned a view index outside its view list")
     xy -= view_offsets(tilts, rolls)[view]
@@ -281,7 +317,9 @@ def match(image1, image2, config=None,
     config : :class:`MatchConfig`, a mapping of its options, or None (defaults).
     progress : optional ``progress(message)`` called after each stage with a
         line starting with its name: ``"detect1: 33321 keypoints (1.52 s)"``,
-        ``"detect2: …"``, ``"match: 10135 matches (1.21 s)"``.
+        ``"detect2: …"``, ``"match: 10135 matches (1.21 s)"``; a
+        :class:`hafpipe.progress.Progress` also hears of the simulated views
+        detected, ``step(done, n_views, "detect1" | "detect2", "view")``.
 
     Returns
     -------
@@ -305,7 +343,7 @@ def match(image1, image2, config=None,
             raise InputError(f"image{k + 1} would be {small.shape[1]}×{small.shape[0]} px "
                              f"after downscaling to max_image_side = {cfg.max_image_side}; "
                              f"need at least {MIN_IMAGE_SIDE} px per side")
-        f = _detect(small, cfg)
+        f = _detect(small, cfg, progress, f"detect{k + 1}")
         del small
         feats.append(f)
         originals.append(f if (sx, sy) == (1.0, 1.0) else f.to_original(sx, sy, img.shape))

@@ -40,6 +40,7 @@ import math
 import numpy as np
 
 from ..errors import InputError
+from ..progress import step
 from ..types import as_affines, as_points
 from .ecc import _refine_ecc
 from .lk import _refine_lk, _Stage
@@ -157,7 +158,7 @@ def _evaluate(ctx: _Context, c, A):
 
 
 def refine_affines(img1, img2, x1, x2, A, patch_radius=15.0, options: RefineOptions | None = None,
-                   **overrides) -> RefinedACs:
+                   progress=None, **overrides) -> RefinedACs:
     """Refine affine correspondences photometrically, sub-pixel, all at once.
 
     For each AC the patch of image 1 around ``x1`` (fixed) is aligned with
@@ -175,6 +176,9 @@ def refine_affines(img1, img2, x1, x2, A, patch_radius=15.0, options: RefineOpti
     options : RefineOptions, optional
         Settings; keyword ``overrides`` replace single fields
         (``refine_affines(..., method="ecc", min_ncc=0.9)``).
+    progress : hafpipe.progress.Progress, optional
+        Hears ``step(ACs done, N, "refine", "AC")`` after each block of
+        ``options.block_size`` ACs.
 
     Returns
     -------
@@ -218,6 +222,7 @@ def refine_affines(img1, img2, x1, x2, A, patch_radius=15.0, options: RefineOpti
     # the same grid, so the results do not depend on the split.
     pyr1, pyr2 = _Pyramid(img1), _Pyramid(img2)
     R = _grid_half_width(radius, opts) if n else 2
+    step(progress, 0, n, "refine", "AC")
     for lo in range(0, n, opts.block_size):
         sl = slice(lo, min(n, lo + opts.block_size))
         ctx = _Context(pyr1, pyr2, x1[sl], x2[sl], A[sl], radius[sl], R, opts)
@@ -225,6 +230,7 @@ def refine_affines(img1, img2, x1, x2, A, patch_radius=15.0, options: RefineOpti
         ncc[sl], resid[sl], covA[sl], covx[sl], evaluated[sl] = _evaluate(ctx, c[sl], Aref[sl])
         degenerate[sl], outside[sl], low_texture[sl] = (ctx.degenerate, ~ctx.fine.inside,
                                                         ctx.low_texture)
+        step(progress, sl.stop, n, "refine", "AC")
 
     shift = np.linalg.norm(c - x2, axis=1)
     change = np.linalg.norm(Aref - A, axis=(1, 2)) / np.linalg.norm(A, axis=(1, 2))

@@ -75,7 +75,8 @@ class Stage:
     fingerprinted : bool
         False for a stage that is cheap and always rewritten (the summary).
     progress : bool
-        Whether its command reports progress (long stages: match, segment).
+        Whether it gets the command's progress reporter (long stages: match,
+        segment, affine, estimate).
     updates_summary : bool
         A command running this stage alone also rewrites ``summary.json``
         (the stages whose results the summary's plane table shows).
@@ -135,11 +136,11 @@ STAGES: tuple[Stage, ...] = (
     Stage("segment", ("planes.npz",), ("match", "fundamental"), ("Planes",), progress=True,
           summary="Sequential-RANSAC plane segmentation with the HA 2-AC solver (planes.npz)."),
     Stage("affine", ("affines.npz",), (INPUTS, "match", "fundamental", "segment"), ("AffineSet",),
-          inputs=("images",),
+          inputs=("images",), progress=True,
           summary="Affine correspondences per plane: Delaunay/3PT, ASIFT, refined "
                   "(affines.npz)."),
     Stage("estimate", ("estimates.json",), (INPUTS, "match", "fundamental", "segment", "affine"),
-          ("Estimates",), inputs=("images",),
+          ("Estimates",), inputs=("images",), progress=True,
           updates_summary=True,
           summary="H of every plane by every method of estimate.methods (estimates.json). "
                   "hafpipe's own RANSAC scores with MAGSAC++ "

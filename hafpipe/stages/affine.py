@@ -103,7 +103,7 @@ def run(job) -> AffineSet:
         add(on_plane[asift_ok], m.A[on_plane[asift_ok]], "asift",
             np.full(int(asift_ok.sum()), np.nan))
     if "refined" in section["sources"]:
-        add(*_refined(ws, m, f.F, on_plane, dl_mean, cfg))
+        add(*_refined(ws, m, f.F, on_plane, dl_mean, cfg, job.progress))
     empty = {"A": (0, 2, 2), "x2": (0, 2)}
     arrays = {k: (np.concatenate(v) if v else np.empty(empty.get(k, (0,))))
               for k, v in rows.items()}
@@ -115,7 +115,7 @@ def run(job) -> AffineSet:
                      **arrays)
 
 
-def _refined(ws, m, F, on_plane, dl_mean, cfg):
+def _refined(ws, m, F, on_plane, dl_mean, cfg, progress=None):
     """Photometric refinement of one initial AC per plane point (F: for ``affine.epipolar``)."""
     from ..features.refine_affine import refine_affines
 
@@ -139,7 +139,7 @@ def _refined(ws, m, F, on_plane, dl_mean, cfg):
     section = cfg["affine"]
     radius = patch_radius(m.size1[idx], section)
     r = refine_affines(g1, g2, m.x1[idx], m.x2[idx], A0[ok], patch_radius=radius,
-                       min_ncc=section["refine_min_ncc"])
+                       min_ncc=section["refine_min_ncc"], progress=progress)
     keep = np.asarray(r.accepted, bool)
     idx, A, x2, ncc = idx[keep], r.A[keep], r.x2[keep], np.asarray(r.ncc)[keep]
     if section["epipolar"] and len(idx):

@@ -42,6 +42,7 @@ from ..io.results import Estimates
 from ..methods import (AC_SOURCE_PREFERENCE, Calibration, PlaneInput, RHEContext,
                        canonical_name, parse_method, scoring_options)
 from ..metrics import rms_transfer_error
+from ..progress import step
 from . import affine as affine_stage
 from . import fundamental as fundamental_stage
 from . import match as match_stage
@@ -190,6 +191,8 @@ def run(job) -> Estimates:
     images = load_images(ws) if any(spec.method.needs_images for spec in specs) else None
     by_source = {}
     records = []
+    n_fits = len(planes["H"]) * len(specs)
+    step(job.progress, 0, n_fits, "estimate", "fit")
     for k in range(len(planes["H"])):
         idx = np.nonzero(planes["labels"] == k)[0]
         x1, x2 = m["x1"][idx], m["x2"][idx]
@@ -233,6 +236,7 @@ def run(job) -> Estimates:
                 log.warning("estimate: plane %d, %s: %s", k, text, exc)
             entry["seconds"] = time.perf_counter() - t0
             rec["methods"][text] = entry
+            step(job.progress, k * len(specs) + len(rec["methods"]), n_fits, "estimate", "fit")
         records.append(rec)
     return Estimates(planes=records)
 

@@ -19,6 +19,7 @@ import numpy as np
 from ..errors import DegenerateConfigurationError, NoPlaneError
 from ..features.delaunay import neighbour_affines
 from ..io.runfiles import Planes
+from ..progress import step
 from ..robust.merge import merge_interleaved, reassign_and_refit
 from ..robust.sequential import segment_planes
 from ..solvers import SOLVERS
@@ -143,21 +144,34 @@ def search(m, candidates, A, F, section, min_support, progress):
         ``cfg["segment"]``.
     min_support : int
     progress : callable or None
-        ``progress(text)`` per plane search.
+        ``progress(text)`` per plane search; a :class:`hafpipe.progress.
+        Progress` also hears ``step(planes found, segment.max_planes,
+        "segment", "plane")`` (the total becomes the planes found when the
+        search stops earlier).
 
     Returns
     -------
     The result of ``segment_planes`` (``homographies``, ``labels``).
     """
-    return segment_planes(
+    found, most = [0], section["max_planes"]
+
+    def report(attempt, r, left):
+        progress(f"plane search {attempt}: {left} matches left")
+        found[0] += bool(r.success)
+        step(progress, found[0], most, "segment", "plane")
+
+    if progress is not None:
+        step(progress, 0, most, "segment", "plane")
+    result = segment_planes(
         m.x1[candidates], m.x2[candidates],
         affines=None if A is None else A[candidates],
         F=F, method=section["method"], threshold=section["threshold"],
-        min_support=min_support, max_planes=section["max_planes"],
+        min_support=min_support, max_planes=most,
         max_iterations=section["max_iterations"], confidence=section["confidence"],
-        seed=section["seed"],
-        progress=None if progress is None else
-        (lambda attempt, r, left: progress(f"plane search {attempt}: {left} matches left")))
+        seed=section["seed"], progress=None if progress is None else report)
+    if progress is not None and found[0] < most:   # the search ended before max_planes
+        step(progress, found[0], found[0], "segment", "plane")
+    return result
 
 
 def load(ws) -> Planes:
