@@ -9,6 +9,7 @@ import click
 
 from ..errors import InputError
 from .params import NameList, NumberList
+from .progress import reporter
 
 
 def report_options(json_help: str):
@@ -41,8 +42,6 @@ class RegisteredNames(NameList):
         return super().convert(value, param, ctx)
 
 
-def _progress(msg: str) -> None:
-    click.echo(msg, err=True)
 
 
 @click.group("eval")
@@ -124,7 +123,7 @@ def vgg_command(directory, out_dir, json_path, config, pairs, draws, seed, metho
 
     cfg = vgg.VGGConfig(preset=config, pairs=pairs, draws=draws, seed=seed)
     md = vgg.run(directory, out_dir, methods=methods, config=cfg, json_path=json_path,
-                 cache_dir=cache_dir)
+                 cache_dir=cache_dir, progress=reporter())
     click.echo(f"wrote {md}")
 
 
@@ -192,7 +191,7 @@ def adelaide_command(directory, out_dir, json_path, methods, seeds, repeats, seq
                                        min_support=min_support)
     cfg = adelaide.AdelaideConfig(seeds=seeds, repeats=repeats, options=options)
     paths = adelaide.run(directory, out_dir, methods, cfg, sequences, json_path,
-                         progress=_progress)
+                         progress=reporter())
     click.echo(f"wrote {paths['md']}")
 
 
@@ -245,7 +244,7 @@ def homogr_command(directory, out_dir, json_path, config, methods, seeds, pairs,
     cfg = homogr.HomogrConfig(preset=config, seeds=seeds, threshold=threshold,
                               sweep=sweep or ())
     paths = homogr.run(directory, out_dir, methods=methods, config=cfg, pairs=pairs,
-                       json_path=json_path, cache_dir=cache_dir, progress=_progress)
+                       json_path=json_path, cache_dir=cache_dir, progress=reporter())
     click.echo(f"wrote {paths['md']}")
 
 
@@ -315,5 +314,5 @@ def planes_command(directory, out_dir, json_path, config, overrides, methods, pa
                               render=render, min_points=min_points, support_px=support_px,
                               region_margin_px=region_margin_px)
     paths = planes.run(directory, out_dir, methods=methods, config=cfg, json_path=json_path,
-                       runs_dir=runs_dir, force=force, progress=_progress)
+                       runs_dir=runs_dir, force=force, progress=reporter())
     click.echo(f"wrote {paths['md']}")

@@ -81,6 +81,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from ..progress import counted
 from ..metrics import misclassification
 from ..robust.merge import merge_interleaved, mixing_index, reassign_and_refit  # noqa: F401
 from .. import report
@@ -152,7 +153,9 @@ def evaluate(data, methods=None, config: AdelaideConfig = AdelaideConfig(), *,
         all, the default method first).
     config : :class:`AdelaideConfig`.
     command : the command line for the report.
-    progress : optional ``progress(message)``.
+    progress : optional ``progress(message)``;
+        a :class:`hafpipe.progress.Progress` also hears
+        ``step(done, total, "sequences", "seq")``.
 
     Returns
     -------
@@ -174,7 +177,7 @@ def evaluate(data, methods=None, config: AdelaideConfig = AdelaideConfig(), *,
                             skipped=skipped)
     t_start = time.perf_counter()
     need_acs = any(table[m].acs is not None for m in methods)
-    for seq in seqs:
+    for seq in counted(seqs, progress, "sequences", "seq"):
         m, g1, g2 = read_sequence(seq)
         acs = None
         if need_acs and g1 is not None:

@@ -56,6 +56,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import HafpipeError, InputError
+from ..progress import counted
 from ..metrics import mean_transfer_error
 from .. import report
 from . import homogr_report
@@ -145,7 +146,9 @@ def evaluate(data, methods=None, config: HomogrConfig = HomogrConfig(), *, cache
     config : :class:`HomogrConfig`.
     cache_dir : folder of the match caches (None: no cache).
     command : the command line for the report.
-    progress : optional ``progress(message)``.
+    progress : optional ``progress(message)``;
+        a :class:`hafpipe.progress.Progress` also hears
+        ``step(done, total, "pairs", "pair")`` and the matcher's steps.
     correspondences : optional ``f(pair) -> PairData`` replacing the matcher
         (tests).
 
@@ -171,7 +174,7 @@ def evaluate(data, methods=None, config: HomogrConfig = HomogrConfig(), *, cache
     need_F = any(m in result.roles["flagged"] for m in run_methods)
     t_all = time.perf_counter()
     t_est = 0.0
-    for pair in found:
+    for pair in counted(found, progress, "pairs", "pair"):
         truth = read_truth(pair)
         if correspondences is not None:
             pd = correspondences(pair)

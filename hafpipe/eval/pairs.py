@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..progress import steps_only
 
 log = logging.getLogger(__name__)
 
@@ -102,7 +103,8 @@ def pair_matches(image1, image2, match_config: dict, cache_dir=None, stem: str =
     stem : name of the pair in the cache.
     refine : also compute/load the refined ACs.
     images : optional (grey1, grey2) already read.
-    progress : optional ``progress(message)``.
+    progress : optional ``progress(message)``; a :class:`hafpipe.progress.Progress`
+        also hears the matcher's steps.
     """
     from ..features import asift
     from ..io import images as img_io
@@ -125,7 +127,7 @@ def pair_matches(image1, image2, match_config: dict, cache_dir=None, stem: str =
     if doc is None:
         grey = read()
         t0 = time.perf_counter()
-        m = asift.match(grey[0], grey[1], match_config)
+        m = asift.match(grey[0], grey[1], match_config, progress=steps_only(progress))
         seconds["match"] = time.perf_counter() - t0
         message = f"{stem}: {len(m)} matches ({seconds['match']:.1f} s)"
         log.info(message)

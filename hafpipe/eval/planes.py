@@ -67,6 +67,7 @@ import numpy as np
 
 from ..datasets.vgg_truth import TruthOptions, plane_in_camera, read_truth
 from ..errors import DegenerateConfigurationError, EstimationError, InputError
+from ..progress import counted, steps_only
 from .. import report
 from . import planes_report
 from .planes_match import FoundPlane, GroundTruthPlane, MatchOptions, match_planes
@@ -246,7 +247,8 @@ def _run_pair(view1, view2, run_dir, cfg, config: PlanesConfig, force: bool,
     t0 = time.perf_counter()
     try:
         run_pipeline(view1.image, view2.image, run_dir, cfg, cameras=(view1.P, view2.P),
-                     overwrite=force, until=None if config.render else "normals")
+                     overwrite=force, until=None if config.render else "normals",
+                     progress=steps_only(progress))   # its bars, not its lines
     except (EstimationError, DegenerateConfigurationError) as exc:
         log.warning("pair %s: the run failed: %s", name, exc)
         if progress:
@@ -283,7 +285,9 @@ def evaluate(data, methods=None, config: PlanesConfig = PlanesConfig(), *, runs_
         a temporary folder, removed afterwards).
     command : the command line recorded in the report.
     force : redo every stage of every run.
-    progress : optional ``progress(text)``.
+    progress : optional ``progress(text)``;
+        a :class:`hafpipe.progress.Progress` also hears
+        ``step(done, total, "pairs", "pair")`` and the pipeline's steps.
 
     Returns
     -------
@@ -307,7 +311,7 @@ def evaluate(data, methods=None, config: PlanesConfig = PlanesConfig(), *, runs_
     tmp = tempfile.TemporaryDirectory(prefix="hafpipe-planes-") if runs_dir is None else None
     root = Path(tmp.name if tmp else runs_dir)
     try:
-        for v1, v2 in gt.view_pairs:
+        for v1, v2 in counted(gt.view_pairs, progress, "pairs", "pair"):
             name = f"{v1.id}-{v2.id}"
             if progress:
                 progress(f"{name}: running the pipeline into {root / name}")

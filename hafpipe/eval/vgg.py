@@ -73,6 +73,7 @@ from ..datasets.vgg_truth import PairTruth, TruthOptions, read_truth
 from ..errors import HafpipeError, InputError
 from ..geometry import affine_from_homography, homogeneous, sampson_error, transfer_error
 from ..metrics import rms_transfer_error
+from ..progress import counted, steps_only
 from ..synthetic import perturb_affines
 from .. import report
 from . import vgg_report
@@ -136,11 +137,13 @@ PairCorrespondences = PairMatches
 
 
 def pair_correspondences(view1, view2, match_config: dict, cache_dir=None,
-                         refine: bool = True, images=None) -> PairCorrespondences:
+                         refine: bool = True, images=None,
+                         progress=None) -> PairCorrespondences:
     """ASIFT correspondences of a pair and their refined ACs, cached as npz
-    (:func:`hafpipe.eval.pairs.pair_matches`)."""
+    (:func:`hafpipe.eval.pairs.pair_matches`, ``progress`` passed on)."""
     return pair_matches(view1.image, view2.image, match_config, cache_dir,
-                        f"{view1.id}-{view2.id}", refine=refine, images=images)
+                        f"{view1.id}-{view2.id}", refine=refine, images=images,
+                        progress=progress)
 
 
 def select_on_planes(truth: PairTruth, x1, x2, config: VGGConfig = VGGConfig()):
@@ -185,7 +188,7 @@ class VGGResult:
 
 
 def evaluate(data, methods=None, config: VGGConfig = VGGConfig(), *, cache_dir=None,
-             command: str = "", correspondences=None) -> VGGResult:
+             command: str = "", correspondences=None, progress=None) -> VGGResult:
     """Run both protocols on a VGG sequence.
 
     Parameters
@@ -200,6 +203,9 @@ def evaluate(data, methods=None, config: VGGConfig = VGGConfig(), *, cache_dir=N
     command : the command line recorded in the report.
     correspondences : optional ``f(view1, view2) -> PairCorrespondences``
         replacing the matcher (tests).
+    progress : :class:`hafpipe.progress.Progress`, optional
+        Hears ``step(done, n_pairs, "pairs", "pair")`` and the matcher's
+        steps (no lines).
 
     Returns
     -------
@@ -227,7 +233,8 @@ def evaluate(data, methods=None, config: VGGConfig = VGGConfig(), *, cache_dir=N
     rhe_specs = [s for s in dense_specs if is_rhe(s)]
     use_images = needs_images(dense_specs)
     timing = {"match": 0.0, "refine": 0.0, "dense": 0.0, "rhe": 0.0, "sparse": 0.0}
-    for ip, truth in enumerate(gt.pairs()):
+    for ip, truth in enumerate(counted(gt.pairs(), progress, "pairs", "pair",
+                                       total=len(gt.view_pairs))):
         v1, v2 = truth.view1, truth.view2
         if not truth.planes:
             log.warning("pair %s: no plane with %d ground-truth corners", truth.name,
@@ -241,7 +248,7 @@ def evaluate(data, methods=None, config: VGGConfig = VGGConfig(), *, cache_dir=N
             corr = correspondences(v1, v2)
         else:
             corr = pair_correspondences(v1, v2, cfg["match"], cache_dir, refine=need_refined,
-                                        images=grey)
+                                        images=grey, progress=steps_only(progress))
         for k in ("match", "refine"):
             timing[k] += corr.seconds.get(k, 0.0)
         selected = select_on_planes(truth, corr.x1, corr.x2, config)
@@ -371,7 +378,7 @@ def command_line(directory, out_dir, config: VGGConfig, methods, json_path) -> s
 
 
 def run(directory, out_dir="docs/results", methods=None, config: VGGConfig = VGGConfig(),
-        json_path=None, cache_dir=None, correspondences=None) -> Path:
+        json_path=None, cache_dir=None, correspondences=None, progress=None) -> Path:
     """Evaluate a sequence and write ``vgg.md``, ``vgg.csv`` (and the JSON).
 
     Parameters
@@ -379,7 +386,7 @@ def run(directory, out_dir="docs/results", methods=None, config: VGGConfig = VGG
     directory : the sequence folder.
     out_dir : output folder; the match caches go to ``<out_dir>/cache/vgg-<name>``
         unless ``cache_dir`` is given.
-    methods, config, correspondences : see :func:`evaluate`.
+    methods, config, correspondences, progress : see :func:`evaluate`.
     json_path : also write the JSON summary there.
 
     Returns
@@ -393,7 +400,7 @@ def run(directory, out_dir="docs/results", methods=None, config: VGGConfig = VGG
     cache = Path(cache_dir) if cache_dir is not None else out / "cache" / f"vgg-{directory.name}"
     cmd = command_line(directory, out_dir, config, methods, json_path)
     result = evaluate(directory, methods, config, cache_dir=cache, command=cmd,
-                      correspondences=correspondences)
+                      correspondences=correspondences, progress=progress)
     paths = report.write_report(out, "vgg", vgg_report.markdown(result),
                                 vgg_report.csv_rows(result),
                                 vgg_report.json_summary(result) if json_path else None,
