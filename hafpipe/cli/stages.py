@@ -13,6 +13,7 @@ from pathlib import Path
 import click
 
 from ..config import load_config
+from .params import NumberList
 from ..methods.registry import AC_SOURCES
 from ..pipeline.chain import INPUTS, NAMES, STAGES, stage
 from .progress import reporter
@@ -44,8 +45,37 @@ def common(f, force: bool = True):
     return f
 
 
+FOCAL_HELP = ("{what} (one for both images, or F1,F2), for photos without .P files "
+              "or EXIF focal length; the principal point is the image centre. --cameras "
+              "and [cameras] K1 take precedence; it overrides the EXIF tags.")
+
+
+def _positive(v):
+    return v > 0 and v != float("inf")
+
+
+def focal_option(focal_px, focal_35mm):
+    """``(kind, values)`` for :func:`hafpipe.pipeline.inputs.collect_inputs`
+    from ``--focal-px`` / ``--focal-35mm`` (at most one), or None."""
+    if focal_px and focal_35mm:
+        raise click.UsageError("give --focal-px or --focal-35mm, not both")
+    if focal_px:
+        return ("px", tuple(focal_px))
+    if focal_35mm:
+        return ("35mm", tuple(focal_35mm))
+    return None
+
+
 def pair_inputs(f):
-    """IMAGE1 IMAGE2, --cameras, --matches: the inputs of ``match`` and ``run``."""
+    """IMAGE1 IMAGE2, --cameras, --matches, --focal-px, --focal-35mm: the inputs
+    of ``match`` and ``run``."""
+    f = click.option("--focal-35mm", "focal_35mm", default=None, metavar="F[,F2]",
+                     type=NumberList(_positive, "need one or two positive numbers (mm)"),
+                     help=FOCAL_HELP.format(what="35 mm equivalent focal length in mm, "
+                                                 "width-based: f_px = F / 36 × long side"))(f)
+    f = click.option("--focal-px", "focal_px", default=None, metavar="F[,F2]",
+                     type=NumberList(_positive, "need one or two positive numbers (px)"),
+                     help=FOCAL_HELP.format(what="Focal length in pixels"))(f)
     f = click.option("--matches", "matches_file", type=click.Path(dir_okay=False, path_type=Path),
                      default=None,
                      help="External correspondences instead of matching (text "
@@ -63,7 +93,9 @@ def _progress(ctx, label):
 
 
 EXAMPLES = {
-    "match": "hafpipe match data_samples/corner_1.png data_samples/corner_2.png --out out/corner",
+    "match": "hafpipe match data_samples/corner_1.png data_samples/corner_2.png "
+             "--out out/corner\n  hafpipe match A.jpg B.jpg --focal-px 1450,1480 --out out/ab"
+             "   # a focal length per image",
     "fundamental": "hafpipe fundamental --out out/corner --set fundamental.method=ransac8",
     "segment": "hafpipe segment --out out/corner --set segment.threshold=2.5 --set segment.max_planes=4",
     "affine": "hafpipe affine --out out/corner --source delaunay --source refined",
@@ -145,6 +177,7 @@ def _stage_command(name: str, extra_options=()):
         inputs = None
         if "image1" in extra:     # match: the run's inputs
             inputs = {k: extra[k] for k in ("image1", "image2", "cameras", "matches_file")}
+            inputs["focal"] = focal_option(extra["focal_px"], extra["focal_35mm"])
         cfg = load_config(preset, overrides)
         path = run_command(name, cfg, out_dir, overwrite=force,
                            progress=_progress(ctx, name) if st.progress else None, inputs=inputs,
@@ -169,6 +202,13 @@ Examples:
   hafpipe run data_samples/corner_1.png data_samples/corner_2.png \\
       --cameras data_samples/corner_1.P data_samples/corner_2.P --out out/corner
   hafpipe run A.png B.png --matches A_B_pts.txt --out out/ab --set segment.threshold=4
+  hafpipe run IMG_1.jpg IMG_2.jpg --out out/photos        # K from the EXIF focal length
+  hafpipe run A.png B.png --focal-35mm 28 --out out/ab    # no EXIF: 28 mm equivalent
+
+Calibration, the first known wins: --cameras, [cameras] K1 in the config,
+--focal-px / --focal-35mm, the EXIF focal length of both images; else the
+run is uncalibrated (no normals). summary.json says which ("calibration")
+and warns when the focal length contradicts the matches.
 """
 
 
@@ -178,14 +218,16 @@ Examples:
               help="Stop after this stage (the summary is still written).")
 @common
 @click.pass_context
-def run_cmd(ctx, image1, image2, cameras, matches_file, until, out_dir, preset, overrides, wait,
-            force):
+def run_cmd(ctx, image1, image2, cameras, matches_file, focal_px, focal_35mm, until, out_dir,
+            preset, overrides, wait, force):
     # Help: RUN_HELP (the stage order comes from the stage list).
     from ..pipeline.runner import run_pipeline
 
+    focal = focal_option(focal_px, focal_35mm)
     cfg = load_config(preset, list(overrides))
     path = run_pipeline(image1, image2, out_dir, cfg, cameras=cameras, matches_file=matches_file,
-                        overwrite=force, until=until, progress=_progress(ctx, "run"), wait=wait)
+                        focal=focal, overwrite=force, until=until,
+                        progress=_progress(ctx, "run"), wait=wait)
     click.echo(str(path))
 
 

@@ -31,7 +31,7 @@ from .twoview import fundamental_from_pose, homogeneous, sampson_error, skew, tr
 __all__ = [
     "Camera", "camera_from_P", "relative_pose", "fundamental_from_cameras",
     "fundamental_from_pose", "PoseEstimate", "pose_from_essential",
-    "pair_projections", "triangulate_optimal", "depths",
+    "pair_projections", "triangulate_optimal", "depths", "centred_intrinsics",
 ]
 
 # Tolerances used when validating user-given matrices.
@@ -263,6 +263,28 @@ def fundamental_from_cameras(P1, P2) -> np.ndarray:
     e2 = P2 @ C1
     F = skew(e2) @ M2 @ np.linalg.inv(M1)
     return F / np.linalg.norm(F)
+
+
+def centred_intrinsics(f: float, width: int, height: int) -> np.ndarray:
+    """``K = [[f, 0, cx], [0, f, cy], [0, 0, 1]]`` with the principal point at
+    the image centre, ``((width − 1)/2, (height − 1)/2)`` (pixel centres at
+    integers): square pixels, no skew, the usual guess for a photo.
+
+    Parameters
+    ----------
+    f : float
+        Focal length in pixels (> 0).
+    width, height : int
+        Image size in pixels.
+
+    Returns
+    -------
+    (3, 3) float64
+    """
+    if not (np.isfinite(f) and f > 0):
+        raise InputError(f"a focal length must be a positive number of pixels, got {f}")
+    return np.array([[float(f), 0.0, (width - 1) / 2.0], [0.0, float(f), (height - 1) / 2.0],
+                     [0.0, 0.0, 1.0]])
 
 
 def pair_projections(K1, K2, R, t) -> tuple[np.ndarray, np.ndarray]:

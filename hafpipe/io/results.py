@@ -183,7 +183,15 @@ class Summary(FieldAccess):
     warnings : list of str
         Suspicious results (:func:`hafpipe.diagnostics.run_warnings`):
         identical images, matches outside the images, normals from too
-        little parallax or a degenerate F. Empty when nothing is suspicious.
+        little parallax or a degenerate F, unusable EXIF tags, focal lengths
+        the matches contradict. Empty when nothing is suspicious.
+    calibration : str or None
+        Where K came from: ``cameras``, ``config``, ``focal option`` or
+        ``exif``; None for an uncalibrated run.
+    focal_check : dict or None
+        ``{scale, ratio, ratio_given, determined}``
+        (:class:`hafpipe.diagnostics.FocalFit`) for a calibrated run whose
+        F was estimated; None otherwise.
     """
 
     KIND = "hafpipe.summary"
@@ -200,6 +208,8 @@ class Summary(FieldAccess):
     wall_seconds: dict
     config: dict
     warnings: list = field(default_factory=list)
+    calibration: str | None = None
+    focal_check: dict | None = None
 
     def save(self, path) -> Path:
         """Write ``summary.json``."""

@@ -138,24 +138,36 @@ class RunInputs(FieldAccess):
     Attributes
     ----------
     image1, image2 : dict
-        ``{path, sha256, width, height}`` of each image.
+        ``{path, sha256, width, height, exif}`` of each image; ``exif`` is
+        what its EXIF tags say of the camera (``{focal_px, focal_from, make,
+        model, orientation, focal_35mm, focal_mm, warnings}``,
+        :class:`hafpipe.io.exif.ExifFocal`) or None (no EXIF; absent in files
+        of earlier hafpipes).
     cameras : dict or None
         ``{files, P1, P2}``: the ``.P`` files and their 3×4 matrices.
     matches_file : dict or None
         ``{path, sha256}`` of external correspondences.
+    focal : dict or None
+        ``{option, values, px}``: ``--focal-px`` / ``--focal-35mm`` as given
+        and the focal length of each image in pixels.
     fingerprint : str
-        Hash of the four fields above.
+        Hash of the fields above.
     """
 
     image1: dict
     image2: dict
     cameras: dict | None = None
     matches_file: dict | None = None
+    focal: dict | None = None
     fingerprint: str | None = None
 
     def keys(self):
         """The file's fields, None values included (as stored)."""
-        return ["image1", "image2", "cameras", "matches_file", "fingerprint"]
+        return ["image1", "image2", "cameras", "matches_file", "focal", "fingerprint"]
+
+    def exif_focals(self) -> list:
+        """The EXIF focal length (px) of image 1 and image 2, None where unknown."""
+        return [(im.get("exif") or {}).get("focal_px") for im in (self.image1, self.image2)]
 
     def as_dict(self) -> dict:
         """The file's content (without ``kind``/``format_version``), in file order."""
@@ -174,7 +186,8 @@ class RunInputs(FieldAccess):
         """Read ``inputs.json``."""
         doc = load_json(path, INPUTS_KIND, 1)
         return cls(image1=doc["image1"], image2=doc["image2"], cameras=doc.get("cameras"),
-                   matches_file=doc.get("matches_file"), fingerprint=doc.get("fingerprint"))
+                   matches_file=doc.get("matches_file"), focal=doc.get("focal"),
+                   fingerprint=doc.get("fingerprint"))
 
 
 # -- matches.npz --------------------------------------------------------------
@@ -256,11 +269,19 @@ class Fundamental(FieldAccess):
     calibrated : bool
         Whether ``K1``, ``K2``, ``R``, ``t`` (X2 = R X1 + t) are known.
     K1, K2, R : (3, 3) float64 or None; t : (3,) float64 or None
+    calibration_source : str or None
+        Where K came from: ``cameras`` (``.P`` files), ``config``
+        (``[cameras] K1``), ``focal option`` (``--focal-px`` /
+        ``--focal-35mm``) or ``exif``; None when uncalibrated. A file
+        without it (written before it existed) reads as ``cameras`` when F
+        came from the cameras, else ``config`` (the only other source then).
     fingerprint : str or None; seconds : float or None
     """
 
     KIND = "hafpipe.fundamental"
     FORMAT_VERSION = 1
+    #: The values of :attr:`calibration_source`.
+    CALIBRATION_SOURCES = ("cameras", "config", "focal option", "exif")
 
     F: np.ndarray
     inliers: np.ndarray
@@ -270,6 +291,7 @@ class Fundamental(FieldAccess):
     K2: np.ndarray | None = None
     R: np.ndarray | None = None
     t: np.ndarray | None = None
+    calibration_source: str | None = None
     fingerprint: str | None = None
     seconds: float | None = None
 
@@ -288,8 +310,15 @@ class Fundamental(FieldAccess):
                  K2=as_finite_array(self.K2, "K2", (3, 3)),
                  R=as_finite_array(self.R, "R", (3, 3)),
                  t=as_finite_array(np.asarray(self.t, dtype=np.float64).reshape(-1), "t", (3,)))
+            how = self.calibration_source
+            if how is None:   # the sources before calibration_source existed
+                how = "cameras" if self.source == "cameras" else "config"
+            if how not in self.CALIBRATION_SOURCES:
+                raise InputError(f"calibration_source must be one of "
+                                 f"{', '.join(self.CALIBRATION_SOURCES)}, got {how!r}")
+            _set(self, calibration_source=str(how))
         else:
-            _set(self, K1=None, K2=None, R=None, t=None)
+            _set(self, K1=None, K2=None, R=None, t=None, calibration_source=None)
 
     @property
     def calibration(self):
@@ -301,7 +330,8 @@ class Fundamental(FieldAccess):
         arrays = dict(F=self.F, inliers=self.inliers, source=self.source, **_seconds(self.seconds),
                       calibrated=self.calibrated)
         if self.calibrated:
-            arrays.update(K1=self.K1, K2=self.K2, R=self.R, t=self.t)
+            arrays.update(K1=self.K1, K2=self.K2, R=self.R, t=self.t,
+                          calibration_source=self.calibration_source)
         return _save_npz(self, path, **arrays)
 
     @classmethod
@@ -310,6 +340,8 @@ class Fundamental(FieldAccess):
         d = load_npz(path, cls.KIND, cls.FORMAT_VERSION)
         calibrated = bool(d["calibrated"])
         calib = {k: d[k] for k in ("K1", "K2", "R", "t")} if calibrated else {}
+        if calibrated and "calibration_source" in d:
+            calib["calibration_source"] = str(d["calibration_source"])
         return cls(F=d["F"], inliers=d["inliers"], source=str(d["source"]),
                    calibrated=calibrated, **calib, **_meta(d))
 

@@ -55,7 +55,10 @@ class Stage:
     inputs : tuple of str
         The parts of ``inputs.json`` it reads, by content (:data:`INPUT_PARTS`:
         ``images`` — the two images' sha256, not their paths; ``cameras`` —
-        the two 3×4 matrices; ``matches_file`` — its sha256): what enters its
+        the two 3×4 matrices, or without them the focal lengths of
+        ``--focal-px``/``--focal-35mm`` and of the EXIF tags
+        (:func:`hafpipe.pipeline.state.camera_part`); ``matches_file`` — its
+        sha256): what enters its
         fingerprint, so that a new camera file does not redo the matching and
         moved images redo nothing.
     containers : tuple of str
@@ -131,7 +134,8 @@ STAGES: tuple[Stage, ...] = (
           summary="ASIFT matching: matches.npz, each match with its local affine frame."),
     Stage("fundamental", ("fundamental.npz",), (INPUTS, "match"), ("Fundamental",),
           inputs=("cameras",), config_extra=("cameras",),
-          summary="Fundamental matrix: exact from the cameras, else USAC_MAGSAC "
+          summary="Fundamental matrix: exact from the cameras, else USAC_MAGSAC; K, R, t "
+                  "when calibrated (cameras, [cameras] K1, --focal-px/--focal-35mm or EXIF) "
                   "(fundamental.npz)."),
     Stage("segment", ("planes.npz",), ("match", "fundamental"), ("Planes",), progress=True,
           summary="Sequential-RANSAC plane segmentation with the HA 2-AC solver (planes.npz)."),

@@ -91,7 +91,8 @@ def _calibrated(ws: Workspace) -> bool:
 #: Conditions of :attr:`Stage.only_if`: predicate on the run folder, and
 #: the note logged when a run skips the stage.
 CONDITIONS: dict[str, tuple[Callable[[Workspace], bool], str]] = {
-    "calibrated": (_calibrated, "uncalibrated: give --cameras or [cameras] K1"),
+    "calibrated": (_calibrated, "uncalibrated: give --cameras, [cameras] K1, --focal-px or "
+                                "--focal-35mm, or photos with an EXIF focal length"),
 }
 
 
@@ -224,7 +225,7 @@ def validated(cfg) -> dict:
 
 def run_pipeline(image1, image2, out_dir, cfg: dict, cameras=None, matches_file=None,
                  overwrite: bool = False, until: str | None = None,
-                 progress: Progress | None = None, wait: float = 0.0) -> Path:
+                 progress: Progress | None = None, wait: float = 0.0, focal=None) -> Path:
     """Run every stage (through ``until``) on an image pair into ``out_dir``.
 
     Validates the configuration and the inputs first (nothing is written
@@ -256,6 +257,10 @@ def run_pipeline(image1, image2, out_dir, cfg: dict, cameras=None, matches_file=
         ``progress(text)``: each stage's name, and the steps of long stages.
     wait : float
         Seconds to wait when another hafpipe holds the folder (0: refuse).
+    focal : (kind, values), optional
+        ``--focal-px`` (``("px", (f,))`` or two values, one per image) or
+        ``--focal-35mm`` (``("35mm", …)``), recorded in ``inputs.json``
+        (:func:`~hafpipe.pipeline.inputs.focal_record`).
 
     Returns
     -------
@@ -270,7 +275,7 @@ def run_pipeline(image1, image2, out_dir, cfg: dict, cameras=None, matches_file=
         Another hafpipe is writing ``out_dir``.
     """
     cfg = validated(cfg)
-    inputs = collect_inputs(image1, image2, cameras, matches_file)
+    inputs = collect_inputs(image1, image2, cameras, matches_file, focal)
     ws = Workspace(Path(out_dir))
     ws.ensure()
     with lock.hold(ws.root, wait=wait):
@@ -327,7 +332,7 @@ def run_command(name: str, cfg: dict, out_dir, overwrite: bool = False,
         Redo the stage even when it is up to date.
     progress : callable, optional
     inputs : mapping, optional
-        ``image1``, ``image2``, ``cameras``, ``matches_file`` for
+        ``image1``, ``image2``, ``cameras``, ``matches_file`` (and ``focal``) for
         :func:`~hafpipe.pipeline.inputs.collect_inputs` (the ``match`` command).
     wait : float
         Seconds to wait when another hafpipe holds the folder (0: refuse).

@@ -7,7 +7,9 @@ nothing else (:func:`expected`):
 * its config sections (:attr:`~hafpipe.pipeline.chain.Stage.sections`);
 * the parts of ``inputs.json`` it reads, by content
   (:attr:`~hafpipe.pipeline.chain.Stage.inputs`: the images' sha256, the
-  camera matrices, the matches file's sha256 — never a path);
+  camera matrices — or, without them, the focal lengths of ``--focal-px`` /
+  ``--focal-35mm`` and of the EXIF tags —, the matches file's sha256 — never
+  a path);
 * the fingerprints of the stage files it reads.
 
 The manifest (:mod:`hafpipe.pipeline.manifest`) records each of these parts
@@ -31,7 +33,8 @@ from .chain import INPUTS, Stage
 from .workspace import Workspace, stable_hash
 
 #: How each part of ``inputs.json`` is named in messages.
-PART_WORDS = {"images": "images", "cameras": "cameras", "matches_file": "matches file"}
+PART_WORDS = {"images": "images", "cameras": "cameras (or focal lengths)",
+              "matches_file": "matches file"}
 
 
 def normalized(value):
@@ -39,14 +42,29 @@ def normalized(value):
     return json.loads(json.dumps(value, default=str))
 
 
+def camera_part(inputs: RunInputs) -> str | None:
+    """The ``cameras`` part of ``inputs.json``: what the inputs say of the
+    cameras. The two ``.P`` matrices when given; else the focal lengths of
+    ``--focal-px`` / ``--focal-35mm`` and those of the EXIF tags, when any is
+    known; else None (the hash of a run with ``.P`` files, or with neither
+    option nor EXIF focal, is the one earlier hafpipes recorded)."""
+    cams = inputs.cameras
+    if cams:
+        return stable_hash([cams["P1"], cams["P2"]])
+    focal = (inputs.focal or {}).get("px")
+    exif = inputs.exif_focals()
+    if focal is None and all(f is None for f in exif):
+        return None
+    return stable_hash({"focal_px": focal, "exif_focal_px": exif})
+
+
 def input_parts(ws: Workspace) -> dict:
     """The content of each part of ``inputs.json`` (:data:`~hafpipe.pipeline.
     chain.INPUT_PARTS`): what enters the fingerprints; no paths."""
     inputs = RunInputs.load(ws.require(INPUTS))
-    cams = inputs.cameras
     mf = inputs.matches_file
     return {"images": [inputs.image1["sha256"], inputs.image2["sha256"]],
-            "cameras": None if not cams else stable_hash([cams["P1"], cams["P2"]]),
+            "cameras": camera_part(inputs),
             "matches_file": None if not mf else mf["sha256"]}
 
 
@@ -189,5 +207,5 @@ def recorded_config(ws: Workspace, fallback: dict) -> dict:
     return cfg
 
 
-__all__ = ["input_parts", "expected", "fingerprint_of", "problem", "usable", "recorded_config",
-           "normalized"]
+__all__ = ["camera_part", "input_parts", "expected", "fingerprint_of", "problem", "usable",
+           "recorded_config", "normalized"]

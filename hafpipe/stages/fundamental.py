@@ -4,7 +4,15 @@
   K1, K2, R, t (X2 = R X1 + t) from decomposing them;
 * intrinsics in the config: F robustly, then R, t from the essential matrix
   (t up to scale) unless R, t are given too;
+* a focal length per image — ``--focal-px`` / ``--focal-35mm`` (recorded in
+  ``inputs.json``), else the EXIF tags of both images
+  (:mod:`hafpipe.io.exif`) — : ``K = [[f, 0, cx], [0, f, cy], [0, 0, 1]]``
+  with the principal point at the image centre, F robustly, then R, t from
+  the essential matrix;
 * otherwise: F robustly (OpenCV USAC_MAGSAC, or the paper's RANSAC 8-point).
+
+The calibration source is recorded (``Fundamental.calibration_source``:
+``cameras`` > ``config`` > ``focal option`` > ``exif``, the first known wins).
 
 The inlier mask marks matches within ``threshold`` px (Sampson distance) of F.
 """
@@ -57,9 +65,12 @@ def calibration(cfg: dict, inputs):
     -------
     tuple or None
         ``(K1, K2, R, t, source)`` with ``source`` ``"P"`` (from the
-        cameras), ``"config"`` (K, R, t in the config) or
+        cameras), ``"config"`` (K, R, t in the config),
         ``"config-essential"`` (K only: R, t are None, to be found from the
-        essential matrix); None for an uncalibrated run.
+        essential matrix), ``"focal option"`` (``--focal-px`` /
+        ``--focal-35mm``) or ``"exif"`` (both images' EXIF focal lengths;
+        R, t None for both); None for an uncalibrated run. In this order of
+        priority: the first known wins.
     """
     from ..geometry import cameras
 
@@ -77,7 +88,21 @@ def calibration(cfg: dict, inputs):
             t = _matrix(cc["t"], (3,), "cameras.t")
             return K1, K2, R, t, "config"
         return K1, K2, None, None, "config-essential"
+    sizes = [(im["width"], im["height"]) for im in (inputs.image1, inputs.image2)]
+    if inputs.focal:
+        f1, f2 = inputs.focal["px"]
+        return (cameras.centred_intrinsics(f1, *sizes[0]),
+                cameras.centred_intrinsics(f2, *sizes[1]), None, None, "focal option")
+    exif = inputs.exif_focals()
+    if all(f is not None for f in exif):
+        return (cameras.centred_intrinsics(exif[0], *sizes[0]),
+                cameras.centred_intrinsics(exif[1], *sizes[1]), None, None, "exif")
     return None
+
+
+#: ``Fundamental.calibration_source`` of each :func:`calibration` source.
+CALIBRATION_SOURCES = {"P": "cameras", "config": "config", "config-essential": "config",
+                       "focal option": "focal option", "exif": "exif"}
 
 
 def _matrix(value, shape, name):
@@ -93,8 +118,8 @@ def run(job) -> Fundamental:
     Parameters
     ----------
     job : hafpipe.pipeline.runner.StageJob
-        ``cfg["fundamental"]``, ``cfg["cameras"]``; reads ``inputs.json`` and
-        ``matches.npz``.
+        ``cfg["fundamental"]``, ``cfg["cameras"]``; reads ``inputs.json``
+        (cameras, focal lengths) and ``matches.npz``.
 
     Returns
     -------
@@ -125,8 +150,10 @@ def run(job) -> Fundamental:
     log.info("fundamental: %s, %d/%d inliers", source, int(inliers.sum()), len(x1))
     if calib is None:
         return Fundamental(F=F, inliers=inliers, source=source, calibrated=False)
+    how = CALIBRATION_SOURCES[calib[4]]
+    log.info("fundamental: calibration from %s (f = %.1f, %.1f px)", how, K1[0, 0], K2[0, 0])
     return Fundamental(F=F, inliers=inliers, source=source, calibrated=True, K1=K1, K2=K2, R=R,
-                       t=np.asarray(t, dtype=np.float64).reshape(3))
+                       t=np.asarray(t, dtype=np.float64).reshape(3), calibration_source=how)
 
 
 def robust_fundamental(x1, x2, section) -> np.ndarray:

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from ..diagnostics import run_warnings
+from ..diagnostics import focal_fit, run_warnings
 from ..io.results import Estimates, Normals, Summary
 from . import affine, fundamental, match, segment
 
@@ -71,13 +71,20 @@ def run(job) -> Summary:
                             normal_planes=normals)
     for w in warnings:
         log.warning("%s", w)
+    calibrated = f is not None and f.calibrated
+    focal = (focal_fit(f.F, f.K1, f.K2).as_dict()
+             if calibrated and f.source != "cameras" else None)
+    if focal is not None and not focal["determined"]:
+        log.info("the matches do not determine the focal length (as when the two optical axes "
+                 "meet): the focal length from %s is unchecked", f.calibration_source)
     return Summary(
         inputs=inputs.as_dict(), n_matches=len(m), match_source=m.source,
         fundamental=None if f is None else {"F": f.F.tolist(), "source": f.source,
                                             "n_inliers": int(f.inliers.sum())},
-        calibrated=f is not None and f.calibrated, n_planes=len(planes), planes=planes,
+        calibrated=calibrated, n_planes=len(planes), planes=planes,
         stage_seconds={k: None if v is None else float(v) for k, v in stage_seconds.items()},
-        wall_seconds=dict(job.wall), config=job.cfg, warnings=warnings)
+        wall_seconds=dict(job.wall), config=job.cfg, warnings=warnings,
+        calibration=f.calibration_source if calibrated else None, focal_check=focal)
 
 
 def load(ws) -> Summary:
