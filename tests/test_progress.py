@@ -245,3 +245,18 @@ def test_group_help_says_how_progress_shows():
     r = cli(["--help"])
     assert "--progress" in r.output and "HAFPIPE_PROGRESS" in r.output
     assert "terminal" in r.output and "-q" in r.output
+
+
+def test_bench_draws_a_bar_over_the_draws(tmp_path):
+    args = ["bench", "synthetic", "--planes", "3", "--sigmas", "1", "--no-plots",
+            "--out", str(tmp_path)]
+    r = cli(["--progress", "bar", *args])
+    assert finished(r.stderr, "planes") == (3, 3, "plane"), r.stderr
+    assert cli(args).stderr == ""                  # not a terminal: as quiet as before
+    assert cli(["-q", "--progress", "bar", *args]).stderr == ""
+    rec = Recorder()
+    from hafpipe.bench import robustness
+
+    robustness.run_benchmark(seeds=2, ratios=(0.5, 0.7), points=100, methods=["HA-RSC"],
+                             steps=rec)
+    assert_task(rec.of("data sets"), 4)

@@ -73,6 +73,7 @@ from pathlib import Path
 
 from ..config import load_config
 from ..io.atomic import write_text_atomic
+from ..progress import counted
 from ..report import code_state, load_summary
 from .affine_measure import (ACCURACY_SOURCES, CORRECT_PX, DELAUNAY_GRID_PX, ECC_TIMING_ACS,
                              METHODS, MIN_PLANE_POINTS, SOURCES, SPARSE_DRAWS, SPARSE_POINTS,
@@ -110,11 +111,13 @@ def evaluate(pairs, cfg: dict, cache_dir=None, sparse_points=SPARSE_POINTS,
     pairs : list of Pair (:func:`load_pairs`).
     cfg : resolved configuration (:func:`hafpipe.config.load_config`).
     cache_dir, sparse_points, sparse_draws, seed, ecc_n, log_fn, methods : see
-        :func:`evaluate_pair`.
+        :func:`evaluate_pair`; a ``log_fn`` with a ``step`` method
+        (:class:`hafpipe.progress.Progress`) also hears
+        ``step(done, len(pairs), "pairs", "pair")``.
     notes : notes so far (e.g. of :func:`load_pairs`); the pairs' are appended.
     """
     result = AffineResult([], list(notes))
-    for p in pairs:
+    for p in counted(pairs, log_fn, "pairs", "pair"):
         res = evaluate_pair(p, cfg, cache_dir, sparse_points, sparse_draws, seed, ecc_n, log_fn,
                             methods)
         result.notes.extend(res.notes)

@@ -58,6 +58,7 @@ from .. import report
 from ..errors import HafpipeError, InputError
 from ..report import markdown_table
 from ..geometry import affine_from_homography, transfer_error
+from ..progress import step
 from ..synthetic import project, random_plane_scene
 
 log = logging.getLogger(__name__)
@@ -264,15 +265,19 @@ class RobustnessResult:
 def run_benchmark(seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
                   affine_noise=0.02, threshold=3.0, max_iterations=1000,
                   confidence=0.999, fail_px=5.0, progress=None,
-                  methods=None) -> RobustnessResult:
+                  methods=None, steps=None) -> RobustnessResult:
     """All (ratio, seed, method) runs (see :func:`run` for the parameters).
 
     ``methods``: see :func:`method_rows` (default :data:`METHODS`);
-    ``progress(ratio)`` is called after each ratio.
+    ``progress(ratio)`` is called after each ratio; ``steps``, a
+    :class:`hafpipe.progress.Progress`, hears ``step(done, len(ratios) ·
+    seeds, "data sets", "set")`` after each data set.
     """
     rows = method_rows(methods)
     records = []
-    for ratio in ratios:
+    n_sets = len(ratios) * seeds
+    step(steps, 0, n_sets, "data sets", "set")
+    for q, ratio in enumerate(ratios):
         for seed in range(seeds):
             trial = make_trial(seed, ratio, points, sigma, affine_noise)
             for name in rows:
@@ -283,6 +288,7 @@ def run_benchmark(seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
                 records.append(dict(ratio=ratio, seed=seed, method=name, found=H is not None,
                                     error=err, failed=not err <= fail_px, iterations=its,
                                     n_inliers=nin, ms=wall * 1e3))
+            step(steps, q * seeds + seed + 1, n_sets, "data sets", "set")
         if progress is not None:
             progress(ratio)
     return RobustnessResult(records, rows, tuple(ratios))
@@ -392,12 +398,13 @@ def speed_markdown(med, ratio_w, ratio_c, params) -> str:
 
 def run(out_dir, seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
         affine_noise=0.02, threshold=3.0, max_iterations=1000, confidence=0.999,
-        fail_px=5.0, speed_trials=30, blas_threads=1, methods=None) -> Path:
+        fail_px=5.0, speed_trials=30, blas_threads=1, methods=None, progress=None) -> Path:
     """Run the benchmark, write robustness.csv, robustness.md, speed.md; return the .md path.
 
     ``methods``: rows of the tables (see :func:`method_rows`; default
     :data:`METHODS`); the speed table always times HA-RSC, cv2 RANSAC and
-    cv2 MAGSAC.
+    cv2 MAGSAC. ``progress``: a :class:`hafpipe.progress.Progress` hearing
+    the steps of :func:`run_benchmark` (``steps``).
     """
     import cv2
 
@@ -420,7 +427,7 @@ def run(out_dir, seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
     result = run_benchmark(seeds, ratios, points, sigma, affine_noise, threshold,
                             max_iterations, confidence, fail_px,
                             progress=lambda q: log.info("outlier ratio %g done", q),
-                            methods=list(rows))
+                            methods=list(rows), steps=progress)
     seconds = time.perf_counter() - t0
     params = dict(seeds=seeds, points=points, sigma=sigma, affine_noise=affine_noise,
                   threshold=threshold, max_iterations=max_iterations, confidence=confidence,

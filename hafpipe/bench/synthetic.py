@@ -45,6 +45,7 @@ import numpy as np
 from .. import report
 from ..errors import HafpipeError, InputError
 from ..metrics import mean_transfer_error_or_nan
+from ..progress import counted
 from ..report import markdown_table
 from ..synthetic import random_plane_scene
 
@@ -201,17 +202,19 @@ class SyntheticResult:
 
 
 def run_benchmark(planes=100, sigmas=DEFAULT_SIGMAS, points=50, affine_noise=0.02, seed=0,
-                  methods=None) -> SyntheticResult:
+                  methods=None, progress=None) -> SyntheticResult:
     """Run every method on every plane, σ and regime.
 
     Parameters
     ----------
     planes, sigmas, points, affine_noise, seed : see :func:`run`.
     methods : label → :class:`SyntheticMethod` (default :data:`METHODS`).
+    progress : :class:`hafpipe.progress.Progress`, optional
+        Hears ``step(done, planes, "planes", "plane")`` per plane drawn.
     """
     methods = dict(METHODS if methods is None else methods)
     rows = {}
-    for p in range(planes):
+    for p in counted(range(planes), progress, "planes", "plane"):
         rng = np.random.default_rng([seed, p])
         scene = random_plane_scene(rng, n_points=points)
         z1 = rng.standard_normal((points, 2))
@@ -315,7 +318,7 @@ def markdown_text(summary, params: dict, methods=None) -> str:
 
 
 def run(out_dir, planes=100, sigmas=DEFAULT_SIGMAS, points=50, affine_noise=0.02, seed=0,
-        plots=True, methods=None) -> Path:
+        plots=True, methods=None, progress=None) -> Path:
     """Run the benchmark and write ``synthetic.csv``, ``synthetic.md`` and plots.
 
     Parameters
@@ -326,6 +329,8 @@ def run(out_dir, planes=100, sigmas=DEFAULT_SIGMAS, points=50, affine_noise=0.02
     affine_noise : spread of the regime-2 affine factor I + N(0, ·).
     seed : seed of every draw. plots : also write the PNG figures.
     methods : label → :class:`SyntheticMethod` (default :data:`METHODS`).
+    progress : :class:`hafpipe.progress.Progress`, optional
+        Steps per plane (:func:`run_benchmark`).
 
     Returns
     -------
@@ -346,7 +351,7 @@ def run(out_dir, planes=100, sigmas=DEFAULT_SIGMAS, points=50, affine_noise=0.02
     out.mkdir(parents=True, exist_ok=True)
 
     t0 = time.perf_counter()
-    result = run_benchmark(planes, sigmas, points, affine_noise, seed, methods)
+    result = run_benchmark(planes, sigmas, points, affine_noise, seed, methods, progress)
     log.info("synthetic benchmark: %d estimates in %.1f s", len(result.records),
              time.perf_counter() - t0)
     summary = result.summary

@@ -10,6 +10,7 @@ from ...bench.affine import (DATASETS, ECC_TIMING_ACS, METHODS, SOURCES, SPARSE_
                              SPARSE_POINTS, plane_methods, run_bench)
 from ...errors import InputError
 from ..params import NameList
+from ..progress import reporter
 
 
 @click.command("affine")
@@ -49,8 +50,7 @@ def affine_command(ctx, out_dir, datasets, preset, overrides, data_root, cache_d
       hafpipe bench affine --out docs/bench
       hafpipe bench affine --datasets data_samples,graf --out /tmp/bench
     """
-    quiet = (ctx.obj or {}).get("quiet", False)
-    say = (lambda m: None) if quiet else (lambda m: click.echo(m, err=True))
+    say = reporter() or (lambda m: None)    # lines (and a bar per pair); nothing with -q
     args = ["hafpipe", "bench", "affine", "--out", str(out_dir), "--datasets", ",".join(datasets)]
     if preset:
         args += ["--config", str(preset)]

@@ -7,6 +7,7 @@ import click
 
 from ...bench.robustness import METHODS, method_rows, run
 from ..params import NameList, NumberList
+from ..progress import reporter
 
 
 @click.command("robustness")
@@ -54,6 +55,6 @@ def robustness_command(out_dir, seeds, max_iterations, ratios, points, sigma, af
     md = run(out_dir, seeds=seeds, ratios=ratios, points=points, sigma=sigma,
              affine_noise=affine_noise, threshold=threshold, max_iterations=max_iterations,
              fail_px=fail_px, speed_trials=speed_trials, blas_threads=blas_threads,
-             methods=methods)
+             methods=methods, progress=reporter())
     click.echo(Path(md).read_text(encoding="utf-8"))
     click.echo(f"wrote {md}")

@@ -8,6 +8,7 @@ import numpy as np
 
 from ...bench.synthetic import DEFAULT_SIGMAS, K_NEIGHBOURS, run
 from ..params import NumberList
+from ..progress import reporter
 
 
 @click.command("synthetic")
@@ -36,5 +37,5 @@ def synthetic_command(planes, sigmas, points, affine_noise, seed, out_dir, no_pl
       hafpipe bench synthetic --planes 20 --sigmas 0.5,1 --no-plots --out /tmp/bench
     """
     md = run(out_dir, planes=planes, sigmas=sigmas, points=points, affine_noise=affine_noise,
-             seed=seed, plots=not no_plots)
+             seed=seed, plots=not no_plots, progress=reporter())
     click.echo(f"wrote {md}")
