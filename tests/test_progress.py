@@ -13,7 +13,7 @@ import pytest
 
 from hafpipe.features import asift
 from hafpipe.features.match_config import MatchConfig
-from hafpipe.progress import counted, step
+from hafpipe.progress import counted, step, steps_only
 
 
 class Recorder:
@@ -47,6 +47,11 @@ def test_step_and_counted_reach_the_total():
     assert list(counted(["a", "b", "c"], rec, "items", "item")) == ["a", "b", "c"]
     assert rec.of("items") == [(0, 3), (1, 3), (2, 3), (3, 3)]
     assert rec.steps[0][3] == "item"
+    inner = steps_only(rec)              # steps passed on, lines dropped
+    inner("a line")
+    inner.step(1, 3, "items", "item")
+    assert rec.lines == [] and rec.steps[-1] == ("items", 1, 3, "item")
+    assert steps_only(print) is None and steps_only(None) is None
     rec = Recorder()
     assert list(counted(iter(range(2)), rec, "gen")) == [0, 1]
     assert rec.of("gen") == [(0, None), (1, None), (2, None), (2, 2)]

@@ -99,7 +99,8 @@ class NormalsResult:
 
 
 def evaluate(cfg: dict, variant_cfg: dict, work, data_root=None, pairs=MODEL_HOUSE_PAIRS,
-             rhe_pairs: int = 10, force: bool = False, samples=SAMPLES) -> NormalsResult:
+             rhe_pairs: int = 10, force: bool = False, samples=SAMPLES,
+             progress=None) -> NormalsResult:
     """Run (or reuse) the pipeline runs and measure them.
 
     Parameters
@@ -108,7 +109,7 @@ def evaluate(cfg: dict, variant_cfg: dict, work, data_root=None, pairs=MODEL_HOU
     variant_cfg : the same with :data:`SIDE_WALL_VARIANT`, for the Model House
         pairs rerun when a side wall is missing.
     work : folder of the cached run folders.
-    data_root, pairs, rhe_pairs, force, samples : see :func:`run`.
+    data_root, pairs, rhe_pairs, force, samples, progress : see :func:`run`.
     """
     from ..datasets.sample import read_sample
     from ..io import read_image
@@ -120,7 +121,7 @@ def evaluate(cfg: dict, variant_cfg: dict, work, data_root=None, pairs=MODEL_HOU
     truth = read_sample(samples).truth
     root = ensure_run(truth.path("image_1"), truth.path("image_2"),
                       (truth.path("camera_1"), truth.path("camera_2")),
-                      work / "data_samples", cfg, force=force)
+                      work / "data_samples", cfg, force=force, progress=progress)
     labels_img = read_image(truth.path("labels_1"))[0]
     sample_planes, unmatched = measure_samples(load_run(root), truth, labels_img)
     result = NormalsResult(root, sample_planes, unmatched)
@@ -145,7 +146,8 @@ def evaluate(cfg: dict, variant_cfg: dict, work, data_root=None, pairs=MODEL_HOU
                 continue
             img1, img2, cams = v1.image, v2.image, (v1.P, v2.P)
             vertical, long_dir, how = house_references(sequence, sequence.projection(v1))
-            base = ensure_run(img1, img2, cams, work / f"model_house_{a}-{b}", cfg, force=force)
+            base = ensure_run(img1, img2, cams, work / f"model_house_{a}-{b}", cfg, force=force,
+                              progress=progress)
             hr = measure_house(load_run(base), (a, b), "preset", vertical, long_dir, how)
             house_runs.append(hr)
             by_pair[a, b] = (img1, img2, cams, base, vertical, long_dir, how)
@@ -156,7 +158,8 @@ def evaluate(cfg: dict, variant_cfg: dict, work, data_root=None, pairs=MODEL_HOU
                          "(runs marked *).")
             for (a, b), (img1, img2, cams, base, vertical, long_dir, how) in by_pair.items():
                 root_v = ensure_run(img1, img2, cams, work / f"model_house_{a}-{b}_variant",
-                                    variant_cfg, seed_from=base, force=force)
+                                    variant_cfg, seed_from=base, force=force,
+                                    progress=progress)
                 house_runs.append(measure_house(load_run(root_v), (a, b), label_v, vertical,
                                                 long_dir, how))
         if house_runs and all(r.plane_of("side wall") is None for r in house_runs):
@@ -186,7 +189,7 @@ def evaluate(cfg: dict, variant_cfg: dict, work, data_root=None, pairs=MODEL_HOU
 
 def run(out_dir, preset: str | None = "default", work=None, data_root=None,
         pairs=MODEL_HOUSE_PAIRS, overrides=(), rhe_pairs: int = 10, force: bool = False,
-        samples=SAMPLES) -> Path:
+        samples=SAMPLES, progress=None) -> Path:
     """Run the benchmark; write ``normals.md`` and ``normals.csv`` into ``out_dir``.
 
     Parameters
@@ -201,6 +204,8 @@ def run(out_dir, preset: str | None = "default", work=None, data_root=None,
     rhe_pairs : point pairs of the RHE timing (0: skip the timing).
     force : redo every pipeline stage.
     samples : the data_samples folder.
+    progress : :class:`hafpipe.progress.Progress`, optional
+        Hears the steps of every pipeline run (the matcher's views, …).
 
     Returns
     -------
@@ -218,7 +223,8 @@ def run(out_dir, preset: str | None = "default", work=None, data_root=None,
     overrides = tuple(overrides)
     cfg = bench_config(preset, overrides)
     variant_cfg = bench_config(preset, (*overrides, *SIDE_WALL_VARIANT))
-    res = evaluate(cfg, variant_cfg, work, data_root, pairs, rhe_pairs, force, samples)
+    res = evaluate(cfg, variant_cfg, work, data_root, pairs, rhe_pairs, force, samples,
+                   progress)
 
     text_samples = samples_section(res.sample_planes, res.unmatched, res.sample_root, csv_rows)
     notes = list(res.notes)

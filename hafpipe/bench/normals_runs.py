@@ -20,6 +20,7 @@ from ..errors import HafpipeError, InputError
 from ..geometry.normals import (angle_between, normal_from_homography, normals_from_affines,
                                 robust_mean_normal)
 from ..metrics import mean_transfer_vs_truth
+from ..progress import steps_only
 from .common import DATA_ROOT, PROJECT_ROOT
 from .normals_geometry import (angle_deg, axis_angle_deg, classify_planes, deg, labels_at,
                                long_horizontal_from_lines, match_planes, PlaneMatch,
@@ -99,7 +100,7 @@ def bench_config(preset: str | None, overrides=()) -> dict:
 
 
 def ensure_run(image1, image2, cameras, out_dir, cfg: dict, seed_from=None,
-               force: bool = False) -> Path:
+               force: bool = False, progress=None) -> Path:
     """Run (or reuse) the pipeline into ``out_dir``; returns the folder.
 
     Parameters
@@ -112,6 +113,8 @@ def ensure_run(image1, image2, cameras, out_dir, cfg: dict, seed_from=None,
         ``out_dir`` has none (the fingerprints decide whether they are
         reused: a different match configuration recomputes them).
     force : redo every stage.
+    progress : :class:`hafpipe.progress.Progress`, optional
+        Hears the pipeline's steps (not its lines).
     """
     from ..pipeline import run_pipeline
 
@@ -124,7 +127,7 @@ def ensure_run(image1, image2, cameras, out_dir, cfg: dict, seed_from=None,
                 shutil.copy2(src, out / name)
     t0 = time.perf_counter()
     run_pipeline(image1, image2, out, cfg, cameras=tuple(str(c) for c in cameras),
-                 overwrite=force)
+                 overwrite=force, progress=steps_only(progress))
     log.info("bench normals: %s ready in %.1f s", out, time.perf_counter() - t0)
     return out
 

@@ -5,7 +5,8 @@ text, and steps ``done``/``total`` of a task). This module decides what a
 user sees, on stderr:
 
 * ``bar`` (the default when stderr is a terminal): a tqdm bar per task with
-  its count, rate and time left; the lines are printed above the bars;
+  its count, rate and time left; the lines (and log records) are printed
+  above the bars;
 * ``plain`` (the default otherwise: logs, ``make``, pipes): the lines
   alone, exactly as they always were; steps are not shown;
 * ``-q``: nothing.
@@ -72,7 +73,7 @@ class Bars(PlainLines):
 
         bar = self.bars.get(label)
         if bar is None:
-            desc = f"[{self.prefix}] {label}" if self.prefix else label
+            desc = f"[{self.prefix}] {label}" if self.prefix and label != self.prefix else label
             bar = self.bars[label] = tqdm(total=total, desc=desc, unit=unit or "it",
                                           file=self._file(), leave=False, dynamic_ncols=True,
                                           mininterval=0.2, smoothing=0.1)
@@ -121,5 +122,9 @@ def reporter(prefix: str | None = None):
         return PlainLines(prefix)
     bars = Bars(prefix)
     if ctx is not None:
+        # Log records (warnings, -v) printed above the bars rather than through them.
+        from tqdm.contrib.logging import logging_redirect_tqdm
+
+        ctx.with_resource(logging_redirect_tqdm())
         ctx.call_on_close(bars.close)
     return bars

@@ -6,6 +6,7 @@ from pathlib import Path
 import click
 
 from ...bench.normals import DEFAULT_DATA, MODEL_HOUSE_PAIRS, run
+from ..progress import reporter
 
 
 def _parse_pairs(ctx, param, value):
@@ -47,5 +48,5 @@ def normals_command(out_dir, preset, overrides, work, data_root, pairs, rhe_pair
       hafpipe bench normals --out docs/bench
     """
     md = run(out_dir, preset=preset, work=work, data_root=data_root, pairs=pairs,
-             overrides=overrides, rhe_pairs=rhe_pairs, force=force)
+             overrides=overrides, rhe_pairs=rhe_pairs, force=force, progress=reporter())
     click.echo(f"wrote {md}")
