@@ -53,10 +53,11 @@ def cli(ctx, verbose, quiet, progress):
     Errors are one line on stderr: "hafpipe: error: <message>".
 
     Progress goes to stderr. On a terminal, matching (per simulated view),
-    the segment, affine and estimate stages and every eval/bench loop show
-    a bar with count, rate and time left; otherwise (a log, make, a pipe)
-    one plain line per step ("[run] match", …). --progress chooses; -q
-    shows neither.
+    the segment, affine and estimate stages, every eval (per pair or
+    sequence) and bench synthetic, robustness, affine and normals show a
+    bar with count, rate and time left; otherwise (a log, make, a pipe) one
+    plain line per step ("[run] match", …). --progress chooses; -q shows
+    neither.
     """
     level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
