@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 HAFPIPE := $(BIN)/hafpipe
 export VTK_DEFAULT_OPENGL_WINDOW ?= vtkEGLRenderWindow
 
-.PHONY: install demo test test-fast bench eval batch data-samples clean
+.PHONY: install demo test test-fast bench bench-scale eval batch data-samples clean
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
@@ -37,6 +37,12 @@ bench: $(STAMP)
 	$(HAFPIPE) bench normals --out docs/bench
 	$(HAFPIPE) bench rhe --out docs/bench
 	$(HAFPIPE) bench affine-speed --out docs/bench
+
+## bench-scale: peak memory and time of `hafpipe run` against image size (0.3–24 MP) and
+## the working size's cost (about 30 min on 2 cores) → docs/bench/scale.md, working_size.md
+bench-scale: $(STAMP)
+	$(HAFPIPE) bench scale --by-stage --out docs/bench
+	$(HAFPIPE) bench working-size --out docs/bench
 
 ## eval: the public benchmarks in ../shared/data → docs/results/ (eval planes keeps its
 ##   run folders in docs/results/cache/planes-model_house/: a rerun skips what is done)

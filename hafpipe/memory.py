@@ -21,6 +21,7 @@ the estimates are meant to be upper bounds within a factor of about 1.5.
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from .errors import InputError
@@ -67,8 +68,10 @@ def memory_limit(cfg: dict | None) -> tuple[int | None, str]:
     return None, "no limit"
 
 
-def _gb(n: float) -> str:
-    return f"{n / 1e9:.2f} GB" if n >= 1e8 else f"{n / 1e6:.0f} MB"
+def _size(n: float) -> str:
+    """Bytes as GB (MB below 0.1 GB), with the MiB of ``memory.max_mb``."""
+    text = f"{n / 1e9:.2f} GB" if n >= 1e8 else f"{n / 1e6:.0f} MB"
+    return f"{text} = {math.ceil(n / MIB)} MiB"
 
 
 def check_memory(stage: str, need: float, cfg: dict | None, what: str,
@@ -92,9 +95,9 @@ def check_memory(stage: str, need: float, cfg: dict | None, what: str,
     limit, source = memory_limit(cfg)
     if limit is None or need <= limit:
         return
-    raise InputError(f"{stage}: {what} needs about {_gb(need)} of memory, more than "
-                     f"{_gb(limit)} ({source}); lower {options}, or set memory.max_mb "
-                     f"if more is available")
+    raise InputError(f"{stage}: {what} needs about {_size(need)} of memory, more than "
+                     f"{_size(limit)} ({source}); lower {options}, or raise memory.max_mb "
+                     f"if more is free")
 
 
 def decode_bytes(shape, file_bytes: int = 0) -> int:

@@ -228,3 +228,47 @@ def test_upsampled_pair_gives_h_in_full_resolution_pixels(upsampled, tmp_path):
                 "--set", "render.overlay_max_side=0", "--set", "render.export_3d=false",
                 "--set", "memory.max_mb=8")
     assert r.returncode == 2 and "render.overlay_max_side" in r.stderr, r.stderr
+
+
+# --------------------------------------------------------------------------- the benchmark
+
+def test_scaled_sample_cameras_follow_the_pixels(tmp_path):
+    """P' = T P with x' = (x + ½)·s − ½: a point of the scene projects where the
+    resized image shows it; 0.3 MP is the sample itself."""
+    from hafpipe.io.cameras import read_camera
+
+    same = write_scaled_sample(tmp_path / "s", 0.3)
+    assert same.size == (640, 480)
+    assert same.image1.read_bytes() == (SAMPLES / "corner_1.png").read_bytes()
+    assert same.camera2.read_bytes() == (SAMPLES / "corner_2.P").read_bytes()
+    big = write_scaled_sample(tmp_path / "b", 1.0)
+    assert big.size == size_for_megapixels((480, 640), 1.0) == (1155, 866)
+    P, Pb = read_camera(SAMPLES / "corner_2.P"), read_camera(big.camera2)
+    X = np.array([0.3, -0.2, 9.0, 1.0])
+    x, xb = P @ X, Pb @ X
+    x, xb = x[:2] / x[2], xb[:2] / xb[2]
+    s = np.array([1155 / 640, 866 / 480])
+    np.testing.assert_allclose(xb, (x + 0.5) * s - 0.5, atol=1e-9)
+    img = cv2.imread(str(big.image1))
+    assert img.shape == (866, 1155, 3)
+    again = write_scaled_sample(tmp_path / "b", 1.0)       # kept, not rewritten
+    assert again.image1.stat().st_mtime_ns == big.image1.stat().st_mtime_ns
+
+
+def test_child_peak_memory_is_the_childs_own():
+    from hafpipe.bench.scale import run_child
+
+    code = "import numpy as np; a = np.ones(300_000_000 // 8); print(a.sum() > 0)"
+    big = run_child([sys.executable, "-c", code], capture=True)
+    small = run_child([sys.executable, "-c", "print(1)"], capture=True)
+    assert big.returncode == 0 and big.stdout.strip() == "True"
+    assert big.peak_rss > 300e6 > small.peak_rss
+    assert big.seconds > 0
+
+
+def test_bench_commands_have_examples():
+    for name in ("scale", "working-size"):
+        r = hafpipe("bench", name, "--help")
+        assert r.returncode == 0 and "Example" in r.stdout, r.stdout
+    r = hafpipe("bench", "scale", "--modes", "nope", "--sizes", "0.3", "--out", "/nonexistent")
+    assert r.returncode == 2 and "unknown mode" in r.stderr

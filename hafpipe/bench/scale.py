@@ -114,7 +114,9 @@ class ScaleRow:
     stage_peak_rss: dict = field(default_factory=dict)
     stage_alone_seconds: dict = field(default_factory=dict)
     h_transfer_px: list | None = None     # per paired plane, reference pixels
-    label_agreement: float | None = None
+    normal_angle_deg: list | None = None  # per paired plane, calibrated runs
+    label_agreement: float | None = None  # same plane, where both runs have a plane point
+    outlier_share: float | None = None    # reference plane points that are outliers here
     error: str = ""
 
 
@@ -158,7 +160,7 @@ def measure(work_dir, sizes=DEFAULT_SIZES, modes=MODES, preset: str | None = Non
                 row.stage_seconds = dict(s.get("stage_seconds") or {})
             log(f"scale: {mp:g} MP {mode}: {run.seconds:.1f} s, "
                 f"{run.peak_rss / 1e9:.2f} GB peak{' — ' + row.error if row.error else ''}")
-            if by_stage and run.returncode == 0:
+            if by_stage and run.returncode == 0 and mp == max(sizes):
                 for stage in STAGES:
                     if stage == "normals" and mode != "calibrated":
                         continue
@@ -211,7 +213,7 @@ def _agreement(rows) -> None:
         d, j = tree.query(np.hstack([a1, a2]), distance_upper_bound=math.sqrt(2.0))
         near = np.isfinite(d)
         # pair planes by the labels of the shared matches
-        errors, mapping = [], {}
+        errors, mapping, normal_angles = [], {}, []
         for p in s0["planes"]:
             k = p["id"]
             on = near & (lab0 == k)
@@ -223,7 +225,11 @@ def _agreement(rows) -> None:
                 continue
             mapping[k] = int(vals[counts.argmax()])
             H0 = _best_h(p)
-            H1 = next((_best_h(q) for q in s1["planes"] if q["id"] == mapping[k]), None)
+            q = next((q for q in s1["planes"] if q["id"] == mapping[k]), {})
+            H1 = _best_h(q) if q else None
+            if p.get("normal") is not None and q.get("normal") is not None:
+                c = abs(float(np.dot(p["normal"], q["normal"])))
+                normal_angles.append(math.degrees(math.acos(min(1.0, c))))
             if H0 is None or H1 is None:
                 continue
             x = a1[lab0 == k]
@@ -231,9 +237,15 @@ def _agreement(rows) -> None:
             errors.append(float(np.mean(np.linalg.norm(
                 apply_homography(H1_ref, x) - apply_homography(H0, x), axis=1))))
         row.h_transfer_px = errors
+        row.normal_angle_deg = normal_angles
         if near.any():
-            want = np.array([mapping.get(int(v), -2) if v >= 0 else -1 for v in lab0[near]])
-            row.label_agreement = float(np.mean(lab1[j[near]] == want))
+            ref_lab, lab = lab0[near], lab1[j[near]]
+            want = np.array([mapping.get(int(v), -2) for v in ref_lab])
+            both = (ref_lab >= 0) & (lab >= 0)
+            row.label_agreement = float(np.mean(lab[both] == want[both])) if both.any() \
+                else None
+            on_ref = ref_lab >= 0
+            row.outlier_share = float(np.mean(lab[on_ref] < 0)) if on_ref.any() else None
 
 
 def _gb(b) -> str:
@@ -244,24 +256,29 @@ def report(rows: list[ScaleRow], command: str, work_dir) -> tuple[str, list[dict
     """Markdown, CSV rows and JSON of the measurements."""
     by = {(r.mode, round(r.megapixels)): r for r in rows}
     header = ["size", "pixels", "mode", "wall (s)", "× 1 MP", "peak RSS (GB)", "matches",
-              "planes", "H vs 1 MP (px, per plane)", "labels agree"]
+              "planes", "H vs 1 MP (px, per plane)", "normals vs 1 MP (°)", "labels agree",
+              "1 MP plane points: outliers here"]
     table = []
     csv_rows = []
     for r in rows:
         ref = next((q for q in rows if q.mode == r.mode and abs(q.megapixels - 1) < 0.05), None)
         ratio = r.seconds / ref.seconds if ref and not ref.error and not r.error else math.nan
-        h = ", ".join(f"{e:.2f}" for e in r.h_transfer_px) if r.h_transfer_px else "—"
+        h = ", ".join(f"{e:.3f}" for e in r.h_transfer_px) if r.h_transfer_px else "—"
+        na = ", ".join(f"{e:.3f}" for e in r.normal_angle_deg) if r.normal_angle_deg else "—"
         table.append([f"{r.megapixels:g} MP", f"{r.width}×{r.height}", r.mode,
                       fmt(r.seconds, 1), fmt(ratio, 2), _gb(r.peak_rss),
                       r.n_matches if r.n_matches is not None else "—",
-                      r.n_planes if r.n_planes is not None else (r.error or "—"), h,
-                      fmt(r.label_agreement, 3)])
+                      r.n_planes if r.n_planes is not None else (r.error or "—"), h, na,
+                      fmt(r.label_agreement, 4), fmt(r.outlier_share, 3)])
         csv_rows.append({"megapixels": r.megapixels, "width": r.width, "height": r.height,
                          "mode": r.mode, "wall_seconds": round(r.seconds, 2),
                          "time_ratio_1mp": ratio, "peak_rss_bytes": r.peak_rss,
                          "n_matches": r.n_matches, "n_planes": r.n_planes,
                          "h_transfer_px_max": max(r.h_transfer_px) if r.h_transfer_px else None,
-                         "label_agreement": r.label_agreement, "error": r.error})
+                         "normal_angle_deg_max": max(r.normal_angle_deg)
+                         if r.normal_angle_deg else None,
+                         "label_agreement": r.label_agreement,
+                         "outlier_share": r.outlier_share, "error": r.error})
     lines = ["# Scale: peak memory and time of `hafpipe run` against image size", "",
              run_header(command), f"Machine: {host_summary()}; {load_summary()}.", "",
              "The same scene at every size: the bundled calibrated sample (640×480 = 0.3 MP, "
@@ -271,9 +288,13 @@ def report(rows: list[ScaleRow], command: str, work_dir) -> tuple[str, list[dict
              "downscaled; every later stage works in the original pixels. "
              "H vs 1 MP: each plane's H brought to the 1 MP pixels (S⁻¹ H S) against the "
              "1 MP run's H of the same plane, mean transfer distance over that plane's "
-             "1 MP inliers, in 1 MP pixels. Labels agree: share of the 1 MP run's matches "
-             "whose counterpart here (within 1.4 px in both images, in 1 MP pixels) has "
-             "the same plane.", "", markdown_table(header, table)]
+             "1 MP inliers, in 1 MP pixels; normals: angle to the 1 MP run's normal of the "
+             "same plane. Corresponding matches: a 1 MP match and this run's match nearest "
+             "to it within 1.4 px in both images (in 1 MP pixels). Labels agree: share of "
+             "them on the same plane where both are plane points; outliers here: share of "
+             "the 1 MP plane points whose counterpart is an outlier in this run (the "
+             "thresholds are in original pixels, finer in the 1 MP pixels as the image "
+             "grows).", "", markdown_table(header, table)]
     checks = []
     for mode in MODES:
         big, ref = by.get((mode, 24)), by.get((mode, 1))
@@ -322,7 +343,7 @@ def run(out_dir, work_dir, sizes=DEFAULT_SIZES, modes=MODES, preset=None, overri
     sizes : megapixels (a size within 2 % of the sample's is the sample itself).
     modes : subset of :data:`MODES`.
     preset, overrides : configuration of every run (``--config``, ``--set``).
-    by_stage : also redo each stage alone for its own peak memory.
+    by_stage : also redo each stage of the largest size alone, for its own peak memory.
     command : the command line, for the report.
     log : optional ``log(message)`` after each run.
 

@@ -24,7 +24,7 @@ from ..params import NumberList
 @click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
               help="Extra option for every run (repeatable).")
 @click.option("--by-stage", is_flag=True,
-              help="Also redo each stage alone for its own peak memory (doubles the time).")
+              help="Also redo each stage of the largest size alone, for its own peak memory.")
 @click.option("--work", type=click.Path(file_okay=False, path_type=Path),
               default=Path("out/bench-scale"), show_default=True,
               help="Folder of the resized inputs and the runs (kept).")
@@ -36,8 +36,9 @@ def scale_command(ctx, sizes, modes, preset, overrides, by_stage, work, out_dir)
     """Peak memory and wall time of `hafpipe run` against image size (0.3–24 MP).
 
     The bundled sample resized to each size, run uncalibrated and calibrated
-    in child processes one after the other; H and plane labels compared with
-    the 1 MP run's. Takes about 15 minutes on 2 cores (make bench-scale).
+    in child processes one after the other; H, normals and plane labels
+    compared with the 1 MP run's. About 20 minutes on 2 cores with
+    --by-stage (make bench-scale).
 
     \b
     Examples:
