@@ -23,6 +23,10 @@ normals        ``evaluate(cfg, variant_cfg, work, data_root,     ``run(out_dir, 
 rhe_speed      —                                                 ``run(out_dir, **options)
                                                                  -> (RHESpeed, md)``
 affine_speed   —                                                 ``run(out_dir, …) -> md``
+scale          ``measure(work_dir, sizes, modes, …)``            ``run(out_dir, work_dir,
+               ``-> list[ScaleRow]`` (child ``hafpipe run``)     …) -> Path``
+working_size   ``measure_one(kind, path, side) -> dict``         ``run(out_dir, work_dir,
+               (in a child process)                              …) -> Path``
 =============  ===============================================  ==========================
 
 * :mod:`.synthetic` — planes of random cameras, three affine regimes
@@ -36,4 +40,8 @@ affine_speed   —                                                 ``run(out_dir
   the report in :mod:`.normals_report`.
 * :mod:`.rhe_speed`, :mod:`.affine_speed` — timings (and accuracy) of RHE
   and of AC refinement; :mod:`.common` — timing, a test texture, paths.
+* :mod:`.scale` — peak memory and time of ``hafpipe run`` against image
+  size (the sample resized by :mod:`.scale_inputs`), agreement with the 1 MP
+  run; :mod:`.working_size` — ASIFT's cost and accuracy against
+  ``match.max_image_side``.
 """

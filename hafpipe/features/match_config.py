@@ -23,11 +23,12 @@ MIN_IMAGE_SIDE = 16
 
 #: Default working size (``max_image_side``), px: a larger image is matched
 #: downscaled so that its longer side is this long; every later stage works in
-#: the original pixels. Chosen by measurement (docs/bench/scale.md, "Working
-#: size"): ASIFT's time and memory grow with the working pixels (24 MP photo:
-#: ~1.7 GB peak at 1800 px, > 8 GB at full size) while the accuracy of H in
-#: the original pixels stops improving above ~1400 px; 1800 keeps every image
-#: of the bundled sample and of the public data sets (≤ 1712 px) at full size.
+#: the original pixels. Chosen by measurement (docs/bench/working_size.md and
+#: scale.md; docs/config.md, "Working image size"): ASIFT's time and memory
+#: grow with the working pixels (24 MP sample: 1.57 GB and 60 s at 1800 px,
+#: 319 s at full size); the accuracy of H on 1712 px photos saturates at
+#: 1400 px on one pair, not on another; 1800 keeps every image of the bundled
+#: sample and of the public data sets (≤ 1712 px) at full size.
 WORKING_SIZE = 1800
 
 
