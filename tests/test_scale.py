@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -255,14 +256,22 @@ def test_scaled_sample_cameras_follow_the_pixels(tmp_path):
     assert again.image1.stat().st_mtime_ns == big.image1.stat().st_mtime_ns
 
 
-def test_child_peak_memory_is_the_childs_own():
+def test_child_peak_memory_is_the_childs_own(tmp_path):
+    """Not the parent's: this test process may be larger than the small child."""
     from hafpipe.bench.scale import run_child
 
-    code = "import numpy as np; a = np.ones(300_000_000 // 8); print(a.sum() > 0)"
-    big = run_child([sys.executable, "-c", code], capture=True)
-    small = run_child([sys.executable, "-c", "print(1)"], capture=True)
-    assert big.returncode == 0 and big.stdout.strip() == "True"
-    assert big.peak_rss > 300e6 > small.peak_rss
+    (tmp_path / "bigalloc.py").write_text(
+        "import numpy as np\na = np.ones(300_000_000 // 8)\nprint(a.sum() > 0)\n")
+    (tmp_path / "smallone.py").write_text("print(1)\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(ROOT)]))
+    ballast = np.ones(400_000_000 // 8)              # the parent: > 400 MB resident
+    big = run_child([sys.executable, "-m", "bigalloc"], env=env, capture=True)
+    small = run_child([sys.executable, "-m", "smallone"], env=env, capture=True)
+    assert ballast.sum() > 0
+    assert big.returncode == 0 and big.stdout.strip() == "True", big.stderr
+    assert small.returncode == 0 and small.stdout.strip() == "1", small.stderr
+    if Path("/proc/self/status").exists():
+        assert 300e6 < big.peak_rss < 400e6 and small.peak_rss < 100e6
     assert big.seconds > 0
 
 

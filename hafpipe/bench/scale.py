@@ -4,8 +4,7 @@ The same scene at every size: the bundled calibrated sample (640×480, the
 0.3 MP row, used as it is) resized to 1, 3, 12 and 24 MP by
 :func:`~hafpipe.bench.scale_inputs.write_scaled_sample` (bicubic; cameras
 ``P' = T P``). Each run is a child process ``python -m hafpipe run`` whose
-peak resident memory comes from ``os.wait4`` (the child's own
-``ru_maxrss``), run uncalibrated and calibrated (``--cameras``), one after
+peak resident memory is its own ``VmHWM`` (:mod:`.peak`), run uncalibrated and calibrated (``--cameras``), one after
 the other. Optionally (``by_stage``) every stage is then redone alone
 (``hafpipe <stage> --force``), each in its own child, for the peak memory
 and time of each stage.
@@ -61,28 +60,38 @@ class ChildRun:
 
 
 def run_child(args, env=None, cwd=None, capture: bool = False) -> ChildRun:
-    """Run ``args`` and measure it: wall time and the child's peak RSS (``os.wait4``).
+    """Run ``args`` and measure it: wall time and the child's own peak RSS.
 
-    The child's stderr is collected (its tail kept); its stdout too with
-    ``capture``, else discarded.
+    A ``[python, "-m", MODULE, …]`` command runs under
+    :mod:`hafpipe.bench.peak`, which records the child's ``VmHWM`` (its own
+    memory only); other commands, or where /proc is missing, get
+    ``ru_maxrss`` from ``os.wait4`` (on Linux at least the parent's resident
+    size at the spawn, see :mod:`.peak`). The child's stderr is collected
+    (its tail kept); its stdout too with ``capture``, else discarded.
     """
     import tempfile
 
+    args = [str(a) for a in args]
     t0 = time.perf_counter()
-    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
-        p = subprocess.Popen(args, stdout=out if capture else subprocess.DEVNULL, stderr=err,
-                             env=env, cwd=cwd)
-        _, status, usage = os.wait4(p.pid, 0)
-        p.returncode = os.waitstatus_to_exitcode(status)
-        seconds = time.perf_counter() - t0
-        out.seek(0)
-        err.seek(0)
-        text_out, text_err = out.read().decode("utf-8", "replace"), \
-            err.read().decode("utf-8", "replace")
-    # ru_maxrss is in KiB on Linux (bytes on macOS)
-    scale = 1 if sys.platform == "darwin" else 1024
-    return ChildRun(p.returncode, seconds, int(usage.ru_maxrss) * scale,
-                    text_err[-2000:], text_out)
+    with tempfile.TemporaryDirectory() as tmp:
+        hwm = Path(tmp) / "peak"
+        if len(args) > 2 and args[1] == "-m" and Path("/proc/self/status").exists():
+            args = [args[0], "-m", "hafpipe.bench.peak", str(hwm), *args[2:]]
+        with open(Path(tmp) / "out", "w+b") as out, open(Path(tmp) / "err", "w+b") as err:
+            p = subprocess.Popen(args, stdout=out if capture else subprocess.DEVNULL,
+                                 stderr=err, env=env, cwd=cwd)
+            _, status, usage = os.wait4(p.pid, 0)
+            p.returncode = os.waitstatus_to_exitcode(status)
+            seconds = time.perf_counter() - t0
+            out.seek(0)
+            err.seek(0)
+            text_out = out.read().decode("utf-8", "replace")
+            text_err = err.read().decode("utf-8", "replace")
+        # ru_maxrss is in KiB on Linux (bytes on macOS)
+        peak = int(usage.ru_maxrss) * (1 if sys.platform == "darwin" else 1024)
+        if hwm.is_file():
+            peak = int(hwm.read_text())
+    return ChildRun(p.returncode, seconds, peak, text_err[-2000:], text_out)
 
 
 def _hafpipe(*args) -> list[str]:
@@ -283,7 +292,8 @@ def report(rows: list[ScaleRow], command: str, work_dir) -> tuple[str, list[dict
              run_header(command), f"Machine: {host_summary()}; {load_summary()}.", "",
              "The same scene at every size: the bundled calibrated sample (640×480 = 0.3 MP, "
              "as it is) resized bicubically (cameras P' = T P). Each run is one child "
-             "process `hafpipe run`; peak RSS is the child's `ru_maxrss` (`os.wait4`). "
+             "process `hafpipe run`; peak RSS is the child's own high-water mark (`VmHWM`, "
+             "recorded at its exit by `hafpipe.bench.peak`). "
              "Images above the working size (`match.max_image_side`) are matched "
              "downscaled; every later stage works in the original pixels. "
              "H vs 1 MP: each plane's H brought to the 1 MP pixels (S⁻¹ H S) against the "

@@ -2,7 +2,10 @@
 
 ASIFT matching alone (:func:`hafpipe.features.asift.match`, default options
 but ``max_image_side``) of large pairs at several working sizes, each in its
-own child process: wall time, peak resident memory (``os.wait4``), matches,
+own child process: wall time, peak resident memory (the child's ``VmHWM``,
+:mod:`.peak`; the figures in docs/bench/working_size.md were taken with
+``os.wait4``'s ``ru_maxrss``, which is at least the parent's resident size —
+here far below them), matches,
 the matches within 3 working pixels of the true homography ("correct"),
 their median error, and the accuracy of a homography fitted to each true
 plane's correct matches (OpenCV USAC_MAGSAC), as the mean transfer distance
