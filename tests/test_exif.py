@@ -353,3 +353,10 @@ def test_bad_focal_options_are_one_line_errors(general_pair):
         r = hafpipe("run", img, img, "--out", d / "bad", *args)
         assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert not (d / "bad").exists()
+
+
+def test_normals_of_an_uncalibrated_run_name_the_focal_options(general_pair):
+    d, _ = general_pair
+    _, _, out = _run(d, "uncal", (None, None), "--until", "estimate")   # (the last --until)
+    r = hafpipe("normals", "--out", out, "--config", "fast")
+    assert r.returncode == 2 and "--focal-px" in r.stderr and "EXIF" in r.stderr, r.stderr

@@ -51,8 +51,9 @@ def run(job) -> tuple[Normals, PointNormals]:
     ws, section = job.ws, job.cfg["normals"]
     f = fundamental_stage.load(ws)
     if not f.calibrated:
-        raise InputError("normals need calibrated cameras: give --cameras P1 P2 to "
-                         "`hafpipe match`/`run`, or [cameras] K1 in the config")
+        raise InputError("normals need calibrated cameras: give --cameras P1 P2, --focal-px F "
+                         "or --focal-35mm F to `hafpipe match`/`run` (or photos with an EXIF "
+                         "focal length), or [cameras] K1 in the config")
     K1, K2, R, t = f.calibration
     m = match_stage.load(ws)
     est = Estimates.load(ws.verified("estimate"))
