@@ -27,6 +27,9 @@ from hafpipe.features import MatchConfig
 from hafpipe.features.asift import (WORKING_SIZE, Features, match, match_features, matches_in,
                                     working_scale)
 from hafpipe.geometry import apply_homography
+from hafpipe.io.runfiles import MatchSet, RunInputs
+from hafpipe.stages import match as match_stage
+from hafpipe.stages.fundamental import sampson_distance
 from hafpipe.memory import (asift_bytes, check_memory, decode_bytes, memory_limit,
                             overlay_bytes, refine_bytes)
 
@@ -208,6 +211,12 @@ def test_upsampled_pair_gives_h_in_full_resolution_pixels(upsampled, tmp_path):
     T = upsampled.T
     m = np.load(out / "matches.npz")
     assert m["x1"][:, 0].max() > 700 and m["x1"][:, 1].max() > 500    # full-size pixels
+    # Matched at half size: the pixel thresholds of the later stages double.
+    assert float(m["pixel_scale"]) == 2.0
+    f = np.load(out / "fundamental.npz")
+    fast = load_config("fast")
+    sampson = sampson_distance(f["F"], m["x1"], m["x2"])
+    assert np.array_equal(f["inliers"], sampson < 2.0 * fast["fundamental"]["threshold"])
     s = json.loads((out / "summary.json").read_text())
     assert s["n_planes"] >= 3
     errors = []
@@ -229,6 +238,28 @@ def test_upsampled_pair_gives_h_in_full_resolution_pixels(upsampled, tmp_path):
                 "--set", "render.overlay_max_side=0", "--set", "render.export_3d=false",
                 "--set", "memory.max_mb=8")
     assert r.returncode == 2 and "render.overlay_max_side" in r.stderr, r.stderr
+
+
+def test_pixel_scale_is_the_larger_downscaling_factor(tmp_path):
+    """MatchSet.pixel_scale: original pixels per matched pixel; stored only when ≠ 1."""
+    inputs = RunInputs(image1={"path": "a", "sha256": "0", "width": 3600, "height": 2400},
+                       image2={"path": "b", "sha256": "1", "width": 1200, "height": 900})
+    assert match_stage.pixel_scale(inputs, 1800) == pytest.approx(2.0)
+    assert match_stage.pixel_scale(inputs, 900) == pytest.approx(4.0)
+    assert match_stage.pixel_scale(inputs, 0) == 1.0 and match_stage.pixel_scale(inputs, 4000) == 1.0
+    x = np.zeros((4, 2)) + np.arange(4)[:, None]
+    kw = dict(x1=x, x2=x, A=np.full((4, 2, 2), np.nan), ratio=np.zeros(4), size1=np.ones(4),
+              labels=np.full(4, -1), source="asift", fingerprint="f")
+    one, two = MatchSet(**kw), MatchSet(**kw, pixel_scale=2.0)
+    one.save(tmp_path / "one.npz")
+    two.save(tmp_path / "two.npz")
+    assert "pixel_scale" not in np.load(tmp_path / "one.npz").files   # full-size files unchanged
+    assert MatchSet.load(tmp_path / "one.npz").pixel_scale == 1.0
+    assert MatchSet.load(tmp_path / "two.npz").pixel_scale == 2.0
+    assert two.threshold(1.5) == 3.0 and one.threshold(1.5) == 1.5
+    for bad in (0.5, math.nan, math.inf):
+        with pytest.raises(InputError, match="pixel_scale"):
+            MatchSet(**kw, pixel_scale=bad)
 
 
 # --------------------------------------------------------------------------- the benchmark

@@ -34,6 +34,7 @@ read into, so that callers can move to attributes one at a time.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -210,6 +211,12 @@ class MatchSet(FieldAccess):
         Labels of an external file, −1 where none.
     source : str
         ``asift``/``sift``/``file``.
+    pixel_scale : float
+        How many original pixels one pixel of the images as matched is
+        (≥ 1): the larger of the two images' factors ``long side /
+        match.max_image_side`` when they were matched downscaled, else 1
+        (and 1 for external files). The later stages' pixel thresholds are
+        multiplied by it. Files without it read as 1.
     fingerprint : str or None; seconds : float or None
     """
 
@@ -223,10 +230,15 @@ class MatchSet(FieldAccess):
     size1: np.ndarray
     labels: np.ndarray
     source: str
+    pixel_scale: float = 1.0
     fingerprint: str | None = None
     seconds: float | None = None
 
     def __post_init__(self):
+        scale = float(self.pixel_scale)
+        if not (math.isfinite(scale) and scale >= 1.0):
+            raise InputError(f"matches pixel_scale must be a finite number ≥ 1, got {scale}")
+        object.__setattr__(self, "pixel_scale", scale)
         x1 = as_points(self.x1, "x1")
         n = x1.shape[0]
         _set(self, x1=x1, x2=as_points(self.x2, "x2", n=n),
@@ -240,16 +252,25 @@ class MatchSet(FieldAccess):
 
     def save(self, path) -> Path:
         """Write ``matches.npz``."""
+        # pixel_scale only when it is not 1, so that files of full-size
+        # matching keep their bytes.
+        extra = {} if self.pixel_scale == 1.0 else {"pixel_scale": np.float64(self.pixel_scale)}
         return _save_npz(self, path, source=self.source, **_seconds(self.seconds), x1=self.x1,
                          x2=self.x2, A=self.A, ratio=self.ratio, size1=self.size1,
-                         labels=self.labels)
+                         labels=self.labels, **extra)
 
     @classmethod
     def load(cls, path) -> "MatchSet":
         """Read ``matches.npz``."""
         d = load_npz(path, cls.KIND, cls.FORMAT_VERSION)
         return cls(x1=d["x1"], x2=d["x2"], A=d["A"], ratio=d["ratio"], size1=d["size1"],
-                   labels=d["labels"], source=str(d["source"]), **_meta(d))
+                   labels=d["labels"], source=str(d["source"]),
+                   pixel_scale=float(d["pixel_scale"]) if "pixel_scale" in d else 1.0,
+                   **_meta(d))
+
+    def threshold(self, px: float) -> float:
+        """A pixel threshold of the config in original pixels: ``px × pixel_scale``."""
+        return float(px) * self.pixel_scale
 
 
 # -- fundamental.npz ----------------------------------------------------------

@@ -181,6 +181,8 @@ def run(job) -> Estimates:
     specs = parse_methods(section)
     scoring_options(section)        # validated before any work
     m = match_stage.load(ws)
+    # The inlier threshold in the pixels of the images as matched (MatchSet.pixel_scale).
+    section = {**section, "threshold": m.threshold(section["threshold"])}
     f = fundamental_stage.load(ws)
     F = f.F
     planes = segment_stage.load(ws)

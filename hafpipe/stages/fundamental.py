@@ -132,6 +132,8 @@ def run(job) -> Fundamental:
     inputs = match_stage.load_inputs(job.ws)
     m = match_stage.load(job.ws)
     x1, x2 = m.x1, m.x2
+    # Thresholds in the pixels of the images as matched (MatchSet.pixel_scale).
+    section = {**section, "threshold": m.threshold(section["threshold"])}
     calib = calibration(job.cfg, inputs)
     if calib is not None and calib[4] == "P":
         K1, K2, R, t, _ = calib

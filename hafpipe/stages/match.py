@@ -61,11 +61,27 @@ def run(job) -> MatchSet:
         del g1, g2
         n = len(m.x1)
         result = MatchSet(x1=m.x1, x2=m.x2, A=m.A, ratio=m.ratio, size1=m.size1,
-                          labels=np.full(n, -1, dtype=np.int64), source=job.cfg["match"]["method"])
+                          labels=np.full(n, -1, dtype=np.int64), source=job.cfg["match"]["method"],
+                          pixel_scale=pixel_scale(inputs, job.cfg["match"]["max_image_side"]))
     if n < 4:
         raise NoPlaneError(f"only {n} matches between the images: too few to find a plane")
     log.info("match: %d correspondences (%s)", n, result.source)
     return result
+
+
+def pixel_scale(inputs: RunInputs, max_side: int) -> float:
+    """Original pixels per pixel of the images as matched (``MatchSet.pixel_scale``).
+
+    The larger of the two images' downscaling factors at the working size
+    ``max_side`` (:func:`hafpipe.features.asift.working_scale`); 1 when both
+    are matched at full size. Matches found at the working size are located
+    to about a working pixel, so the later stages' pixel thresholds are
+    multiplied by it.
+    """
+    from ..features.asift import working_scale
+
+    factors = [working_scale(shape, max_side)[1:] for shape in image_shapes(inputs)]
+    return max(1.0, *(1.0 / min(sx, sy) for sx, sy in factors))
 
 
 def image_shapes(inputs: RunInputs) -> list[tuple[int, int]]:

@@ -75,6 +75,9 @@ def run(job) -> Planes:
     section = job.cfg["segment"]
     progress = job.progress
     m = match_stage.load(job.ws)
+    # Thresholds in the pixels of the images as matched (MatchSet.pixel_scale).
+    section = {**section, "threshold": m.threshold(section["threshold"]),
+               "assign_threshold": m.threshold(section["assign_threshold"])}
     f = fundamental_stage.load(job.ws)
     n = len(m.x1)
     candidates = np.arange(n)
