@@ -161,9 +161,14 @@ def read_pts_txt(path) -> Matches:
 def _loadmat(path: Path) -> dict:
     from scipy.io import loadmat
 
+    return _read_matlab(path, loadmat)
+
+
+def _read_matlab(path: Path, reader):
+    """``reader(path)`` (scipy.io's ``loadmat``/``whosmat``) with one-line errors."""
     require_file(path, "MAT file")
     try:
-        return loadmat(path)
+        return reader(path)
     except NotImplementedError:
         raise InputError(f"cannot read {path}: MATLAB v7.3 (HDF5) files are not "
                          f"supported, save it with -v7") from None
@@ -191,16 +196,8 @@ def adelaide_mat_variables(path) -> dict[str, tuple[int, ...]]:
     """
     from scipy.io import whosmat
 
-    path = Path(path)
-    require_file(path, "MAT file")
-    try:
-        return {name: tuple(int(n) for n in shape) for name, shape, _ in whosmat(path)}
-    except NotImplementedError:
-        raise InputError(f"cannot read {path}: MATLAB v7.3 (HDF5) files are not "
-                         f"supported, save it with -v7") from None
-    except Exception as exc:  # scipy raises ValueError, TypeError, OSError, … on bad bytes
-        raise InputError(f"cannot read {path}: not a valid MATLAB file "
-                         f"({type(exc).__name__}: {exc})") from None
+    return {name: tuple(int(n) for n in shape)
+            for name, shape, _ in _read_matlab(Path(path), whosmat)}
 
 
 def read_homogr_vpts(path) -> tuple[Matches, np.ndarray | None]:
