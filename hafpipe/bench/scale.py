@@ -303,8 +303,8 @@ def report(rows: list[ScaleRow], command: str, work_dir) -> tuple[str, list[dict
              "to it within 1.4 px in both images (in 1 MP pixels). Labels agree: share of "
              "them on the same plane where both are plane points; outliers here: share of "
              "the 1 MP plane points whose counterpart is an outlier in this run (the "
-             "thresholds are in original pixels, finer in the 1 MP pixels as the image "
-             "grows).", "", markdown_table(header, table)]
+             "pixel thresholds are multiplied by the working factor, matches.npz's "
+             "pixel_scale, for images matched downscaled).", "", markdown_table(header, table)]
     checks = []
     for mode in MODES:
         big, ref = by.get((mode, 24)), by.get((mode, 1))
