@@ -279,7 +279,7 @@ def test_summary_refuses_a_required_file_of_another_run(copy, matches_file, tmp_
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "matches.npz was changed since it was written" in err
-    assert "run `hafpipe match IMAGE1 IMAGE2 [--cameras P1 P2] [--matches FILE] --out" in err
+    assert "run `hafpipe match IMAGE1 IMAGE2 [--cameras P1 P2 | --focal-px F] [--matches FILE] --out" in err
     assert snapshot(copy) == before
 
 

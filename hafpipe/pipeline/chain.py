@@ -195,7 +195,8 @@ def redo_command(name: str, root) -> str:
     ``root``, for messages: ``hafpipe segment --out DIR``; the match (and the
     inputs) need the images again: ``hafpipe match IMAGE1 IMAGE2 … --out DIR``."""
     if name in (INPUTS, "match"):
-        return f"hafpipe match IMAGE1 IMAGE2 [--cameras P1 P2] [--matches FILE] --out {root}"
+        return ("hafpipe match IMAGE1 IMAGE2 [--cameras P1 P2 | --focal-px F] "
+                f"[--matches FILE] --out {root}")
     return f"{stage(name).command} --out {root}"
 
 
