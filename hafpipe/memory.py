@@ -40,15 +40,21 @@ MIB = 1 << 20
 ASIFT_BYTES_PER_PIXEL = 750
 
 
-def available_bytes() -> int | None:
-    """``MemAvailable`` of ``/proc/meminfo`` in bytes, None where unknown."""
+def proc_kib_field(path, key: str) -> int | None:
+    """A ``Key:  N kB`` line of a ``/proc`` file (``/proc/meminfo``,
+    ``/proc/self/status``) in bytes; None where the file or the line is not there."""
     try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
+        for line in Path(path).read_text().splitlines():
+            if line.startswith(key + ":"):
                 return int(line.split()[1]) * 1024
     except (OSError, ValueError, IndexError):
         pass
     return None
+
+
+def available_bytes() -> int | None:
+    """``MemAvailable`` of ``/proc/meminfo`` in bytes, None where unknown."""
+    return proc_kib_field("/proc/meminfo", "MemAvailable")
 
 
 def memory_limit(cfg: dict | None) -> tuple[int | None, str]:

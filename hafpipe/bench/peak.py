@@ -15,18 +15,14 @@ import runpy
 import sys
 from pathlib import Path
 
+from ..memory import proc_kib_field
+
 __all__ = ["peak_rss_bytes"]
 
 
 def peak_rss_bytes() -> int | None:
     """``VmHWM`` of this process in bytes, None where /proc is not there."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
+    return proc_kib_field("/proc/self/status", "VmHWM")
 
 
 def _main() -> None:
