@@ -192,8 +192,7 @@ def degenerate_fundamental(F, K1, K2, inliers, labels) -> list[str]:
                        f"on plane {k}: a planar scene leaves F (and R, t and the normals "
                        f"from it) undetermined; give --cameras for reliable normals")
     if K1 is not None and K2 is not None:
-        s = np.linalg.svd(K2.T @ F @ K1, compute_uv=False)
-        ratio = s[1] / s[0] if s[0] > 0 else 0.0
+        ratio = essential_ratio(F, K1, K2)
         if ratio < MIN_ESSENTIAL_RATIO:
             out.append(f"F is inconsistent with the intrinsics K1, K2 (singular values of "
                        f"E = K2ᵀ F K1 in ratio {ratio:.2f}, not 1): normals are unreliable")
