@@ -393,7 +393,8 @@ def exif_warnings(inputs) -> list[str]:
             for w in ((im.get("exif") or {}).get("warnings") or ())]
 
 
-def run_warnings(inputs, matches, fundamental, labels, normal_planes=()) -> list[str]:
+def run_warnings(inputs, matches, fundamental, labels, normal_planes=(),
+                 focal: "FocalFit | None" = None) -> list[str]:
     """Every warning for a run folder's files.
 
     Parameters
@@ -405,6 +406,9 @@ def run_warnings(inputs, matches, fundamental, labels, normal_planes=()) -> list
         The segmentation's plane labels.
     normal_planes : iterable of int
         Planes with a normal (calibrated runs).
+    focal : FocalFit, optional
+        :func:`focal_fit` of the run, when the caller has it already
+        (computed by :func:`focal_check` otherwise).
 
     Returns
     -------
@@ -423,7 +427,7 @@ def run_warnings(inputs, matches, fundamental, labels, normal_planes=()) -> list
             out.append(w)
     out += exif_warnings(inputs)
     if fundamental.calibrated:
-        out += focal_check(fundamental, x1, x2)
+        out += focal_check(fundamental, x1, x2, fit=focal)
     normal_planes = list(normal_planes)
     if fundamental.calibrated and normal_planes:
         K1, K2, R, _ = fundamental.calibration

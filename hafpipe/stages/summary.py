@@ -67,13 +67,13 @@ def run(job) -> Summary:
             p["normal_method"] = normals[rec["id"]]["method"]
         planes.append(p)
     labels = seg.labels if seg is not None else np.full(len(m), -1, dtype=np.int64)
+    calibrated = f is not None and f.calibrated
+    fit = focal_fit(f.F, f.K1, f.K2) if calibrated and f.source != "cameras" else None
     warnings = run_warnings(inputs, m, f if f is not None else NO_FUNDAMENTAL, labels,
-                            normal_planes=normals)
+                            normal_planes=normals, focal=fit)
     for w in warnings:
         log.warning("%s", w)
-    calibrated = f is not None and f.calibrated
-    focal = (focal_fit(f.F, f.K1, f.K2).as_dict()
-             if calibrated and f.source != "cameras" else None)
+    focal = fit.as_dict() if fit is not None else None
     if focal is not None and not focal["determined"]:
         log.info("the matches do not determine the focal length (as when the two optical axes "
                  "meet): the focal length from %s is unchecked", f.calibration_source)
