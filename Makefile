@@ -51,6 +51,7 @@ eval: $(STAMP)
 	$(HAFPIPE) eval vgg $(DATA)/vgg/model_house --out docs/results --json docs/results/vgg.json
 	$(HAFPIPE) eval adelaide $(DATA)/adelaidermf_h --out docs/results --json docs/results/adelaide.json
 	$(HAFPIPE) eval homogr $(DATA)/homogr --out docs/results --seeds 5 --sweep 1,3,4,6 --json docs/results/homogr.json
+	$(HAFPIPE) eval oxford $(DATA)/oxford_affine/graf --out docs/results --seeds 5 --sweep 1,3,4,6 --json docs/results/oxford.json
 	$(HAFPIPE) eval planes $(DATA)/vgg/model_house --out docs/results --json docs/results/planes.json
 
 ## data-samples: regenerate data_samples/ (deterministic; --check compares bytes)

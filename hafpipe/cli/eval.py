@@ -248,6 +248,49 @@ def homogr_command(directory, out_dir, json_path, config, methods, seeds, pairs,
     click.echo(f"wrote {paths['md']}")
 
 
+@eval_group.command("oxford")
+@report_options("Write the JSON here [default: OUT/oxford.json].")
+@config_option
+@click.option("--methods", type=RegisteredNames(_homogr_methods), default=None,
+              help="Comma-separated, as for eval homogr [default: all; peers only where "
+                   "installed].")
+@click.option("--seeds", type=click.IntRange(min=1), default=3, show_default=True,
+              help="Seeds 0…N−1 per method; errors are means over them.")
+@click.option("--pairs", type=NameList(), default=None,
+              help="Comma-separated subset of pairs, e.g. 'graf 1-2,graf 1-3'.")
+@click.option("--threshold", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Inlier threshold (px) of every method [default: estimate.threshold].")
+@click.option("--sweep", type=NumberList(lambda t: t > 0, "thresholds must be positive (px)"),
+              default=None,
+              help="Comma-separated further thresholds (px) for the sensitivity table.")
+@click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=None, help="Folder of the match caches [default: OUT/cache/oxford].")
+def oxford_command(directory, out_dir, json_path, config, methods, seeds, pairs, threshold,
+                   sweep, cache_dir):
+    """Single-homography accuracy on Oxford affine sequences (e.g. graf).
+
+    The homogr protocol (same matches, methods, seeds and report) on pairs
+    1 → 2 … 1 → 6 of a sequence, scored against the exact H1to<k>p over a
+    dense grid of the overlap. Writes oxford.md, oxford.csv and oxford.json
+    into --out.
+
+    DIRECTORY is a sequence folder (img1.* … img6.*, H1to2p … H1to6p) or a
+    folder of such folders. See docs/formats.md, "Data sets".
+
+    \b
+    Examples:
+      hafpipe eval oxford ../shared/data/oxford_affine/graf --out docs/results --seeds 3 --json docs/results/oxford.json
+      hafpipe eval oxford ../shared/data/oxford_affine --pairs 'graf 1-2' --seeds 1 --out /tmp/eval
+    """
+    from ..eval import homogr, oxford
+
+    cfg = homogr.HomogrConfig(preset=config, seeds=seeds, threshold=threshold,
+                              sweep=sweep or ())
+    paths = oxford.run(directory, out_dir, methods=methods, config=cfg, pairs=pairs,
+                       json_path=json_path, cache_dir=cache_dir, progress=reporter())
+    click.echo(f"wrote {paths['md']}")
+
+
 # --------------------------------------------------------------------------
 # planes
 # --------------------------------------------------------------------------

@@ -46,7 +46,7 @@ from ..io.matches import read_homogr_vpts, read_pts_txt
 from ..io.matrices import read_homography
 from . import discover, find_image
 
-__all__ = ["HomogrPair", "HomogrTruth", "GRID", "find_pairs", "read_truth"]
+__all__ = ["HomogrPair", "HomogrTruth", "GRID", "find_pairs", "read_truth", "overlap_grid"]
 
 #: Grid (columns, rows) over image A of the validation points of a pair
 #: whose only ground truth is its H.
@@ -77,12 +77,14 @@ class HomogrTruth:
     xa, xb : (M, 2) the validation points in A and B.
     validation : ``"annotated"`` (the authors' points) or ``"grid"`` (made
         from H: the pair has no annotated points).
+    grid : (columns, rows) of the grid when ``validation`` is ``"grid"``.
     """
 
     H_ab: np.ndarray
     xa: np.ndarray
     xb: np.ndarray
     validation: str = "annotated"
+    grid: tuple | None = None
 
 
 def _pairs(folder: Path, on_incomplete) -> list[HomogrPair]:
@@ -143,14 +145,30 @@ def _normalised_inverse(H_ba: np.ndarray, source) -> np.ndarray:
     return H_ab / H_ab[2, 2]
 
 
-def _grid_points(pair: HomogrPair, H_ab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Grid points of image A that H maps inside image B (see :data:`GRID`)."""
-    from ..geometry import apply_homography
-    from ..io.images import read_image
+def overlap_grid(H_ab: np.ndarray, size_a, size_b, grid=GRID, source="") -> tuple[np.ndarray,
+                                                                                   np.ndarray]:
+    """The points of a grid over image A that ``H_ab`` maps inside image B.
 
-    ha, wa = read_image(pair.image_a)[0].shape
-    hb, wb = read_image(pair.image_b)[0].shape
-    cols, rows = GRID
+    Parameters
+    ----------
+    H_ab : (3, 3) ``x_B ≃ H_ab x_A``.
+    size_a, size_b : (height, width) of images A and B.
+    grid : (columns, rows); the points are the cell centres.
+    source : names the truth in the error message.
+
+    Returns
+    -------
+    (xa, xb) — (M, 2) each: the grid points inside the overlap and their images.
+
+    Raises
+    ------
+    InputError
+        Fewer than 4 grid points fall inside image B.
+    """
+    from ..geometry import apply_homography
+
+    (ha, wa), (hb, wb) = size_a, size_b
+    cols, rows = grid
     gx, gy = np.meshgrid((np.arange(cols) + 0.5) * wa / cols, (np.arange(rows) + 0.5) * ha / rows)
     xa = np.column_stack([gx.ravel(), gy.ravel()])
     with np.errstate(all="ignore"):
@@ -158,10 +176,20 @@ def _grid_points(pair: HomogrPair, H_ab: np.ndarray) -> tuple[np.ndarray, np.nda
     ok = np.all(np.isfinite(xb), axis=1) & (xb[:, 0] >= 0) & (xb[:, 0] <= wb - 1) \
         & (xb[:, 1] >= 0) & (xb[:, 1] <= hb - 1)
     if ok.sum() < 4:
-        raise InputError(f"{pair.model}: H maps only {int(ok.sum())} of the {cols}×{rows} grid "
-                         f"points of {pair.image_a.name} into {pair.image_b.name}: no "
-                         f"validation points (add {pair.name}_pts.txt or {pair.name}_vpts.mat)")
+        raise InputError(f"{source}: H maps only {int(ok.sum())} of the {cols}×{rows} grid "
+                         f"points of image A into image B: no validation points")
     return xa[ok], xb[ok]
+
+
+def _grid_points(pair: HomogrPair, H_ab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Grid points of image A that H maps inside image B (see :data:`GRID`)."""
+    from ..io.images import read_image
+
+    try:
+        return overlap_grid(H_ab, read_image(pair.image_a)[0].shape,
+                            read_image(pair.image_b)[0].shape, GRID, str(pair.model))
+    except InputError as exc:
+        raise InputError(f"{exc} (add {pair.name}_pts.txt or {pair.name}_vpts.mat)") from None
 
 
 def read_truth(pair: HomogrPair) -> HomogrTruth:
@@ -202,4 +230,4 @@ def read_truth(pair: HomogrPair) -> HomogrTruth:
     if vp is not None:
         return HomogrTruth(H_ab=H_ab, xa=vp[0].x1, xb=vp[0].x2)
     xa, xb = _grid_points(pair, H_ab)
-    return HomogrTruth(H_ab=H_ab, xa=xa, xb=xb, validation="grid")
+    return HomogrTruth(H_ab=H_ab, xa=xa, xb=xb, validation="grid", grid=GRID)

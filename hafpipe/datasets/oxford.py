@@ -5,6 +5,14 @@ extension of :data:`hafpipe.io.images.IMAGE_EXTENSIONS`) and the
 ground-truth homographies ``H1to2p`` … ``H1to6p``: 3×3 text matrices that map
 image 1 to image k, ``x_k ≃ H x_1``. Every pair is of one plane (or a scene
 far enough to be one), so no fundamental matrix is defined.
+
+The truth of a pair for a single-plane evaluation (:func:`read_truth`) is
+the file's H and the points of a dense :data:`GRID` over image 1 that it
+maps inside image k: an estimate's error is then its mean transfer error
+over the whole overlap of the two images, not on a few chosen points.
+:func:`find_sequences` finds the pairs of one sequence folder or of a
+folder of them (graf, wall, boat, … side by side, as the authors publish
+them).
 """
 from __future__ import annotations
 
@@ -17,10 +25,14 @@ from ..errors import InputError
 from ..io.matrices import read_homography
 from . import find_image
 
-__all__ = ["OxfordPair", "find_pairs"]
+__all__ = ["OxfordPair", "GRID", "find_pairs", "find_sequences", "read_truth"]
 
 #: Image numbers of a sequence (image 1 is the reference of every pair).
 VIEWS = (2, 3, 4, 5, 6)
+
+#: Grid (columns, rows) over image 1 whose points inside image k are the
+#: validation points of pair 1 → k (:func:`read_truth`).
+GRID = (40, 40)
 
 
 @dataclass(frozen=True)
@@ -45,6 +57,11 @@ class OxfordPair:
     def name(self) -> str:
         """``1-<k>``."""
         return f"1-{self.k}"
+
+    @property
+    def label(self) -> str:
+        """``<sequence> 1-<k>``: unique over sequences."""
+        return f"{self.sequence} {self.name}"
 
 
 def find_pairs(folder, views=VIEWS) -> list[OxfordPair]:
@@ -77,3 +94,61 @@ def find_pairs(folder, views=VIEWS) -> list[OxfordPair]:
             continue
         pairs.append(OxfordPair(root.name, int(k), image1, image2, read_homography(Hf)))
     return pairs
+
+
+def find_sequences(directory, names=None) -> list[OxfordPair]:
+    """The pairs 1 → k of a sequence folder, or of every sequence in a folder.
+
+    Parameters
+    ----------
+    directory : a sequence folder (``img1.*``, ``img<k>.*``, ``H1to<k>p``)
+        or a folder of them (in name order).
+    names : optional subset of pair labels (``"graf 1-2"``, see
+        :attr:`OxfordPair.label`); all must exist.
+
+    Raises
+    ------
+    InputError
+        Missing folder, no pair in it, an unknown label, an unreadable or
+        singular homography file.
+    """
+    from . import discover
+
+    pairs = discover(directory, lambda d: find_pairs(d), "Oxford affine", "pair",
+                     "img1.*, img<k>.* and H1to<k>p in a sequence folder or in folders "
+                     "of them", sort_key=lambda d: d.name.lower())
+    if names is None:
+        return pairs
+    known = {p.label: p for p in pairs}
+    missing = [n for n in names if n not in known]
+    if missing:
+        raise InputError(f"{directory}: no pair {', '.join(missing)} "
+                         f"(found: {', '.join(known)})")
+    return [known[n] for n in names]
+
+
+def read_truth(pair: OxfordPair):
+    """The truth of pair 1 → k: its H and the :data:`GRID` points of the overlap.
+
+    Returns
+    -------
+    hafpipe.datasets.homogr.HomogrTruth
+        ``H_ab`` the file's H scaled to ``H[2, 2] = 1``; ``xa``, ``xb`` the
+        grid points of image 1 that H maps inside image k and their images;
+        ``validation = "grid"``, ``grid = GRID``.
+
+    Raises
+    ------
+    InputError
+        H cannot be scaled, or fewer than 4 grid points fall inside image k.
+    """
+    from ..io.images import read_grey
+    from .homogr import HomogrTruth, overlap_grid
+
+    H = np.asarray(pair.H, dtype=np.float64)
+    if not np.all(np.isfinite(H)) or abs(H[2, 2]) < 1e-300:
+        raise InputError(f"{pair.image1.parent}/H1to{pair.k}p: cannot scale H to H[2, 2] = 1")
+    H = H / H[2, 2]
+    xa, xb = overlap_grid(H, read_grey(pair.image1).shape, read_grey(pair.image2).shape,
+                          GRID, f"{pair.image1.parent}/H1to{pair.k}p")
+    return HomogrTruth(H_ab=H, xa=xa, xb=xb, validation="grid", grid=GRID)

@@ -112,8 +112,8 @@ def pair_data(pair, match_config: dict, cache_dir=None, refine: bool = True,
               progress=None) -> PairData:
     """ASIFT matches of a homogr pair and their refined ACs, cached as npz
     (:func:`hafpipe.eval.pairs.pair_matches`)."""
-    return pair_matches(pair.image_a, pair.image_b, match_config, cache_dir, pair.name,
-                        refine=refine, progress=progress)
+    return pair_matches(pair.image_a, pair.image_b, match_config, cache_dir,
+                        pair.name.replace(" ", "_"), refine=refine, progress=progress)
 
 
 @dataclass
@@ -130,10 +130,12 @@ class HomogrResult:
     runs: list = field(default_factory=list)    # {pair, method, seed, mean_error_px, …}
     seconds: dict = field(default_factory=dict)
     roles: dict = field(default_factory=dict)   # role → method names (homogr_methods.roles)
+    dataset: str = "homogr"                     # a key of homogr_report.DATASETS
 
 
 def evaluate(data, methods=None, config: HomogrConfig = HomogrConfig(), *, cache_dir=None,
-             command: str = "", progress=None, correspondences=None) -> HomogrResult:
+             command: str = "", progress=None, correspondences=None, truth=None,
+             dataset: str = "homogr") -> HomogrResult:
     """Estimate every pair's homography by every method and score it.
 
     Parameters
@@ -151,6 +153,12 @@ def evaluate(data, methods=None, config: HomogrConfig = HomogrConfig(), *, cache
         ``step(done, total, "pairs", "pair")`` and the matcher's steps.
     correspondences : optional ``f(pair) -> PairData`` replacing the matcher
         (tests).
+    truth : optional ``f(pair) -> HomogrTruth`` (default
+        :func:`hafpipe.datasets.homogr.read_truth`): the evaluation of any
+        single-plane data set whose pairs have ``name``, ``image_a`` and
+        ``image_b`` (:mod:`hafpipe.eval.oxford`).
+    dataset : the data set's key in :data:`hafpipe.eval.homogr_report.DATASETS`
+        (the report's title and data paragraph).
 
     Returns
     -------
@@ -159,6 +167,8 @@ def evaluate(data, methods=None, config: HomogrConfig = HomogrConfig(), *, cache
     from ..config import load_config
     from ..datasets.homogr import find_pairs, read_truth
     from ..geometry import transfer_error
+
+    truth_of = read_truth if truth is None else truth
 
     cfg = load_config(config.preset)
     section = dict(cfg["estimate"])
@@ -169,13 +179,13 @@ def evaluate(data, methods=None, config: HomogrConfig = HomogrConfig(), *, cache
     found = find_pairs(data) if isinstance(data, (str, Path)) else list(data)
     result = HomogrResult(command=command, methods=run_methods, skipped=skipped,
                           seeds=int(config.seeds), threshold=float(section["threshold"]),
-                          sweep=sweep, roles=roles())
+                          sweep=sweep, roles=roles(), dataset=dataset)
     need_refined = any(getattr(spec_of(m), "source", None) == "refined" for m in run_methods)
     need_F = any(m in result.roles["flagged"] for m in run_methods)
     t_all = time.perf_counter()
     t_est = 0.0
     for pair in counted(found, progress, "pairs", "pair"):
-        truth = read_truth(pair)
+        truth = truth_of(pair)
         if correspondences is not None:
             pd = correspondences(pair)
         else:
@@ -197,6 +207,7 @@ def evaluate(data, methods=None, config: HomogrConfig = HomogrConfig(), *, cache
             "pair": pair.name, "n_matches": len(pd),
             "n_refined": int(pd.refined_ok.sum()), "n_validation": len(truth.xa),
             "validation": truth.validation,
+            "grid": None if truth.grid is None else list(truth.grid),
             "gt_inlier_ratio": gt_inl,
             "truth_error_px": mean_transfer_error(truth.H_ab, truth.xa, truth.xb),
             "match_seconds": pd.seconds.get("match", 0.0),

@@ -47,7 +47,7 @@ AC_SOURCES = ("asift", "refined")
 POINT_SOURCES = ("refined",)
 
 #: Why the flagged methods are not comparable here.
-FLAG_NOTE = ("needs F; the homogr scenes are planar, so F is not determined by the matches "
+FLAG_NOTE = ("needs F; these scenes are planar, so F is not determined by the matches "
              "(MAGSAC F used anyway): not meaningful, excluded from the comparison")
 
 

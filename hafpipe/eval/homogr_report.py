@@ -11,7 +11,24 @@ import numpy as np
 from .. import report
 from .homogr_methods import FLAG_NOTE
 
-__all__ = ["pair_error", "json_summary", "csv_rows", "markdown"]
+__all__ = ["DATASETS", "pair_error", "json_summary", "csv_rows", "markdown"]
+
+#: The single-plane data sets the report knows: key (``HomogrResult.dataset``)
+#: → (title, citation, what the error is measured on).
+DATASETS = {
+    "homogr": ("homogr", "homogr (Lebeda, Matas & Chum, BMVC 2012)",
+               "Data: K. Lebeda, J. Matas, O. Chum, \"Fixing the locally optimized RANSAC\", "
+               "BMVC 2012 (image sources in the data set's README). Error: mean transfer "
+               "error (px) of the estimated H (A → B) on the manually annotated validation "
+               "points, which no method sees"),
+    "oxford": ("Oxford affine", "Oxford affine sequences (Mikolajczyk et al., IJCV 2005)",
+               "Data: K. Mikolajczyk et al., \"A comparison of affine region detectors\", "
+               "IJCV 2005: image 1 of a sequence against images 2–6, ground-truth H1to<k>p. "
+               "Error: mean transfer error (px) of the estimated H (1 → k) against the "
+               "ground truth over a dense grid of the overlap (the cell centres of a grid "
+               "over image 1 that the true H maps inside image k), so every part of the "
+               "plane counts, not only where the matches are"),
+}
 
 
 def pair_error(result, pair: str, method: str, threshold=None) -> float:
@@ -62,7 +79,7 @@ def json_summary(result) -> dict:
         sweep[f"{thr:g}"] = {"mean_error_px": mn, "median_error_px": md,
                              "best_peer": _best(mn, peers), "best_hafpipe": _best(mn, ours)}
     return {
-        "dataset": "homogr (Lebeda, Matas & Chum, BMVC 2012)",
+        "dataset": DATASETS[result.dataset][1],
         "command": result.command,
         "per_pair": per_pair,
         "mean_error_px": mean,
@@ -112,14 +129,11 @@ def markdown(result) -> str:
     """The report: per-pair errors, means, medians, the comparison."""
     f = report.fmt
     per_pair, mean, median = _means(result)
-    lines = ["# homogr: single-homography accuracy\n", report.run_header(result.command)]
-    lines.append("Data: K. Lebeda, J. Matas, O. Chum, \"Fixing the locally optimized RANSAC\", "
-                 "BMVC 2012 (image sources in the data set's README). Matches: the pipeline's "
-                 "ASIFT with its affine frames; refined ACs by photometric refinement. Error: "
-                 "mean transfer error (px) of the estimated H (A → B) on the manually "
-                 "annotated validation points, which no method sees; mean over "
-                 f"{result.seeds} seed(s). Inlier threshold {result.threshold:g} px for every "
-                 "method.\n")
+    title, _, data = DATASETS[result.dataset]
+    lines = [f"# {title}: single-homography accuracy\n", report.run_header(result.command)]
+    lines.append(f"{data}; mean over {result.seeds} seed(s). Matches: the pipeline's ASIFT "
+                 "with its affine frames; refined ACs by photometric refinement. Inlier "
+                 f"threshold {result.threshold:g} px for every method.\n")
     t = result.seconds
     lines.append(f"Time: {t.get('total', 0):.0f} s (matching {t.get('match', 0):.0f} s, "
                  f"refinement {t.get('refine', 0):.0f} s, estimation "
@@ -131,13 +145,16 @@ def markdown(result) -> str:
         [[p["pair"], p["n_matches"], p["n_refined"],
           "—" if p["gt_inlier_ratio"] is None else f"{100 * p['gt_inlier_ratio']:.0f} %",
           _n_validation(p), f"{p['truth_error_px']:.1e}"] for p in result.pairs]))
-    grid = [p["pair"] for p in result.pairs if p.get("validation") == "grid"]
-    if grid:
-        from ..datasets.homogr import GRID
-
-        lines.append(f"\n\\* {', '.join(grid)}: no annotated points (only `_model.txt`); "
-                     f"scored on the points of a {GRID[0]}×{GRID[1]} grid over image A that "
-                     "the ground-truth H maps inside image B.\n")
+    grid = [p for p in result.pairs if p.get("validation") == "grid"]
+    if grid and result.dataset == "homogr":
+        cols, rows = grid[0]["grid"]
+        lines.append(f"\n\\* {', '.join(p['pair'] for p in grid)}: no annotated points (only "
+                     f"`_model.txt`); scored on the points of a {cols}×{rows} grid over image "
+                     "A that the ground-truth H maps inside image B.\n")
+    elif grid:
+        cols, rows = grid[0]["grid"]
+        lines.append(f"\n\\* validation points: the cell centres of a {cols}×{rows} grid "
+                     "over image 1 that the ground-truth H maps inside image k.\n")
     lines.append("\n## Mean transfer error (px) on the validation points\n")
     rows = [[p] + [f(per_pair[p][m], 2) for m in result.methods] for p in per_pair]
     rows.append(["**mean**"] + [f"**{f(mean[m], 2)}**" for m in result.methods])
@@ -187,5 +204,7 @@ def markdown(result) -> str:
         lines.append("Failures (counted as an infinite error): " + "; ".join(
             f"{r['pair']} {r['method']} seed {r['seed']}: {r['failure']}"
             for r in failures) + ".\n")
-    lines.append("Protocol: see the docstring of `hafpipe/eval/homogr.py`.\n")
+    lines.append("Protocol: see the docstring of `hafpipe/eval/homogr.py`"
+                 + (" and `hafpipe/eval/oxford.py`" if result.dataset == "oxford" else "")
+                 + ".\n")
     return "\n".join(lines)
