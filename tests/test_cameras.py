@@ -271,3 +271,41 @@ def test_model_house_cameras():
     F = fundamental_from_cameras(cams[0], cams[2])
     np.testing.assert_allclose(F, fundamental_from_pose(cams[0].K, cams[2].K, R, t),
                                atol=1e-12)
+
+
+def test_triangulate_optimal_survives_points_opencv_cannot_correct():
+    """cv2.correctMatches asserts (solvePoly) for the whole batch on some
+    points; measured on the EVD pair 'face' (EXIF focal, near-planar pose).
+    The other points are still corrected, the failing one keeps its
+    coordinates, and nothing raises."""
+    import cv2
+
+    from hafpipe.geometry.cameras import triangulate_optimal
+
+    K = np.array([[9.57795993e+03, 0.0, 4.995e+02], [0.0, 9.57795993e+03, 3.745e+02],
+                  [0.0, 0.0, 1.0]])
+    R = np.array([[0.73623477, -0.67647223, 0.01853846],
+                  [-0.67665147, -0.73628431, 0.00531089],
+                  [0.01005691, -0.01645414, -0.99981404]])
+    U, _, Vt = np.linalg.svd(R)
+    R = U @ Vt                          # a rotation to double precision
+    t = np.array([-0.01023722, 0.01757063, 0.99979321])
+    F = fundamental_from_pose(K, K, R, t)
+    bad1, bad2 = np.array([[596.125618174052, 583.4710301288429]]), \
+        np.array([[663.1412730997372, 264.6856994628906]])
+    try:
+        cv2.correctMatches(F, bad1[None], bad2[None])
+        pytest.skip("this OpenCV corrects the point (no assertion to survive)")
+    except cv2.error:
+        pass
+    good1, good2 = np.array([[500.0, 380.0]]), np.array([[510.0, 371.0]])
+    x1, x2 = np.vstack([good1, bad1]), np.vstack([good2, bad2])
+    X, x1c, x2c = triangulate_optimal(K, K, R, t, x1, x2)
+    assert X.shape == (2, 3)
+    np.testing.assert_allclose(x1c[1], bad1[0])        # kept as measured
+    np.testing.assert_allclose(x2c[1], bad2[0])
+    # the good point is corrected onto F exactly
+    r = np.append(x2c[0], 1) @ F @ np.append(x1c[0], 1)
+    assert abs(r) < 1e-9 * np.linalg.norm(F) * 1e6
+    a, b = cv2.correctMatches(F, good1[None], good2[None])
+    np.testing.assert_allclose(x1c[0], a.reshape(2), atol=1e-9)

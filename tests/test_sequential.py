@@ -192,3 +192,30 @@ def test_bad_parameters(kwargs, match):
     args.update(kwargs)
     with pytest.raises(InputError, match=match):
         segment_planes(x1, x2, **args)
+
+
+@pytest.mark.parametrize("method", ["dlt", "ha"])
+def test_many_to_one_matches_are_not_a_plane(method):
+    """Matches of many image-1 points to one image-2 point (a repeated
+    keypoint, as on the EVD pair 'dum') fit a rank-1 H exactly: that set
+    must not come out as a plane (it made the affine stage fail on
+    'cannot normalize: all points coincide'); the real plane still does."""
+    from hafpipe.robust.sequential import coincident
+
+    rng = np.random.default_rng(3)
+    H = np.array([[0.9, 0.1, 20.0], [-0.05, 1.1, 10.0], [1e-4, 2e-4, 1.0]])
+    x1p = rng.uniform(50, 750, (60, 2))
+    y = np.c_[x1p, np.ones(60)] @ H.T
+    x2p = y[:, :2] / y[:, 2:]
+    Ap = affine_from_homography(H, x1p)
+    x1d = rng.uniform(50, 750, (80, 2))
+    x2d = np.tile([400.0, 300.0], (80, 1))
+    Ad = np.tile(np.eye(2) * 0.5, (80, 1, 1))
+    x1, x2, A = np.vstack([x1p, x1d]), np.vstack([x2p, x2d]), np.vstack([Ap, Ad])
+    assert coincident(x1d, x2d, 3.0) and not coincident(x1p, x2p, 3.0)
+    res = segment_planes(x1, x2, affines=A if method == "ha" else None, method=method,
+                         threshold=3.0, min_support=20, max_planes=4, seed=0)
+    for p in res.planes:
+        assert not coincident(x1[p.inliers], x2[p.inliers], 3.0)
+    assert res.n_planes == 1
+    assert set(res.planes[0].inliers.tolist()) == set(range(60))

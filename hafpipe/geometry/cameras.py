@@ -31,7 +31,8 @@ from .twoview import fundamental_from_pose, homogeneous, sampson_error, skew, tr
 __all__ = [
     "Camera", "camera_from_P", "relative_pose", "fundamental_from_cameras",
     "fundamental_from_pose", "PoseEstimate", "pose_from_essential",
-    "pair_projections", "triangulate_optimal", "depths", "centred_intrinsics",
+    "pair_projections", "triangulate_optimal", "corrected_matches", "depths",
+    "centred_intrinsics",
 ]
 
 # Tolerances used when validating user-given matrices.
@@ -346,22 +347,57 @@ def triangulate_optimal(K1, K2, R, t, x1, x2) -> tuple[np.ndarray, np.ndarray, n
     -------
     X : (N, 3) points in camera-1 coordinates (NaN rows for points at
         infinity).
-    x1c, x2c : (N, 2) corrected pixel coordinates (the projections of ``X``).
+    x1c, x2c : (N, 2) corrected pixel coordinates (the projections of ``X``);
+        a point ``cv2.correctMatches`` cannot correct keeps its measured
+        coordinates (:func:`corrected_matches`).
     """
-    import cv2
-
     x1 = as_points(x1, "x1")
     x2 = as_points(x2, "x2", n=len(x1))
     P1, P2 = pair_projections(K1, K2, R, t)
     if len(x1) == 0:
         return np.zeros((0, 3)), x1.copy(), x2.copy()
     F = fundamental_from_pose(K1, K2, R, t)
-    x1c, x2c = cv2.correctMatches(F, x1[None], x2[None])
-    x1c, x2c = x1c.reshape(-1, 2), x2c.reshape(-1, 2)
+    x1c, x2c = corrected_matches(F, x1, x2)
     with np.errstate(divide="ignore", invalid="ignore"):
         X = triangulate(P1, P2, x1c, x2c)
     X[~np.all(np.isfinite(X), axis=1)] = np.nan
     return X, x1c, x2c
+
+
+def corrected_matches(F, x1, x2) -> tuple[np.ndarray, np.ndarray]:
+    """``cv2.correctMatches`` that survives the points it cannot correct.
+
+    OpenCV's Hartley–Sturm polynomial has a vanishing leading coefficient for
+    some (F, point) configurations and then asserts in ``solvePoly`` for the
+    whole batch (measured on an EVD pair with an EXIF-calibrated near-planar
+    pose). Those points are corrected one by one, and a point OpenCV cannot
+    correct keeps its measured coordinates (its triangulation is then the
+    linear one of the uncorrected rays).
+
+    Parameters
+    ----------
+    F : (3, 3) float64, ``x2ᵀ F x1 = 0``.
+    x1, x2 : (N, 2) float64 pixel coordinates, N ≥ 1.
+
+    Returns
+    -------
+    x1c, x2c : (N, 2) float64.
+    """
+    import cv2
+
+    try:
+        x1c, x2c = cv2.correctMatches(F, x1[None], x2[None])
+        return x1c.reshape(-1, 2), x2c.reshape(-1, 2)
+    except cv2.error:
+        pass
+    x1c, x2c = x1.astype(np.float64, copy=True), x2.astype(np.float64, copy=True)
+    for i in range(len(x1)):
+        try:
+            a, b = cv2.correctMatches(F, x1[None, i:i + 1], x2[None, i:i + 1])
+        except cv2.error:
+            continue
+        x1c[i], x2c[i] = a.reshape(2), b.reshape(2)
+    return x1c, x2c
 
 
 class PoseEstimate(NamedTuple):

@@ -25,7 +25,7 @@ from .assign import assign_nearest
 from .homography import HomographyEstimator
 from .ransac import RansacResult, check_parameters, ransac
 
-__all__ = ["Plane", "SegmentationResult", "segment_planes"]
+__all__ = ["Plane", "SegmentationResult", "segment_planes", "coincident"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,6 +148,7 @@ def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
     problem = prepare(x1, x2, affines, F, method, True, point_sigma, affine_sigma,
                       affine_weights, affine_sigma_scale=affine_sigma_scale)
     n = problem.n
+    px1, px2 = np.asarray(x1, np.float64), np.asarray(x2, np.float64)   # pixels
     t2 = float(threshold) ** 2
     # one independent stream per possible run (successes + allowed failures)
     n_runs = max_planes + max_failures * (max_planes + 1)
@@ -177,6 +178,14 @@ def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
         if not res.success:
             failures += 1
             continue
+        members = remaining[res.inliers]
+        if coincident(px1[members], px2[members], threshold):
+            # Many matches of one point (e.g. a repeated keypoint matched from
+            # everywhere): a rank-deficient H, not a plane. Its points leave
+            # the search, and the run counts as a failure.
+            failures += 1
+            remaining = remaining[~res.inliers]
+            continue
         failures = 0
         found.append((res.model, remaining[res.inliers], res.n_inliers, res.iterations))
         remaining = remaining[~res.inliers]
@@ -197,6 +206,31 @@ def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
         labels = relabel[labels]          # -1 indexes the last entry, which stays -1
     return SegmentationResult(planes=tuple(planes), labels=labels, attempts=attempts,
                               stop_reason=stop, threshold=float(threshold))
+
+
+def coincident(x1, x2, threshold) -> bool:
+    """Whether a point set is one point in either image (no plane's support).
+
+    Parameters
+    ----------
+    x1, x2 : (M, 2) the inliers of a hypothesis in image 1 and image 2.
+    threshold : pixels.
+
+    Returns
+    -------
+    bool
+        True when, in image 1 or image 2, the RMS distance of the points to
+        their centroid is at most ``threshold``: the points coincide within
+        the inlier threshold, so the "plane" is a many-to-one set of matches
+        with a (near) rank-deficient homography.
+    """
+    for x in (np.asarray(x1, np.float64), np.asarray(x2, np.float64)):
+        if len(x) == 0:
+            return True
+        spread = np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1)))
+        if not np.isfinite(spread) or spread <= threshold:
+            return True
+    return False
 
 
 def _reassign(est, models, sets, t2, min_support, max_rounds):
