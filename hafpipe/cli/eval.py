@@ -359,3 +359,48 @@ def planes_command(directory, out_dir, json_path, config, overrides, methods, pa
     paths = planes.run(directory, out_dir, methods=methods, config=cfg, json_path=json_path,
                        runs_dir=runs_dir, force=force, progress=reporter())
     click.echo(f"wrote {paths['md']}")
+
+
+# --------------------------------------------------------------------------
+# evd
+# --------------------------------------------------------------------------
+@eval_group.command("evd")
+@report_options("Write the JSON here [default: OUT/evd.json].")
+@config_option
+@click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
+              help="Override a config option of the runs (repeatable), as `hafpipe run --set`.")
+@click.option("--pairs", type=NameList(), default=None, help="Comma-separated subset of pairs.")
+@click.option("--runs", "runs_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=None, help="Keep the run folders here, one per pair, and reuse them "
+                                 "(up-to-date stages are skipped) [default: a temporary "
+                                 "folder, removed afterwards].")
+@click.option("--no-baseline", "no_baseline", is_flag=True,
+              help="Skip the OpenCV ASIFT + MAGSAC peer.")
+def evd_command(directory, out_dir, json_path, config, overrides, pairs, runs_dir,
+                no_baseline):
+    """Wide baseline: `hafpipe run` on the extreme-view EVD pairs, OpenCV's own
+    ASIFT + FLANN 0.8 + USAC_MAGSAC beside it in the same run.
+
+    Per pair: solved (mean error ≤ 5 px on the verified correspondences) or
+    not, the error of hafpipe's H — the largest plane's, from the method the
+    normals stage uses (haf, ha, 3pt, magsac, opencv: the first present) —,
+    the time; the same for the baseline. A run that finds no plane counts as
+    unsolved. Writes evd.md, evd.csv and evd.json into --out.
+
+    DIRECTORY holds, per pair, <pair>A.*, <pair>B.* and <pair>_pts.txt (9
+    columns: x1 y1 x2 y2 s1 s2 detector descriptor label, label 1 =
+    verified): one folder per pair, or side by side. See docs/formats.md,
+    "Data sets".
+
+    \b
+    Examples:
+      hafpipe eval evd ../shared/data/evd --out docs/results --json docs/results/evd.json
+      hafpipe eval evd ../shared/data/evd --pairs adam,face --runs /tmp/evd-runs --out /tmp/eval
+    """
+    from ..eval import evd
+
+    cfg = evd.EVDConfig(preset=config, overrides=tuple(overrides),
+                        pairs=tuple(pairs) if pairs else None, baseline=not no_baseline)
+    paths = evd.run(directory, out_dir, config=cfg, json_path=json_path, runs_dir=runs_dir,
+                    progress=reporter())
+    click.echo(f"wrote {paths['md']}")
