@@ -42,8 +42,8 @@ from ..errors import DegenerateConfigurationError, InputError
 from ..types import as_affines, as_array, as_points
 from .cameras import depths, triangulate_optimal
 
-__all__ = ["normals_from_affines", "normal_from_homography", "robust_mean_normal",
-           "angle_between"]
+__all__ = ["normals_from_affines", "normal_from_homography", "normal_covariance",
+           "normal_sigma_deg", "robust_mean_normal", "angle_between"]
 
 NORMAL_METHODS = ("optimal", "linear")
 
@@ -209,6 +209,72 @@ def normal_from_homography(H, K1, K2, R, t):
         raise DegenerateConfigurationError("the plane is at infinity (H = K2 R K1⁻¹)")
     d = 1.0 / np.linalg.norm(w)
     return w * d, float(d)
+
+
+#: Central-difference step of :func:`normal_covariance`, in units of the σ of
+#: each principal axis of the covariance.
+NORMAL_DIFF_STEP = 1e-3
+
+
+def normal_covariance(H, cov, K1, K2, R, t, step: float = NORMAL_DIFF_STEP):
+    """First-order covariance of the normal of :func:`normal_from_homography`.
+
+    The map ``u ↦ n`` (``u = vec H/‖H‖_F``) is linearised by central
+    differences along the principal axes of ``cov``. The entries of a pixel
+    H differ in scale by orders of magnitude, so the axes are those of the
+    correlation matrix: ``cov = D C D`` (``D = diag √cov_ii``),
+    ``C = Σ_k λ_k c_k c_kᵀ``, ``g_k = √λ_k D c_k``; then
+    ``∂n/∂g_k ≈ (n(u + ε g_k) − n(u − ε g_k)) / 2ε`` (ε = ``step``, a fraction
+    of one σ along the axis) and ``Σ_n = Σ_k (∂n/∂g_k)(∂n/∂g_k)ᵀ``: at most 18
+    evaluations of ``n``, no derivative of the least squares by hand. K1, K2,
+    R, t are taken as exact. Σ_n is tangent to the sphere at n (rank ≤ 2).
+
+    Parameters
+    ----------
+    H : (3, 3) homography, any scale (the estimate).
+    cov : (9, 9) covariance of ``u = vec(H)/‖H‖_F`` (sign with ``u[8] ≥ 0``; the
+        map is even in u, so the sign convention does not matter).
+    K1, K2, R, t : as :func:`normal_from_homography`.
+    step : ε, in σ along each axis.
+
+    Returns
+    -------
+    n : (3,) unit normal, d : float, cov_n : (3, 3).
+
+    Raises
+    ------
+    InputError, DegenerateConfigurationError
+        As :func:`normal_from_homography` (at H or a perturbed H).
+    """
+    cov = as_array(cov, (9, 9), "cov")
+    u = as_array(H, (3, 3), "H").ravel()
+    u = u / np.linalg.norm(u)
+    n0, d = normal_from_homography(u.reshape(3, 3), K1, K2, R, t)
+    cov_n = np.zeros((3, 3))
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    live = sd > 0
+    if not np.any(live):
+        return n0, d, cov_n
+    D = sd[live]
+    C = cov[np.ix_(live, live)] / np.outer(D, D)
+    w, V = np.linalg.eigh(0.5 * (C + C.T))
+    for lam, c in zip(w, V.T):
+        if not lam > 1e-12 * w[-1]:
+            continue
+        g = np.zeros(9)
+        g[live] = np.sqrt(lam) * D * c
+        eps = max(step, 1e-10 / np.linalg.norm(g))
+        plus = normal_from_homography((u + eps * g).reshape(3, 3), K1, K2, R, t)[0]
+        minus = normal_from_homography((u - eps * g).reshape(3, 3), K1, K2, R, t)[0]
+        dn = (plus - minus) / (2.0 * eps)
+        cov_n += np.outer(dn, dn)
+    return n0, d, cov_n
+
+
+def normal_sigma_deg(cov_n) -> float:
+    """The RMS angular σ of a normal in degrees: ``√trace(Σ_n)`` (Σ_n tangent to
+    the sphere, radians²), the expected RMS of the angle to the true normal."""
+    return float(np.degrees(np.sqrt(max(float(np.trace(np.asarray(cov_n))), 0.0))))
 
 
 def angle_between(n1, n2) -> np.ndarray:

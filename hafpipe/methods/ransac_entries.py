@@ -16,6 +16,7 @@ from ..geometry import normalize_homography
 from .registry import DERIVED_AFFINE_SIGMA_SCALE, PlaneInput, PlaneResult, get_method
 
 __all__ = ["DERIVED_AFFINE_SIGMA_SCALE", "scoring_options", "opencv_estimator", "opencv_fit",
+           "point_covariance",
            "ransac_estimator", "estimate_plane"]
 
 
@@ -47,7 +48,8 @@ def scoring_options(section: Mapping) -> dict:
 def opencv_estimator(flag_name: str):
     """``estimate()`` of an OpenCV ``findHomography`` method (``flag_name``: a cv2
     constant such as ``"RANSAC"``, ``"USAC_MAGSAC"``), with the section's
-    threshold, max_iterations and confidence."""
+    threshold, max_iterations and confidence; its covariance is
+    :func:`point_covariance` on OpenCV's inliers with σ_p = threshold / 2."""
 
     def estimate(inp: PlaneInput, section: Mapping) -> PlaneResult:
         import cv2
@@ -58,9 +60,26 @@ def opencv_estimator(flag_name: str):
                                      confidence=section["confidence"])
         if H is None:
             raise HafpipeError(f"{flag_name.lower()} found no homography")
-        return PlaneResult(normalize_homography(H), mask.ravel().astype(bool))
+        H = normalize_homography(H)
+        inl = mask.ravel().astype(bool)
+        return PlaneResult(H, inl, covariance=point_covariance(
+            H, inp.x1[inl], inp.x2[inl], section["threshold"] / 2.0))
 
     return estimate
+
+
+def point_covariance(H, x1, x2, point_sigma):
+    """The Gauss–Newton covariance of the point transfer cost at a given ``H``
+    (8-dof; :func:`hafpipe.solvers.covariance.homography_covariance`), or None
+    with fewer than five points or a singular normal matrix."""
+    from ..solvers.covariance import homography_covariance
+
+    if len(x1) < 5:
+        return None
+    try:
+        return homography_covariance(H, x1, x2, method="dlt", point_sigma=point_sigma)
+    except HafpipeError:
+        return None
 
 
 def opencv_fit(inp: PlaneInput, **options) -> np.ndarray:
@@ -82,7 +101,8 @@ def ransac_estimator(solver: str, uses_affines: bool, uses_fundamental: bool):
     Options from the section: threshold, confidence, max_iterations, seed,
     refine, normalize, :func:`scoring_options`; ``quality`` and the derived
     σ scale of the input. ``PlaneResult.details`` is the
-    :class:`hafpipe.robust.ransac.RansacResult` (iterations, score).
+    :class:`hafpipe.robust.ransac.RansacResult` (iterations, score),
+    ``PlaneResult.covariance`` its final fit's covariance.
     """
 
     def estimate(inp: PlaneInput, section: Mapping) -> PlaneResult:
@@ -97,7 +117,7 @@ def ransac_estimator(solver: str, uses_affines: bool, uses_fundamental: bool):
                               affine_weights=inp.quality if uses_affines else None,
                               affine_sigma_scale=inp.affine_sigma_scale(),
                               **scoring_options(section))
-        return PlaneResult(r.H, np.asarray(r.inliers, bool), details=r)
+        return PlaneResult(r.H, np.asarray(r.inliers, bool), details=r, covariance=r.covariance)
 
     return estimate
 

@@ -109,12 +109,18 @@ class PlaneResult:
     details : the estimator's own result object, not written anywhere (a
         :class:`hafpipe.robust.ransac.RansacResult` for hafpipe's RANSAC,
         :class:`hafpipe.methods.RHECandidates` for RHE), or None.
+    covariance : the first-order covariance of H on its inliers, a
+        :class:`hafpipe.solvers.covariance.HomographyCovariance` (the final
+        fit's for hafpipe's RANSAC, the Gauss–Newton one of the point
+        transfer cost at OpenCV's H), or None (not computable; RHE, whose H
+        is a chosen candidate, not a least-squares fit).
     """
 
     H: np.ndarray
     inliers: np.ndarray
     extra: dict = field(default_factory=dict)
     details: object = None
+    covariance: object = None
 
 
 @dataclass(frozen=True)

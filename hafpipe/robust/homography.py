@@ -13,6 +13,7 @@ import numpy as np
 
 from ..errors import EstimationError
 from ..scratch import scratch
+from ..solvers.covariance import fit_covariance
 from ..solvers.problem import AffineWeighting, Problem, prepare
 from ..solvers.refine import lm_refine
 from ..types import check_count
@@ -282,7 +283,11 @@ def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
     RansacResult
         ``.H`` (3, 3) in pixels with ``H[2, 2] = 1``, ``.inliers`` (N,) bool,
         ``.iterations``, ``.n_inliers``, ``.score`` (robust cost, pixels²),
-        ``.refinements``.
+        ``.refinements``, ``.covariance`` (the
+        :class:`~hafpipe.solvers.covariance.HomographyCovariance` of the
+        final fit: the Gauss–Newton covariance of the weighted geometric cost
+        on the inliers, with the fit's affine σ and a posteriori variance
+        factor; None when not computable).
 
     Raises
     ------
@@ -307,8 +312,5 @@ def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
                  batch_size=batch_size, scoring=scoring, max_threshold=max_threshold)
     if not res.success:
         raise EstimationError(f"ransac_homography ({method}): {res.reason}")
-    return _with_model(res, est.to_pixels(res.model))
-
-
-def _with_model(res: RansacResult, model) -> RansacResult:
-    return replace(res, model=model)
+    cov = fit_covariance(problem, res.model, np.flatnonzero(res.inliers), est.weighting)
+    return replace(res, model=est.to_pixels(res.model), covariance=cov)

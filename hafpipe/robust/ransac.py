@@ -136,6 +136,11 @@ class RansacResult:
     threshold : float — the inlier threshold ``t`` (not squared).
     success : bool — a model with at least ``min_support`` inliers was found.
     reason : str — why it failed ("" on success).
+    covariance : the first-order covariance of ``model``, or None: for
+        :func:`~hafpipe.robust.homography.ransac_homography` a
+        :class:`hafpipe.solvers.covariance.HomographyCovariance` of the
+        final fit on ``inliers`` (None when it is not computable); the
+        generic loop leaves it None.
     """
 
     model: Any
@@ -148,6 +153,7 @@ class RansacResult:
     threshold: float
     success: bool
     reason: str = ""
+    covariance: Any = None
 
     def __post_init__(self):
         for name in ("model", "inliers", "residuals"):

@@ -23,6 +23,11 @@ plane's points from the segmentation; its H maps image 1 to image 2 and is
 reported with its inlier count and the RMS transfer error over all of the
 plane's points.
 
+Each estimate also carries its first-order covariance (``cov``, of H scaled
+to ‖H‖_F = 1; :mod:`hafpipe.solvers.covariance`) and the RMS transfer σ it
+predicts at its inliers (``transfer_sigma_px``: median and max), or nulls
+when the method gives none (RHE).
+
 hafpipe's RANSAC scores models by ``estimate.scoring``: ``magsac`` (default,
 MAGSAC++'s σ-marginalised loss with re-weighted fits, residuals up to
 ``magsac_cutoff × threshold`` weighing in) or ``msac`` (truncated quadratic,
@@ -226,13 +231,15 @@ def run(job) -> Estimates:
                     fields["calibration"] = cal
                 if method.needs_images:
                     fields["images"] = images
-                res = method.run(PlaneInput(**fields), section)
+                inp = PlaneInput(**fields)
+                res = method.run(inp, section)
                 H, inl = res.H, res.inliers
                 entry.update(res.extra)
                 err = transfer_error(H, x1, x2)
                 entry.update(H=H.tolist(), n_inliers=int(inl.sum()),
                              rms_px=rms_transfer_error(H, x1, x2),
                              median_px=float(np.median(err)))
+                entry.update(uncertainty_fields(res.covariance, inp.x1[inl]))
             except HafpipeError as exc:
                 entry.update(H=None, error=str(exc))
                 log.warning("estimate: plane %d, %s: %s", k, text, exc)
@@ -241,6 +248,24 @@ def run(job) -> Estimates:
             step(job.progress, k * len(specs) + len(rec["methods"]), n_fits, "estimate", "fit")
         records.append(rec)
     return Estimates(planes=records)
+
+
+def uncertainty_fields(cov, x) -> dict:
+    """The ``estimates.json`` fields of a method's covariance.
+
+    Parameters
+    ----------
+    cov : :class:`hafpipe.solvers.covariance.HomographyCovariance` or None.
+    x : (k, 2) the image-1 points of the method's inliers.
+
+    Returns
+    -------
+    ``{"cov": 9×9 | None, "cov_gauge", "cov_dof", "cov_sigma0", "cov_sigma0_from",
+    "transfer_sigma_px": {"median", "max"} | None}`` (docs/formats.md).
+    """
+    if cov is None or not len(x):
+        return {"cov": None, "transfer_sigma_px": None}
+    return {**cov.to_json(), "transfer_sigma_px": cov.summary(x)}
 
 
 def load(ws) -> Estimates:

@@ -4,7 +4,9 @@ Per plane, two estimates in camera-1 coordinates (plane ``nᵀX1 = d``,
 ``nᵀX > 0``, i.e. pointing away from camera 1):
 
 * from its homography — unique once R, t are known
-  (:func:`hafpipe.geometry.normals.normal_from_homography`);
+  (:func:`hafpipe.geometry.normals.normal_from_homography`), with its
+  first-order covariance from the estimate's (``normal_cov``,
+  ``normal_sigma_deg``: :func:`hafpipe.geometry.normals.normal_covariance`);
 * from its points' ACs — one normal per AC (Barath, Molnár & Hajder 2015,
   :func:`hafpipe.geometry.normals.normals_from_affines`), combined by their geometric
   median on the sphere, with their angular spread (median angle to it).
@@ -18,8 +20,8 @@ import logging
 import numpy as np
 
 from ..errors import HafpipeError, InputError
-from ..geometry.normals import (angle_between, normal_from_homography, normals_from_affines,
-                                robust_mean_normal)
+from ..geometry.normals import (angle_between, normal_covariance, normal_from_homography,
+                                normal_sigma_deg, normals_from_affines, robust_mean_normal)
 from ..io.results import Estimates, Normals, PointNormals
 from . import affine as affine_stage
 from . import estimate as estimate_stage
@@ -71,6 +73,7 @@ def run(job) -> tuple[Normals, PointNormals]:
         if spec is not None and rec["methods"].get(spec, {}).get("H") is not None:
             nH, d = normal_from_homography(np.array(rec["methods"][spec]["H"]), K1, K2, R, t)
             entry.update(normal=nH.tolist(), d=float(d))
+            entry.update(normal_uncertainty(rec["methods"][spec], K1, K2, R, t))
         ok = np.all(np.isfinite(A[idx]), axis=(1, 2))
         entry.update(affine_source=source, n_point_normals=int(ok.sum()))
         if ok.sum() >= 1:
@@ -101,6 +104,21 @@ def run(job) -> tuple[Normals, PointNormals]:
                  e.get("spread_deg", np.nan))
     return (Normals(frame="camera 1", planes=planes, plane_angles=angles),
             PointNormals(normals=point_normals))
+
+
+def normal_uncertainty(est: dict, K1, K2, R, t) -> dict:
+    """``normal_cov`` (3×3, radians²) and ``normal_sigma_deg`` of the normal of
+    one ``estimates.json`` estimate, from its ``cov``
+    (:func:`hafpipe.geometry.normals.normal_covariance`); nulls without a
+    covariance or where the linearisation fails."""
+    none = {"normal_cov": None, "normal_sigma_deg": None}
+    if est.get("cov") is None:
+        return none
+    try:
+        _, _, cov_n = normal_covariance(np.array(est["H"]), np.array(est["cov"]), K1, K2, R, t)
+    except HafpipeError:
+        return none
+    return {"normal_cov": cov_n.tolist(), "normal_sigma_deg": normal_sigma_deg(cov_n)}
 
 
 def load(ws) -> Normals:

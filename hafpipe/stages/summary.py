@@ -12,7 +12,7 @@ import numpy as np
 
 from ..diagnostics import focal_fit, run_warnings
 from ..io.results import Estimates, Normals, Summary
-from . import affine, fundamental, match, segment
+from . import affine, estimate, fundamental, match, segment
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +65,9 @@ def run(job) -> Summary:
         if rec["id"] in normals:
             p["normal"] = normals[rec["id"]]["normal"]
             p["normal_method"] = normals[rec["id"]]["method"]
+        unc = plane_uncertainty(rec, normals.get(rec["id"]))
+        if unc is not None:
+            p["uncertainty"] = unc
         planes.append(p)
     labels = seg.labels if seg is not None else np.full(len(m), -1, dtype=np.int64)
     calibrated = f is not None and f.calibrated
@@ -85,6 +88,31 @@ def run(job) -> Summary:
         stage_seconds={k: None if v is None else float(v) for k, v in stage_seconds.items()},
         wall_seconds=dict(job.wall), config=job.cfg, warnings=warnings,
         calibration=f.calibration_source if calibrated else None, focal_check=focal)
+
+
+def plane_uncertainty(rec: dict, normal: dict | None) -> dict | None:
+    """A plane's ``uncertainty`` in ``summary.json``: that of the method its
+    normal came from (else the default method, :func:`estimate.best_method`).
+
+    Parameters
+    ----------
+    rec : the plane of ``estimates.json``; normal : its entry of
+        ``normals.json`` or None.
+
+    Returns
+    -------
+    ``{"method", "normal_sigma_deg": float | None, "transfer_sigma_px":
+    {"median", "max"}}``, or None when that method has no covariance.
+    """
+    spec = normal.get("method") if normal is not None else None
+    if spec is None:
+        spec = estimate.best_method(rec)
+    e = rec["methods"].get(spec) if spec is not None else None
+    if e is None or e.get("transfer_sigma_px") is None:
+        return None
+    return {"method": spec,
+            "normal_sigma_deg": None if normal is None else normal.get("normal_sigma_deg"),
+            "transfer_sigma_px": dict(e["transfer_sigma_px"])}
 
 
 def load(ws) -> Summary:
