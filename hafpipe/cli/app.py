@@ -22,6 +22,7 @@ from .progress import MODES as PROGRESS_MODES
 COMMANDS = {
     **{s.name: f"hafpipe.cli.stages:{s.name}_cmd" for s in STAGES},
     "run": "hafpipe.cli.stages:run_cmd",
+    "batch": "hafpipe.cli.batch:batch_cmd",
     "batch-makefile": "hafpipe.cli.batch:batch_makefile_cmd",
     "bench": "hafpipe.cli.bench:bench",
     "eval": "hafpipe.cli.eval:eval_group",
