@@ -147,6 +147,7 @@ def test_pair_list_paths_relative_to_the_list_quotes_comments_names(listdir, tmp
     ("img/IMG\\ 1.png img/IMG\\ 2.png img/c1.P img/bad.P", ["pairs.txt:2:", "bad.P"]),
     ("img/IMG\\ 1.png img/notes.txt", ["pairs.txt:2:", "unsupported extension '.txt'"]),
     ("img/IMG\\ 1.png img/IMG\\ 2.png name=../up", ["pairs.txt:2:", "bad pair name '../up'"]),
+    ("img/IMG\\ 1.png img/IMG\\ 2.png name=batch.json", ["pairs.txt:2:", "kept for the batch"]),
     ("img/IMG\\ 1.png img/IMG\\ 2.png focal=28", ["pairs.txt:2:", "unknown field focal="]),
     ("'img/IMG 1.png img/IMG\\ 2.png", ["pairs.txt:2:", "no closing quotation"]),
     ("img/IMG\\ 2.png img/IMG\\ 1.png name=first", ["pairs.txt:2:", "'first' repeats line 1"]),
@@ -352,3 +353,45 @@ def test_killed_worker_pair_is_redone_and_equals_serial(serial, data, tmp_path):
     for pair in ("corner_1-corner_2", "corner_2-corner_1"):
         same_outputs(ref, out, pair)
     assert not list(victim.glob(".hafpipe-tmp-*"))
+
+
+@pytest.mark.slow
+def test_running_scheduler_by_address_gives_the_serial_outputs(serial, data, tmp_path):
+    """`dask scheduler` and a `dask worker` started by hand, `--scheduler
+    tcp://…`: the batch's folders as the serial run's; the scheduler and
+    worker outlive the batch."""
+    ref, _ = serial
+    dask_cli = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    sched_file = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([*dask_cli, "--port", "0", "--no-dashboard",
+                               "--scheduler-file", sched_file],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)]
+    try:
+        deadline = time.monotonic() + 60
+        while not sched_file.is_file() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        address = json.loads(sched_file.read_text())["address"]
+        procs.append(subprocess.Popen(
+            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
+             "--nworkers", "2", "--no-dashboard"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env))
+        out = tmp_path / "out"
+        r = run_cli("batch", data / "pairs.txt", "--out", out, "--scheduler", address,
+                    "--config", data / "tiny.toml", timeout=240)
+        assert r.returncode == 1, r.stderr      # the grey pair
+        assert "batch: 1 of 3 pairs failed" in r.stderr and "Traceback" not in r.stderr
+        for pair in ("corner_1-corner_2", "corner_2-corner_1"):
+            same_outputs(ref, out, pair)
+        doc = json.loads((out / "batch.json").read_text())
+        assert doc["scheduler"] == address
+        assert rows_without_time(out / "batch.json") == rows_without_time(ref / "batch.json")
+        assert all(p.poll() is None for p in procs)
+    finally:
+        for p in procs[::-1]:
+            p.terminate()
+        for p in procs[::-1]:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()

@@ -50,13 +50,14 @@ def cli(ctx, verbose, quiet, progress):
     \b
     Exit codes: 0 done; 2 a user error (bad option, file or camera);
     3 no common plane in the pair (too few matches, no plane found);
-    4 the run folder is in use by another hafpipe (see --wait).
+    4 the run folder is in use by another hafpipe (see --wait);
+    1 some pairs of a `hafpipe batch` failed (listed).
     Errors are one line on stderr: "hafpipe: error: <message>".
 
     Progress goes to stderr. On a terminal, matching (per simulated view),
-    the segment, affine and estimate stages, every eval (per pair or
-    sequence) and bench synthetic, robustness, affine and normals show a
-    bar with count, rate and time left; otherwise (a log, make, a pipe) one
+    the segment, affine and estimate stages, batch (per pair), every eval
+    (per pair or sequence) and bench synthetic, robustness, affine and
+    normals show a bar with count, rate and time left; otherwise (a log, make, a pipe) one
     plain line per step ("[run] match", …). --progress chooses; -q shows
     neither.
     """

@@ -66,7 +66,7 @@ Examples:
               metavar="serial|local|tcp://HOST:PORT", help="Where the pairs run (see above).")
 @click.option("--workers", type=int, default=None, metavar="N",
               help="Worker processes of --scheduler local (default: the machine's cores).")
-@click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True,
+@click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True, metavar="N",
               help="OpenCV/BLAS threads of each dask worker process (serial: unchanged).")
 @click.option("--config", "preset", default=None, metavar="NAME|FILE",
               help="Preset in configs/ (e.g. default, fast, accurate) or a TOML file, for every pair.")

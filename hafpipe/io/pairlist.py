@@ -37,7 +37,7 @@ from .cameras import read_camera
 from .images import IMAGE_EXTENSIONS
 
 __all__ = ["PairEntry", "read_pair_list", "parse_pair_line", "pair_name", "check_pair_name",
-           "FORMAT_HINT"]
+           "FORMAT_HINT", "RESERVED_SUFFIXES"]
 
 #: What a line holds, for the messages.
 FORMAT_HINT = "IMAGE1 IMAGE2 [P1 P2] [name=NAME]"
@@ -80,15 +80,24 @@ def pair_name(image1, image2) -> str:
     return "-".join(stems).lstrip(".") or "pair"
 
 
+#: Name endings a pair may not have: the batch's own files live beside the
+#: run folders (``batch.json``, ``batch.mk``, its report).
+RESERVED_SUFFIXES = (".json", ".mk", ".html", ".csv", ".md", ".png", ".txt")
+
+
 def check_pair_name(name: str) -> str:
     """``name`` if it can be a run folder's name, else an :class:`InputError`.
 
     Letters, digits, ``.``, ``_`` and ``-``, not starting with ``.`` (no
-    hidden folders, no ``..``), at most 200 characters.
+    hidden folders, no ``..``), at most 200 characters, not ending in one of
+    :data:`RESERVED_SUFFIXES`.
     """
     if not _NAME.match(name) or len(name) > 200:
         raise InputError(f"bad pair name {name!r}: use letters, digits, '.', '_' and '-' "
                          "(not first '.'), at most 200 characters")
+    if name.lower().endswith(RESERVED_SUFFIXES):
+        raise InputError(f"bad pair name {name!r}: names ending in "
+                         f"{', '.join(RESERVED_SUFFIXES)} are kept for the batch's own files")
     return name
 
 
