@@ -4,7 +4,8 @@
 
 prints the files that differ only in timing fields (``seconds``,
 ``stage_seconds``, ``wall_seconds``; in ``.npz`` the ``seconds`` member; in
-``.hafpipe-manifest.json`` the checksums, which cover them) and
+``.hafpipe-manifest.json`` the checksums, which cover them; in ``report.html``
+the table cells of class ``t``: stage times and per-method milliseconds) and
 one ``DIFF`` line per real difference (a file only on one side, other bytes,
 other JSON content or key order, other ``.npz`` members); exits 1 if any.
 The redesign's acceptance test: the demo before and after.
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import sys
 import zipfile
 from pathlib import Path
@@ -39,6 +41,11 @@ def strip(obj):
     return obj
 
 
+def strip_html(data: bytes) -> str:
+    """A report page with the content of its timing cells (class ``t``) blanked."""
+    return re.sub(r'(<td class="[^"]*\bt\b[^"]*">).*?</td>', r"\1</td>", data.decode())
+
+
 def cmp(a, b, quiet=False):
     """The real differences between run folders ``a`` and ``b`` (list of str)."""
     problems = []
@@ -62,6 +69,11 @@ def cmp(a, b, quiet=False):
                 problems.append(f"{p}: key order differs")
             if not quiet:
                 print(f"{p}: differs in timing fields only")
+        elif p.suffix == ".html":
+            if strip_html(ba) != strip_html(bb):
+                problems.append(f"{p}: page differs beyond timing")
+            elif not quiet:
+                print(f"{p}: differs in timing cells only")
         elif p.suffix == ".npz":
             za, zb = zipfile.ZipFile(io.BytesIO(ba)), zipfile.ZipFile(io.BytesIO(bb))
             na, nb = za.namelist(), zb.namelist()

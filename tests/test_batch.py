@@ -34,7 +34,8 @@ def test_makefile_lists_every_stage_of_every_pair(tmp_path):
     text = makefile_text(sequence(tmp_path), tmp_path / "out", "hafpipe", None)
     for pair in ("000-001", "001-002"):
         for f in ("matches.npz", "fundamental.npz", "planes.npz", "affines.npz",
-                  "estimates.json", "normals.json", "render/render.json", "summary.json"):
+                  "estimates.json", "normals.json", "render/render.json", "summary.json",
+                  "report.html"):
             assert f"{tmp_path / 'out' / pair}/{f}:" in text
     assert "--cameras" in text and "002-003" not in text
 
@@ -103,6 +104,9 @@ from hafpipe.pipeline.chain import stage
 
 args = sys.argv[1:]
 name = args[1]
+if name == "batch-report":      # the report rule's page
+    (Path(args[2]) / "report.html").write_text("batch report")
+    sys.exit(0)
 out = Path(args[args.index("--out") + 1])
 if name == "match" and any(cv2.imread(a, cv2.IMREAD_GRAYSCALE).std() == 0 for a in args[2:4]):
     print("hafpipe: error: only 0 matches between the images: too few to find a plane",
@@ -152,6 +156,7 @@ def test_batch_goes_on_past_failed_pairs_and_lists_them(tmp_path):
         assert (out / pair / "failed.txt").read_text() == line + "\n"
     assert "failed: " + str(out / "002-003") not in r.stderr
     assert "batch: 2 of 3 pairs failed" in r.stderr
+    assert (out / "report.html").read_text() == "batch report"   # written before the list
     assert make(mk, "-q", "all").returncode != 0   # `all` still answers on the files alone
     # Fix the image: only the failed pairs are redone; the report is clean.
     before = (out / "002-003" / "summary.json").stat().st_mtime_ns

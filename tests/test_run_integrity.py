@@ -318,7 +318,7 @@ def test_flipped_byte_is_redone_by_the_next_run(run_dir, copy, matches_file, cap
         run(copy, matches_file)
     assert "segment: planes.npz was changed since it was written (sha256 differs): redoing it" \
         in caplog.text
-    assert stage_lines(caplog, "running") == ["segment", "summary"]   # same planes: no more
+    assert stage_lines(caplog, "running") == ["segment", "summary", "report"]   # no more
     assert compare_runs.cmp(run_dir, copy, quiet=True) == []
 
 
@@ -416,7 +416,7 @@ def test_moved_images_and_cameras_redo_nothing(copy, matches_file, tmp_path, cap
             images=(moved / "renamed_corner_1.png", moved / "renamed_corner_2.png"),
             cameras=(moved / "renamed_corner_1.P", moved / "renamed_corner_2.P"))
     assert stage_lines(caplog, "up to date") == list(NAMES)
-    assert stage_lines(caplog, "running") == ["summary"]
+    assert stage_lines(caplog, "running") == ["summary", "report"]
     s = Summary.load(copy / "summary.json")
     assert s.inputs["image1"]["path"] == str((moved / "renamed_corner_1.png").resolve())
 

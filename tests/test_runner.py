@@ -20,10 +20,10 @@ import pytest
 from hafpipe.config import load_config
 from hafpipe.errors import InputError
 from hafpipe.geometry import apply_homography
-from hafpipe.io.results import Estimates, Normals, PointNormals, RenderFiles, Summary
+from hafpipe.io.results import Estimates, Normals, PointNormals, RenderFiles, ReportPage, Summary
 from hafpipe.io.runfiles import AffineSet, Fundamental, MatchSet, Planes, RunInputs
 from hafpipe.pipeline import STAGES, Workspace, run_command, run_pipeline, run_stage, stage
-from hafpipe.pipeline.chain import INPUTS, NAMES, upto
+from hafpipe.pipeline.chain import FINAL, INPUTS, NAMES, upto
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import compare_runs  # noqa: E402
@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SAMPLES = ROOT / "data_samples"
 CONTAINERS = {"match": MatchSet, "fundamental": Fundamental, "segment": Planes,
               "affine": AffineSet, "estimate": Estimates, "normals": Normals,
-              "render": RenderFiles, "summary": Summary}
+              "render": RenderFiles, "summary": Summary, "report": ReportPage}
 
 
 # -- the list ------------------------------------------------------------------
@@ -40,8 +40,8 @@ CONTAINERS = {"match": MatchSet, "fundamental": Fundamental, "segment": Planes,
 def test_stage_list_is_consistent():
     names = [s.name for s in STAGES]
     assert names == ["match", "fundamental", "segment", "affine", "estimate", "normals",
-                     "render", "summary"]
-    assert NAMES == tuple(names[:-1])
+                     "render", "summary", "report"]
+    assert NAMES == tuple(names[:-2]) and FINAL == ("summary", "report")
     outputs = [o for s in STAGES for o in s.outputs]
     assert len(outputs) == len(set(outputs))
     for i, s in enumerate(STAGES):
@@ -51,7 +51,8 @@ def test_stage_list_is_consistent():
         mod = s.module
         assert callable(mod.run) and callable(mod.load)
         assert s.summary
-    assert upto("segment")[-1].name == "summary" and len(upto("segment")) == 4
+    assert [s.name for s in upto("segment")][-3:] == ["segment", "summary", "report"]
+    assert len(upto("segment")) == 5 and upto("summary") == upto("render")[:-2] + upto(None)[-2:]
 
 
 def test_every_public_function_of_a_stage_has_a_docstring():
@@ -142,7 +143,7 @@ def run_dir(tmp_path_factory, matches_file):
     return out
 
 
-def test_run_writes_every_stage_file_and_summary_last(run_dir):
+def test_run_writes_every_stage_file_and_summary_and_report_last(run_dir):
     ws = Workspace(run_dir)
     for s in STAGES:
         for o in s.outputs:
@@ -157,8 +158,9 @@ def test_run_writes_every_stage_file_and_summary_last(run_dir):
     assert list(summary.wall_seconds) == list(NAMES)
     assert summary.inputs == RunInputs.load(ws.path("inputs")).as_dict()
     # The summary was written after every stage file.
-    last = max((run_dir / o).stat().st_mtime_ns for s in STAGES[:-1] for o in s.outputs)
-    assert ws.path("summary").stat().st_mtime_ns >= last
+    last = max((run_dir / o).stat().st_mtime_ns for s in STAGES if s.name not in FINAL
+               for o in s.outputs)
+    assert ws.path("report").stat().st_mtime_ns >= ws.path("summary").stat().st_mtime_ns >= last
 
 
 def test_second_run_skips_every_stage_and_force_redoes(run_dir, matches_file, tmp_path, caplog):
@@ -168,7 +170,7 @@ def test_second_run_skips_every_stage_and_force_redoes(run_dir, matches_file, tm
     with caplog.at_level(logging.INFO, logger="hafpipe"):
         run(out, matches_file)
     assert stage_lines(caplog, "up to date") == list(NAMES)
-    assert stage_lines(caplog, "running") == ["summary"]
+    assert stage_lines(caplog, "running") == ["summary", "report"]
     assert before == {p.name: p.read_bytes() for p in out.glob("*.npz")}
     caplog.clear()
     with caplog.at_level(logging.INFO, logger="hafpipe"):
@@ -187,7 +189,7 @@ def test_changed_segment_option_redoes_segment_and_after_only(run_dir, matches_f
         run(out, matches_file, config("segment.threshold=2.5"))
     assert stage_lines(caplog, "up to date") == ["match", "fundamental"]
     assert stage_lines(caplog, "running") == ["segment", "affine", "estimate", "normals",
-                                              "render", "summary"]
+                                              "render", "summary", "report"]
     assert Planes.load(out / "planes.npz").fingerprint != \
         Planes.load(run_dir / "planes.npz").fingerprint
 

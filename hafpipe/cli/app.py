@@ -24,6 +24,7 @@ COMMANDS = {
     "run": "hafpipe.cli.stages:run_cmd",
     "batch": "hafpipe.cli.batch:batch_cmd",
     "batch-makefile": "hafpipe.cli.batch:batch_makefile_cmd",
+    "batch-report": "hafpipe.cli.report:batch_report_cmd",
     "bench": "hafpipe.cli.bench:bench",
     "eval": "hafpipe.cli.eval:eval_group",
 }

@@ -103,6 +103,7 @@ EXAMPLES = {
     "normals": "hafpipe normals --out out/corner",
     "render": "hafpipe render --out out/corner --set render.render_3d=false",
     "summary": "hafpipe summary --out out/corner",
+    "report": "hafpipe report --out out/corner      # → out/corner/report.html",
 }
 """An example command line per stage, for ``--help`` (a stage without one shows none)."""
 
@@ -195,7 +196,8 @@ Stages whose outputs are up to date with their inputs and config (and
 intact: every file there with its checksum) are skipped (--force redoes
 them); the normals only for calibrated runs. Bad inputs or options are
 refused before anything is written; one hafpipe at a time writes DIR
-(--wait). Results: DIR/summary.json, pictures in DIR/render/.
+(--wait). Results: DIR/summary.json, pictures in DIR/render/, all of it
+on one page that opens from disk: DIR/report.html.
 
 \b
 Examples:

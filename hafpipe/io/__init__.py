@@ -18,7 +18,7 @@
   ``save``/``load``;
 * :mod:`~hafpipe.io.results` — the result files' containers
   (:class:`Estimates`, :class:`Normals`, :class:`PointNormals`,
-  :class:`RenderFiles`, :class:`Summary`).
+  :class:`RenderFiles`, :class:`Summary`, :class:`ReportPage`).
 
 Every problem a user can cause raises :class:`hafpipe.errors.InputError`
 with a one-line message naming the file (and line, for text files).
@@ -33,7 +33,7 @@ from .matches import (MATCH_FORMATS, Matches, guess_match_format, read_adelaide_
                       write_matches_txt)
 from .matrices import read_homography, read_matrix, write_matrix
 from .schema import Document, load_json, load_npz, read_json, save_json, save_npz
-from .results import Estimates, Normals, PointNormals, RenderFiles, Summary
+from .results import Estimates, Normals, PointNormals, RenderFiles, ReportPage, Summary
 from .runfiles import AffineSet, Fundamental, MatchSet, Planes, RunInputs
 from .truth import PlaneTruth, SceneTruth, load_truth, save_truth
 
@@ -49,5 +49,5 @@ __all__ = [
     "read_pts_txt", "read_adelaide_mat", "read_adelaide_images", "write_matches_txt",
     "SceneTruth", "PlaneTruth", "load_truth", "save_truth",
     "RunInputs", "MatchSet", "Fundamental", "Planes", "AffineSet", "Estimates", "Normals",
-    "PointNormals", "RenderFiles", "Summary",
+    "PointNormals", "RenderFiles", "Summary", "ReportPage",
 ]

@@ -1,4 +1,4 @@
-"""The run's result files as typed containers: estimates, normals, render list, summary.
+"""The run's result files as typed containers: estimates, normals, render list, summary, report page.
 
 The JSON stage files (and ``point_normals.npz``); the conventions are those
 of :mod:`hafpipe.io.runfiles` (``save``/``load``, byte-identical layouts,
@@ -14,9 +14,10 @@ import numpy as np
 
 from ..errors import InputError
 from .runfiles import FieldAccess, _array, _meta, _save_json, _save_npz, _set
+from .atomic import write_text_atomic
 from .schema import load_json, load_npz, save_json
 
-__all__ = ["Estimates", "Normals", "PointNormals", "RenderFiles", "Summary"]
+__all__ = ["Estimates", "Normals", "PointNormals", "RenderFiles", "Summary", "ReportPage"]
 
 
 @dataclass(frozen=True)
@@ -221,3 +222,45 @@ class Summary(FieldAccess):
         """Read ``summary.json``."""
         d = load_json(path, cls.KIND, cls.FORMAT_VERSION)
         return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls) if f.name in d})
+
+
+@dataclass(frozen=True)
+class ReportPage(FieldAccess):
+    """The run's page (``report.html``): one self-contained HTML document.
+
+    Not a JSON file: the page carries its kind and layout version in a
+    ``<meta name="generator" content="hafpipe.report N">`` tag, which
+    :meth:`load` checks. Rewritten on every run, as the summary it shows.
+
+    Attributes
+    ----------
+    html : str
+        The whole page (UTF-8 when written).
+    """
+
+    KIND = "hafpipe.report"
+    FORMAT_VERSION = 1
+
+    html: str
+
+    @classmethod
+    def generator_tag(cls) -> str:
+        """The ``<meta>`` tag every page holds (kind and layout version)."""
+        return f'<meta name="generator" content="{cls.KIND} {cls.FORMAT_VERSION}">'
+
+    def save(self, path) -> Path:
+        """Write ``report.html`` atomically."""
+        return write_text_atomic(path, self.html)
+
+    @classmethod
+    def load(cls, path) -> "ReportPage":
+        """Read ``report.html`` (InputError when it is not a page of this layout)."""
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"{path}: cannot read the report page: {exc}") from None
+        if cls.generator_tag() not in text[:4096]:
+            raise InputError(f"{path}: not a hafpipe report page of format "
+                             f"{cls.FORMAT_VERSION}")
+        return cls(html=text)

@@ -17,6 +17,7 @@ file                   container              written by
 ``point_normals.npz``  :class:`~hafpipe.io.results.PointNormals`  ``normals``
 ``render/render.json`` :class:`~hafpipe.io.results.RenderFiles`   ``render``
 ``summary.json``       :class:`~hafpipe.io.results.Summary`       ``summary``
+``report.html``        :class:`~hafpipe.io.results.ReportPage`    ``report``
 =====================  =====================  ===============================
 
 Each validates its arrays on construction (shapes, dtypes, finiteness where

@@ -162,13 +162,22 @@ STAGES: tuple[Stage, ...] = (
           reads_if_present=("fundamental", "segment", "affine", "estimate", "normals"),
           fingerprinted=False,
           summary="Collect the run folder's results into DIR/summary.json."),
+    Stage("report", ("report.html",), (INPUTS, "match"), ("ReportPage",),
+          reads_if_present=("fundamental", "segment", "estimate", "normals", "render"),
+          fingerprinted=False,
+          summary="One self-contained page of the run, from summary.json and the render "
+                  "stage's pictures (DIR/report.html): opens from disk, no network."),
 )
-"""Every stage, in the order they run; the summary is the last."""
+"""Every stage, in the order they run; the summary and the report close every run."""
 
 BY_NAME = {s.name: s for s in STAGES}
 
-#: Stage names in order, the summary excluded (``hafpipe run --until``).
-NAMES = tuple(s.name for s in STAGES if s.name != "summary")
+#: The unfingerprinted stages that close every run, in order: rewritten each
+#: time (cheap), after the last stage asked for (``--until``).
+FINAL = tuple(s.name for s in STAGES if not s.fingerprinted)
+
+#: Stage names in order, the closing ones excluded (``hafpipe run --until``).
+NAMES = tuple(s.name for s in STAGES if s.name not in FINAL)
 
 
 def stage(name: str) -> Stage:
@@ -201,8 +210,10 @@ def redo_command(name: str, root) -> str:
 
 
 def upto(last: str | None) -> tuple[Stage, ...]:
-    """The stages from the first through ``last`` (every one for None), then the summary."""
+    """The stages from the first through ``last`` (every one for None), then
+    the closing ones (:data:`FINAL`: the summary and the report)."""
     if last is None:
         return STAGES
     names = [s.name for s in STAGES]
-    return STAGES[: names.index(last) + 1] + ((BY_NAME["summary"],) if last != "summary" else ())
+    head = tuple(s for s in STAGES[: names.index(last) + 1] if s.name not in FINAL)
+    return head + tuple(BY_NAME[n] for n in FINAL)

@@ -7,6 +7,7 @@ in order (the normals only for calibrated pairs)::
 
     matches.npz → fundamental.npz → planes.npz → affines.npz
       → estimates.json → normals.json → render/render.json → summary.json
+      → report.html
 
 each produced by the stage's own command and depending on the previous
 stage's file (``matches.npz`` on the images and ``.P`` files). ``make -j``
@@ -16,7 +17,8 @@ agrees).
 
 A pair that fails (e.g. exit code 3: no common plane) does not stop the
 others. The default goal ``batch`` runs ``all`` with ``make -k`` and then
-``report``, which lists the pairs without ``summary.json``, each with the
+``report``, which writes the batch's page ``OUT/report.html`` (``hafpipe
+batch-report``), lists the pairs without their last file, each with the
 one-line error of its failed stage, and fails (exit 1) if there is one. A
 failed stage's stderr is kept in ``<pair>/failed.txt`` (removed when a stage
 of that pair succeeds); ``make -f batch.mk all`` (or ``-q all``) works on
@@ -106,7 +108,8 @@ def makefile_text(seq_dir: Path, out_dir: Path, hafpipe: str, config: str | None
         targets.append((d, deps[0]))
     all_line = "all: " + " ".join(t for _, t in targets)
     lines[lines.index(ALL_PLACEHOLDER)] = all_line
-    lines += ["", "report:", "\t@n=0; \\"]
+    # The batch's page first (never fails the rule), then the list of failed pairs.
+    lines += ["", "report:", f"\t-@$(HAFPIPE) -q batch-report {q(str(out_dir))}", "\t@n=0; \\"]
     for d, summary in targets:
         lines.append(f"\tif [ ! -f {summary} ]; then n=$$((n+1)); echo \"failed: {d}: "
                      f"$$(tail -n 1 {q(str(d / FAILED))} 2>/dev/null || echo 'not made')\" >&2; "

@@ -20,7 +20,8 @@ and returns its result as the container(s) of its output file(s)
    interrupted stage is never recorded, so it is redone.
 
 :func:`run_pipeline` runs the stages of :data:`~hafpipe.pipeline.chain.
-STAGES` in order, the summary last; :func:`run_command` is one stage command.
+STAGES` in order, the summary and the report (``report.html``) last;
+:func:`run_command` is one stage command.
 Both validate the configuration and the inputs before writing anything, and
 hold the run folder's lock (:mod:`hafpipe.pipeline.lock`) while they work.
 """
@@ -234,7 +235,8 @@ def run_pipeline(image1, image2, out_dir, cfg: dict, cameras=None, matches_file=
     changed), runs the stages of :data:`~hafpipe.pipeline.chain.STAGES` in
     order, each skipped when up to date (unless ``overwrite``) or when its
     :attr:`~Stage.only_if` condition fails, writes ``config.resolved.json``
-    (the configuration the folder's files were made with) and the summary.
+    (the configuration the folder's files were made with), the summary and
+    the report page (``report.html``).
 
     Parameters
     ----------
@@ -284,7 +286,7 @@ def run_pipeline(image1, image2, out_dir, cfg: dict, cameras=None, matches_file=
         wall: dict[str, float] = {}
         try:
             for stage in chain.upto(until):
-                if stage.name == "summary":
+                if stage.name in chain.FINAL:
                     continue
                 if stage.only_if is not None:
                     holds, note = CONDITIONS[stage.only_if]
@@ -298,9 +300,10 @@ def run_pipeline(image1, image2, out_dir, cfg: dict, cameras=None, matches_file=
                 wall[stage.name] = time.perf_counter() - t0
         finally:
             save_config(ws, state.recorded_config(ws, cfg))
-        if progress:
-            progress("summary")
-        run_stage("summary", cfg, ws, overwrite=overwrite, wall=wall)
+        for name in chain.FINAL:   # the summary, then the page of the run
+            if progress:
+                progress(name)
+            run_stage(name, cfg, ws, overwrite=overwrite, wall=wall)
     return ws.path("summary")
 
 
@@ -315,9 +318,9 @@ def run_command(name: str, cfg: dict, out_dir, overwrite: bool = False,
     missing, damaged, from another run or made with other options, naming
     the command to run), rewrites ``config.resolved.json`` (the
     configuration the folder's files were made with) and, for stages with
-    :attr:`~Stage.updates_summary`, ``summary.json`` once the estimates are
-    usable. Only the ``match`` command (given ``inputs``) creates a run
-    folder; an unfingerprinted stage (the summary) only reads the folder and
+    :attr:`~Stage.updates_summary`, ``summary.json`` (and ``report.html``)
+    once the estimates are usable. Only the ``match`` command (given ``inputs``) creates a run
+    folder; an unfingerprinted stage (the summary, the report) only reads the folder and
     never rewrites ``config.resolved.json``.
 
     Parameters
@@ -373,7 +376,8 @@ def run_command(name: str, cfg: dict, out_dir, overwrite: bool = False,
             if ws.exists(chain.INPUTS):
                 save_config(ws, state.recorded_config(ws, cfg))
         if stage.updates_summary and state.usable(ws, "estimate"):
-            run_stage("summary", cfg, ws)
+            for final in chain.FINAL:
+                run_stage(final, cfg, ws)
     return path
 
 
