@@ -268,7 +268,8 @@ def test_rerun_skips_what_is_done(serial, data, tmp_path, caplog):
     assert result.rows[0]["status"] == "done"
     skipped = {r.getMessage().split(":")[0] for r in caplog.records if "up to date" in r.getMessage()}
     assert skipped == {"match", "fundamental", "segment", "affine", "estimate", "normals", "render"}
-    assert not any(": running" in r.getMessage() and not r.getMessage().startswith("summary")
+    assert not any(": running" in r.getMessage()   # the summary and the report: always
+                   and not r.getMessage().startswith(("summary", "report"))
                    for r in caplog.records)
     assert {f: (pair / f).read_bytes() for f in before} == before
 

@@ -148,18 +148,23 @@ def test_run_writes_a_page_with_every_plane_and_only_local_files(run_dir):
 def test_uncertainty_shown_when_present_and_dash_otherwise(run_dir, tmp_path):
     out = tmp_path / "u"
     shutil.copytree(run_dir, out)
-    assert "plane-0" in Page((out / "report.html").read_text()).rows
-    before = Page((out / "report.html").read_text()).rows["plane-0"]
-    assert "—" in before                      # no uncertainty in this summary yet
     s = json.loads((out / "summary.json").read_text())
+    rows = Page((out / "report.html").read_text()).rows
+    for p in s["planes"]:          # the run's own σ, as the summary has them
+        u = p["uncertainty"]
+        assert f"{u['normal_sigma_deg']:.3g} °" in rows[f"plane-{p['id']}"]
+        assert f"{u['transfer_sigma_px']['median']:.3g} / " in rows[f"plane-{p['id']}"]
     s["planes"][0]["uncertainty"] = {"method": "haf", "normal_sigma_deg": 0.4321,
                                      "transfer_sigma_px": {"median": 0.1234, "max": 0.9876}}
-    s["planes"][1]["uncertainty"] = None
+    del s["planes"][1]["uncertainty"]
+    s["planes"][2]["uncertainty"] = {"method": "haf", "normal_sigma_deg": None,
+                                     "transfer_sigma_px": {"median": 0.5, "max": 0.75}}
     (out / "summary.json").write_text(json.dumps(s))
     run_command("report", config(), out)
     rows = Page((out / "report.html").read_text()).rows
     assert "0.432 °" in rows["plane-0"] and "0.123 / 0.988" in rows["plane-0"]
-    assert "0.432" not in rows["plane-1"] and "—" in rows["plane-1"]
+    assert rows["plane-1"].count("—") >= 3 and " °" not in rows["plane-1"]
+    assert "0.5 / 0.75" in rows["plane-2"] and " °" not in rows["plane-2"]
 
 
 def test_user_text_is_escaped(run_dir, tmp_path):
