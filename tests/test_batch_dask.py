@@ -39,7 +39,7 @@ render_3d = false
 #: Every stage file of a calibrated run of the tiny preset.
 STAGE_FILES = ("inputs.json", "matches.npz", "fundamental.npz", "planes.npz", "affines.npz",
                "estimates.json", "normals.json", "point_normals.npz", "render/render.json",
-               "summary.json", "config.resolved.json", ".hafpipe-manifest.json")
+               "summary.json", "report.html", "config.resolved.json", ".hafpipe-manifest.json")
 
 
 def hafpipe(*args, **kw):
@@ -281,6 +281,8 @@ def test_failed_pairs_exit_1_and_serial_never_imports_dask(data, tmp_path):
     assert r.returncode == 1, r.stderr
     assert "failed: grey-corner_2: only " in r.stderr
     assert "batch: 1 of 1 pairs failed" in r.stderr and "Traceback" not in r.stderr
+    page = (tmp_path / "out" / "report.html").read_text()   # the batch report, after the pairs
+    assert "grey-corner_2" in page and "only " in page
     code = ("import sys; from hafpipe.config import load_config; "
             "from hafpipe.pipeline.batch import batch_pairs, run_batch; "
             f"run_batch(batch_pairs({str(p)!r}), {str(tmp_path / 'o2')!r}, "
@@ -349,6 +351,7 @@ def test_killed_worker_pair_is_redone_and_equals_serial(serial, data, tmp_path):
     assert killed is not None, "the pair finished before it could be killed"
     assert proc.returncode == 0, err[-3000:]
     assert "batch: all 2 pairs done" in out_text
+    assert (out / "report.html").is_file()
     rows = json.loads((out / "batch.json").read_text())["pairs"]
     assert [r["status"] for r in rows] == ["done", "done"]
     for pair in ("corner_1-corner_2", "corner_2-corner_1"):

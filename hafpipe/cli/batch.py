@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from ..errors import HafpipeError
+
 
 @click.command("batch-makefile")
 @click.argument("sequence", type=click.Path(file_okay=False, path_type=Path))
@@ -37,6 +39,8 @@ SOURCE is an Oxford-style sequence folder (every consecutive pair, named
 IMAGE1 IMAGE2 [P1 P2] [name=NAME], '#' comments, paths relative to the
 list file (docs/batch.md). Every line is checked before any pair runs.
 
+Writes OUT/batch.json (a row per pair, updated as pairs finish) and, at
+the end, OUT/report.html (the batch report, as `hafpipe batch-report OUT`).
 A rerun skips what is done (each stage that is up to date) and redoes
 the rest; a pair whose worker died is run again. A pair that fails (bad
 image, no common plane) is recorded in OUT/batch.json and
@@ -87,11 +91,18 @@ def batch_cmd(source, out_dir, scheduler, workers, threads, preset, overrides, w
             "overrides": list(overrides)}
     result = run_batch(pairs, out_dir, cfg, scheduler=scheduler, workers=workers,
                        threads=threads, wait=wait, progress=reporter("batch"), meta=meta)
+    written = [str(result.record)]
+    try:   # the batch's page: one row per pair (hafpipe batch-report OUT writes it again)
+        from ..eval.batch_report import write_batch_report
+
+        written.append(str(write_batch_report(out_dir)))
+    except HafpipeError as exc:
+        click.echo(f"hafpipe: warning: no batch report: {exc}", err=True)
     failed = result.failed
     for row in failed:
         click.echo(f"failed: {row['name']}: {row['error']}", err=True)
     n = len(result.rows)
     if failed:
-        click.echo(f"batch: {len(failed)} of {n} pairs failed ({result.record})", err=True)
+        click.echo(f"batch: {len(failed)} of {n} pairs failed ({', '.join(written)})", err=True)
         raise SystemExit(1)
-    click.echo(f"batch: all {n} pairs done ({result.record})")
+    click.echo(f"batch: all {n} pairs done ({', '.join(written)})")
