@@ -261,7 +261,8 @@ def test_rerun_skips_what_is_done(serial, data, tmp_path, caplog):
     name = "corner_1-corner_2"
     shutil.copytree(ref / name, tmp_path / name)
     pair = tmp_path / name
-    before = {f: (pair / f).read_bytes() for f in STAGE_FILES if f != "summary.json"}
+    before = {f: (pair / f).read_bytes() for f in STAGE_FILES
+              if f not in ("summary.json", "report.html")}   # rewritten by every run
     pairs = [p for p in batch_pairs(data / "pairs.txt") if p.name == name]
     with caplog.at_level("INFO", logger="hafpipe.pipeline.runner"):
         result = run_batch(pairs, tmp_path, tiny_cfg(data))
