@@ -169,3 +169,19 @@ def test_run_writes_the_uncertainty_fields(tmp_path):
         assert u["method"] == p["normal_method"] == "haf"
         assert u["normal_sigma_deg"] == nrm[p["id"]]["normal_sigma_deg"]
         assert set(u["transfer_sigma_px"]) == {"median", "max"}
+
+
+def test_bench_uncertainty_command_writes_its_table(tmp_path):
+    from click.testing import CliRunner
+
+    from hafpipe.cli.app import cli
+
+    r = CliRunner().invoke(cli, ["-q", "bench", "uncertainty", "--scenes", "2", "--draws", "3",
+                                 "--sigmas", "1", "--no-real", "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    md = (tmp_path / "uncertainty.md").read_text()
+    assert "--scenes 2 --draws 3 --sigmas 1 --no-real" in md
+    for method in ("DLT", "3PT", "HA", "HAF"):
+        assert f"| {method} | 1 | 6 |" in md       # 2 scenes × 3 draws, each regime
+    rows = (tmp_path / "uncertainty.csv").read_text().splitlines()
+    assert rows[0].startswith("regime,method,sigma,n,") and len(rows) == 1 + 8

@@ -27,6 +27,9 @@ scale          ``measure(work_dir, sizes, modes, …)``            ``run(out_dir
                ``-> list[ScaleRow]`` (child ``hafpipe run``)     …) -> Path``
 working_size   ``measure_one(kind, path, side) -> dict``         ``run(out_dir, work_dir,
                (in a child process)                              …) -> Path``
+uncertainty    ``run_synthetic(scenes, draws, sigmas, …)``       ``run(out_dir, …) -> Path``
+               ``-> UncertaintyResult``; ``run_real(…)``
+               (Model House planes)
 =============  ===============================================  ==========================
 
 * :mod:`.synthetic` — planes of random cameras, three affine regimes
@@ -44,4 +47,8 @@ working_size   ``measure_one(kind, path, side) -> dict``         ``run(out_dir, 
   size (the sample resized by :mod:`.scale_inputs`), agreement with the 1 MP
   run; :mod:`.working_size` — ASIFT's cost and accuracy against
   ``match.max_image_side``.
+* :mod:`.uncertainty` — the predicted covariance of H and of the normal
+  against the spread of repeated synthetic draws (coverage of 1σ / 2σ), and
+  against the error over the ground truth's floor on real planes
+  (:mod:`.uncertainty_real`).
 """

@@ -19,6 +19,7 @@ BENCHES = {
     "affine": "hafpipe.cli.bench.affine:affine_command",
     "scale": "hafpipe.cli.bench.scale:scale_command",
     "working-size": "hafpipe.cli.bench.scale:working_size_command",
+    "uncertainty": "hafpipe.cli.bench.uncertainty:uncertainty_command",
 }
 
 
