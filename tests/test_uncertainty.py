@@ -171,6 +171,24 @@ def test_run_writes_the_uncertainty_fields(tmp_path):
         assert set(u["transfer_sigma_px"]) == {"median", "max"}
 
 
+def test_ellipses_drawn_magnified_and_along_the_major_axis():
+    from hafpipe.viz import draw_transfer_ellipses, ellipse_magnification
+
+    covs = np.array([[[0.02 ** 2, 0.0], [0.0, 0.005 ** 2]]] * 2)
+    assert ellipse_magnification(covs) == 200.0       # 0.02 px × 200 = 4 px ≤ 8 px
+    assert ellipse_magnification(covs * 1e6) == 1.0   # 20 px: no shrinking
+    img = np.zeros((120, 160), np.uint8)
+    out, k = draw_transfer_ellipses(img, np.array([[40.0, 60.0], [120.0, 60.0]]), covs,
+                                    np.array([0, 1]), legend=False)
+    assert k == 200.0 and out.shape == (120, 160, 3)
+    drawn = np.argwhere(out.any(axis=2))
+    near = drawn[np.abs(drawn[:, 1] - 40) < 20]
+    # semi-axes 4 px (u) and 1 px (v): wide, flat
+    assert 6 <= np.ptp(near[:, 1]) <= 12 and np.ptp(near[:, 0]) <= 6
+    with pytest.raises(Exception, match="covs must have shape"):
+        draw_transfer_ellipses(img, np.zeros((2, 2)), np.zeros((3, 2, 2)))
+
+
 def test_bench_uncertainty_command_writes_its_table(tmp_path):
     from click.testing import CliRunner
 

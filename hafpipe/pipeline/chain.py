@@ -156,7 +156,7 @@ STAGES: tuple[Stage, ...] = (
           summary="Plane and per-point surface normals, calibrated runs only (normals.json)."),
     Stage("render", ("render/render.json",), (INPUTS, "match", "fundamental", "segment", "affine"),
           ("RenderFiles",), inputs=("images",),
-          reads_if_present=("normals",),
+          reads_if_present=("normals", "estimate"),
           summary="Overlay PNGs, PLY/GLB export and an off-screen 3D rendering (render/)."),
     Stage("summary", ("summary.json",), (INPUTS, "match"), ("Summary",),
           reads_if_present=("fundamental", "segment", "affine", "estimate", "normals"),

@@ -12,6 +12,9 @@ that long, and the points, meshes and camera matrices follow it
   (the paper's Fig. 4, top);
 * ``normals.png`` — calibrated runs: the plane normals as arrows at the
   plane points in both images (Figs. 4–6);
+* ``uncertainty.png`` — image 2 with the predicted 1σ transfer ellipses of
+  each plane's H (the method of its normal, else the default one) at a
+  thinned subset of its points, magnified by the factor in the legend;
 * ``scene.ply``, ``scene.glb`` — calibrated runs: the triangulated plane
   points, per-plane patches with their normals (camera-1 coordinates);
 * ``scene.png`` — an off-screen rendering of that scene;
@@ -79,6 +82,14 @@ def run(job) -> RenderFiles:
     if section["overlays"]:
         save("matches.png", viz.draw_matches(c1, c2, x1, x2, labels))
         save("planes.png", viz.draw_plane_meshes(c1, x1, labels, aff.plane_triangles()))
+    if section["overlays"]:
+        ellipses = transfer_ellipses(job, m.x1, labels)
+        if ellipses is not None:
+            pts, covs, lab = ellipses
+            # display coordinates: x' = s·x + c, Σ' = s² Σ
+            image, _ = viz.draw_transfer_ellipses(c2, _map_points(T2, pts),
+                                                  covs * T2[0, 0] ** 2, lab)
+            save("uncertainty.png", image)
     normals = _plane_normals(job)
     if f.calibrated and normals:
         from ..geometry.cameras import triangulate_optimal
@@ -142,6 +153,57 @@ def _map_points(T: np.ndarray, x: np.ndarray) -> np.ndarray:
     if np.array_equal(T, np.eye(3)):
         return x
     return x * np.diag(T)[:2] + T[:2, 2]
+
+
+#: Grid (px of image 1) the points of :func:`transfer_ellipses` are thinned on.
+ELLIPSE_GRID_PX = 48.0
+
+
+def transfer_ellipses(job, x1, labels):
+    """The points and covariances of ``uncertainty.png``, or None.
+
+    For each plane, the method its normal came from (``normals.json``), else
+    the default one (:func:`hafpipe.stages.estimate.best_method`), when its
+    estimate has a covariance: its ``H(x1)`` at the plane's points thinned
+    to one per :data:`ELLIPSE_GRID_PX` square, with their 2 × 2 transfer
+    covariance (px² of image 2).
+
+    Returns
+    -------
+    (points (M, 2) in image 2, covariances (M, 2, 2), plane ids (M,)) or None
+    (no estimates, or no plane with a covariance).
+    """
+    if not job.has("estimate"):
+        return None
+    from ..features.delaunay import grid_thin
+    from ..geometry import apply_homography
+    from ..solvers.covariance import HomographyCovariance
+    from . import estimate as estimate_stage
+
+    methods = {}
+    if job.has("normals"):
+        from . import normals as normals_stage
+
+        methods = {p["id"]: p.get("method") for p in normals_stage.load(job.ws).planes}
+    pts, covs, labs = [], [], []
+    for rec in estimate_stage.load(job.ws).planes:
+        spec = methods.get(rec["id"]) or estimate_stage.best_method(rec)
+        e = rec["methods"].get(spec) if spec is not None else None
+        if e is None or e.get("cov") is None:
+            continue
+        H = np.array(e["H"])
+        cov = HomographyCovariance(H=H, cov=np.array(e["cov"]), gauge=e["cov_gauge"],
+                                   dof=e["cov_dof"], sigma0=e["cov_sigma0"],
+                                   sigma0_from=e["cov_sigma0_from"], redundancy=np.nan,
+                                   n_points=0, n_affines=0, point_sigma=np.nan)
+        idx = np.asarray(rec["inliers"], dtype=np.int64)
+        keep = idx[grid_thin(x1[idx], ELLIPSE_GRID_PX, origin=(0.0, 0.0), pick="centre")]
+        pts.append(apply_homography(H, x1[keep]))
+        covs.append(cov.transfer_covariance(x1[keep]))
+        labs.append(np.full(len(keep), rec["id"], dtype=np.int64))
+    if not pts:
+        return None
+    return np.concatenate(pts), np.concatenate(covs), np.concatenate(labs)
 
 
 def _plane_normals(job) -> dict:

@@ -4,7 +4,8 @@
 * cv2 drawings on the images, each on a copy of its input:
   :mod:`.matches` (correspondences side by side), :mod:`.meshes` (per-plane
   Delaunay meshes, paper Fig. 4 top), :mod:`.normals` (surface normals as
-  arrows, Fig. 4 bottom, Figs. 5–6), with :mod:`.captions` (layout, legends,
+  arrows, Fig. 4 bottom, Figs. 5–6), :mod:`.uncertainty` (the predicted
+  transfer σ of each plane as magnified ellipses), with :mod:`.captions` (layout, legends,
   caption strips) and :mod:`.drawing` (input checks, sub-pixel points);
 * 3D: :mod:`.scene3d` (a trimesh scene of points, plane patches and
   normals), :mod:`.scene_export` (PLY/GLB), :mod:`.scene_png` (an off-screen
@@ -21,6 +22,7 @@ from .drawing import as_bgr_image
 from .matches import draw_matches
 from .meshes import draw_plane_meshes
 from .normals import draw_normals, normals_overlay_pair, project_normal_arrows
+from .uncertainty import draw_transfer_ellipses, ellipse_magnification
 from .scene3d import build_scene
 from .scene_export import PLY_KEEPS, export_scene
 from .scene_png import VIEWS, render_scene_png
@@ -30,5 +32,5 @@ __all__ = [
     "label_colors_rgb", "label_colors_bgr", "as_bgr_image",
     "side_by_side", "draw_legend", "caption_strip", "plane_caption", "draw_matches",
     "draw_plane_meshes", "project_normal_arrows", "draw_normals", "normals_overlay_pair",
-    "build_scene", "export_scene", "render_scene_png", "PLY_KEEPS", "VIEWS",
+    "draw_transfer_ellipses", "ellipse_magnification", "build_scene", "export_scene", "render_scene_png", "PLY_KEEPS", "VIEWS",
 ]
