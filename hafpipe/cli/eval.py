@@ -291,6 +291,56 @@ def oxford_command(directory, out_dir, json_path, config, methods, seeds, pairs,
     click.echo(f"wrote {paths['md']}")
 
 
+@eval_group.command("crossval")
+@click.option("--option", "option", required=True,
+              help="The configuration option compared, SECTION.KEY (e.g. "
+                   "estimate.magsac_cutoff).")
+@click.option("--values", "values", required=True,
+              help="Comma-separated candidate values (TOML values: 3, 5.0, \"msac\" or msac).")
+@click.option("--homogr", "homogr_dir", type=click.Path(path_type=Path), default=None,
+              help="A homogr folder (as for eval homogr).")
+@click.option("--oxford", "oxford_dirs", type=click.Path(path_type=Path), multiple=True,
+              help="An Oxford affine sequence or folder of them (as for eval oxford); "
+                   "repeatable.")
+@click.option("--methods", type=RegisteredNames(_homogr_methods), required=True,
+              help="Comma-separated methods of eval homogr, e.g. dlt,ha@refined.")
+@click.option("--seeds", type=click.IntRange(min=1), default=3, show_default=True,
+              help="Seeds 0…N−1 per method and value.")
+@config_option
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=Path("docs/results"), show_default=True,
+              help="Output folder (and its cache/ of matches, shared with the evaluations).")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="Write the JSON here [default: OUT/crossval-OPTION.json].")
+def crossval_command(option, values, homogr_dir, oxford_dirs, methods, seeds, config, out_dir,
+                     json_path):
+    """Choose an option's value on some data sets or pairs, score it on the others.
+
+    Runs eval homogr / eval oxford once per candidate value (on the cached
+    matches) and reports, per method, the in-sample choice and error, the
+    leave-one-data-set-out and leave-one-pair-out choices and their errors
+    on the held-out data. Writes crossval-OPTION.md, .csv and .json into --out.
+
+    \b
+    Example (in make eval):
+      hafpipe eval crossval --option estimate.magsac_cutoff --values 2,3,5,8 --homogr ../shared/data/homogr --oxford ../shared/data/oxford_affine/graf --methods dlt,ha@refined --seeds 3 --out docs/results
+    """
+    from ..eval import crossval
+
+    datasets = {}
+    for kind, d in ([("homogr", homogr_dir)] if homogr_dir is not None else []) + [
+            ("oxford", d) for d in oxford_dirs]:
+        name = d.resolve().name or kind
+        if name in datasets:
+            raise click.UsageError(f"two data sets named {name!r}: give folders of "
+                                   f"different names")
+        datasets[name] = (kind, d)
+    paths = crossval.run(option, crossval.parse_values(option, values), datasets, methods,
+                         seeds=seeds, preset=config, out_dir=out_dir, json_path=json_path,
+                         progress=reporter())
+    click.echo(f"wrote {paths['md']}")
+
+
 # --------------------------------------------------------------------------
 # planes
 # --------------------------------------------------------------------------

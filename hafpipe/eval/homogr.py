@@ -85,12 +85,16 @@ class HomogrConfig:
         ``estimate.threshold``. The reported errors are at this threshold.
     sweep : further thresholds (px) at which every method is run again
         (the threshold-sensitivity table; matching is not repeated).
+    overrides : ``section.key=value`` strings applied over the preset
+        (:func:`hafpipe.config.load_config`; ``hafpipe eval crossval`` sets
+        the option it compares this way).
     """
 
     preset: str | None = None
     seeds: int = 1
     threshold: float | None = None
     sweep: tuple = ()
+    overrides: tuple = ()
 
     def __post_init__(self):
         if int(self.seeds) != self.seeds or self.seeds < 1:
@@ -102,6 +106,7 @@ class HomogrConfig:
         if not all(math.isfinite(t) and t > 0 for t in sweep):
             raise InputError(f"sweep thresholds must be positive numbers, got {list(sweep)}")
         object.__setattr__(self, "sweep", sweep)
+        object.__setattr__(self, "overrides", tuple(str(o) for o in self.overrides or ()))
 
 
 #: The correspondences of a pair (image A = 1, image B = 2).
@@ -170,7 +175,7 @@ def evaluate(data, methods=None, config: HomogrConfig = HomogrConfig(), *, cache
 
     truth_of = read_truth if truth is None else truth
 
-    cfg = load_config(config.preset)
+    cfg = load_config(config.preset, list(config.overrides))
     section = dict(cfg["estimate"])
     if config.threshold is not None:
         section["threshold"] = float(config.threshold)
