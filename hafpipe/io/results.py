@@ -29,7 +29,11 @@ class Estimates(FieldAccess):
     planes : list of dict
         ``{id, n_inliers, inliers, methods}``; ``methods[spec]`` holds ``H``
         (3×3 list or None), ``n_inliers``, ``rms_px``, ``median_px``,
-        ``seconds``, ``affine_source`` and, on failure, ``error``.
+        ``seconds``, ``affine_source``, the uncertainty fields ``cov`` (9×9
+        of H/‖H‖_F, or None), ``cov_gauge``, ``cov_dof``, ``cov_sigma0``,
+        ``cov_sigma0_from``, ``transfer_sigma_px`` (``{median, max}`` or
+        None; :func:`hafpipe.stages.estimate.uncertainty_fields`) and, on
+        failure, ``error``.
     fingerprint : str or None; seconds : float or None
     """
 
@@ -63,8 +67,10 @@ class Normals(FieldAccess):
     Attributes
     ----------
     planes : list of dict
-        ``{id, method, normal, d, affine_source, n_point_normals,
-        normal_from_points?, spread_deg?, points_vs_H_deg?}``.
+        ``{id, method, normal, d, normal_cov?, normal_sigma_deg?,
+        affine_source, n_point_normals, normal_from_points?, spread_deg?,
+        points_vs_H_deg?}`` (``normal_cov`` 3×3 radians², ``normal_sigma_deg``
+        its RMS angle; None without a covariance of the method's H).
     plane_angles : list of dict
         ``{planes: [i, j], angle_deg}``.
     frame : str
@@ -174,7 +180,9 @@ class Summary(FieldAccess):
     calibrated : bool; n_planes : int
     planes : list of dict
         ``{id, n_inliers, inliers, H: {spec: 3×3}, rms_px: {spec: px},
-        normal?, normal_method?}``.
+        normal?, normal_method?, uncertainty?}``; ``uncertainty`` is
+        ``{method, normal_sigma_deg (or None), transfer_sigma_px: {median,
+        max}}`` (:func:`hafpipe.stages.summary.plane_uncertainty`).
     stage_seconds : dict
         Each stage's ``seconds`` as stored in its file.
     wall_seconds : dict
