@@ -18,7 +18,10 @@
   ``save``/``load``;
 * :mod:`~hafpipe.io.results` — the result files' containers
   (:class:`Estimates`, :class:`Normals`, :class:`PointNormals`,
-  :class:`RenderFiles`, :class:`Summary`, :class:`ReportPage`).
+  :class:`RenderFiles`, :class:`Summary`, :class:`ReportPage`);
+* :mod:`~hafpipe.io.pairlist` — pair-list files of ``hafpipe batch``
+  (``IMAGE1 IMAGE2 [P1 P2] [name=NAME]`` per line, every line checked);
+* :mod:`~hafpipe.io.batchrecord` — ``batch.json``, the batch's record.
 
 Every problem a user can cause raises :class:`hafpipe.errors.InputError`
 with a one-line message naming the file (and line, for text files).

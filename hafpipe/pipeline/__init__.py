@@ -33,7 +33,11 @@ far the data has come::
 * :mod:`~hafpipe.pipeline.runner` — :func:`run_stage` (checks, fingerprint,
   skip, timing, atomic writing around a stage's ``run(job)``),
   :func:`run_pipeline`, :func:`run_command`;
-* :mod:`~hafpipe.pipeline.makefile` — the batch makefile of a sequence.
+* :mod:`~hafpipe.pipeline.makefile` — the batch makefile of a sequence;
+* :mod:`~hafpipe.pipeline.batch` — ``hafpipe batch``: the pairs of a
+  sequence or pair list, each :func:`run_pipeline` into its own run folder,
+  serial or on dask (:mod:`~hafpipe.pipeline.batch_dask`, which alone imports
+  dask), and the batch's record ``batch.json``.
 
 A stage is skipped when its recorded *fingerprint* — a hash of the stage's
 config sections, the format version, the content of the inputs it reads and
