@@ -400,3 +400,37 @@ def test_running_scheduler_by_address_gives_the_serial_outputs(serial, data, tmp
                 p.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+def test_a_pair_whose_workers_all_died_is_a_failed_row(data, tmp_path, monkeypatch):
+    """dask gives up on a pair after its workers died `allowed-failures` times
+    (KilledWorker): that pair is a failed row with the reason, the others done."""
+    from types import SimpleNamespace
+
+    from distributed import KilledWorker
+
+    from hafpipe.pipeline import batch
+
+    def fake_dask(pairs, task, args, scheduler, workers, threads, finished, failed):
+        worker = SimpleNamespace(address="tcp://127.0.0.1:1")
+        failed(0, KilledWorker("hafpipe-pair-0-a", worker, allowed_failures=3))
+        finished(1, batch.pair_row(pairs[1], "done", None, 1.0, 3))
+
+    monkeypatch.setattr(batch, "run_on_dask", fake_dask)
+    pairs = batch.batch_pairs(data / "pairs.txt")[:2]
+    result = batch.run_batch(pairs, tmp_path / "out", tiny_cfg(data), scheduler="local")
+    first, second = result.rows
+    assert first["status"] == "failed" and second["status"] == "done"
+    assert first["error"] == ("the 4 dask workers that ran it all died (killed or out of "
+                              "memory?); the last was tcp://127.0.0.1:1")
+    assert json.loads((tmp_path / "out" / "batch.json").read_text())["complete"] is True
+
+
+def test_out_that_is_a_file_is_refused_before_any_work(data, tmp_path):
+    from hafpipe.errors import InputError
+    from hafpipe.pipeline.batch import batch_pairs, run_batch
+
+    out = tmp_path / "out"
+    out.write_text("x")
+    with pytest.raises(InputError, match="is not a folder"):
+        run_batch(batch_pairs(data / "pairs.txt"), out, tiny_cfg(data))

@@ -331,8 +331,12 @@ def run_batch(pairs: Sequence[PairEntry], out_dir, cfg: dict, scheduler: str = "
         else:
             def failed(index: int, exc: Exception) -> None:
                 message = error_line(exc)
-                if type(exc).__name__ == "KilledWorker":
-                    message = f"its worker died every time it ran the pair ({exc})"
+                if type(exc).__name__ == "KilledWorker":   # dask gave up on the pair
+                    tries = getattr(exc, "allowed_failures", None)
+                    last = getattr(getattr(exc, "last_worker", None), "address", None)
+                    message = (f"the {'' if tries is None else f'{tries + 1} '}dask workers "
+                               "that ran it all died (killed or out of memory?)"
+                               + (f"; the last was {last}" if last else ""))
                 finished(index, pair_row(pairs[index], "failed", message))
 
             run_on_dask(pairs, run_pair, (str(out_dir), cfg, wait, threads), scheduler,
