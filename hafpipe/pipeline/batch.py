@@ -291,6 +291,13 @@ def run_batch(pairs: Sequence[PairEntry], out_dir, cfg: dict, scheduler: str = "
     BatchResult
         The rows in input order; a failed pair is a row, not an exception.
 
+    Notes
+    -----
+    ``local`` starts its worker processes with multiprocessing's *spawn*,
+    which imports the calling script again: a script that calls this with
+    ``scheduler="local"`` needs the usual ``if __name__ == "__main__":``
+    guard.
+
     Raises
     ------
     InputError
