@@ -108,7 +108,7 @@ def thumbnail_uri(path, side: int = THUMB_SIDE,
 
 
 def scene_points(m, f, labels, limit: int = MAX_SCENE_POINTS) -> dict | None:
-    """An even subsample of the plane points, triangulated in camera 1.
+    """An even subsample of the plane points, triangulated (linearly) in camera 1.
 
     Parameters
     ----------
@@ -123,14 +123,18 @@ def scene_points(m, f, labels, limit: int = MAX_SCENE_POINTS) -> dict | None:
         frame: x right, y down, z away from camera 1), or None without
         points.
     """
-    from ..geometry.cameras import triangulate_optimal
+    from ..geometry import triangulate
+    from ..geometry.cameras import pair_projections
 
     idx = np.flatnonzero(labels >= 0)
     if not len(idx):
         return None
     idx = idx[:: int(np.ceil(len(idx) / limit))]
-    K1, K2, R, t = f.calibration
-    X = triangulate_optimal(K1, K2, R, t, m.x1[idx], m.x2[idx])[0]
+    # Linear triangulation: a picture, not a measurement (the optimal one,
+    # cv2.correctMatches, costs 0.17 s for 3000 points; the render stage's
+    # scene files use it).
+    with np.errstate(divide="ignore", invalid="ignore"):
+        X = triangulate(*pair_projections(*f.calibration), m.x1[idx], m.x2[idx])
     good = np.all(np.isfinite(X), axis=1) & (X[:, 2] > 0)
     X, lab = X[good], labels[idx][good]   # the points off the others (far triangulations) go
     if not len(X):
