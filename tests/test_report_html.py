@@ -132,10 +132,11 @@ def test_run_writes_a_page_with_every_plane_and_only_local_files(run_dir):
     assert local_refs_exist(page) == []
     no_external_url(text)
     links = [r for r in parsed.refs if not r.startswith("data:")]
-    for name in ("planes.png", "normals.png", "matches.png", "scene.png", "scene.ply"):
+    for name in ("planes.png", "normals.png", "matches.png", "uncertainty.png", "scene.png",
+                 "scene.ply"):
         assert f"render/{name}" in links
     # Thumbnails embedded: the page alone still shows the pictures.
-    assert sum(r.startswith("data:image/jpeg;base64,") for r in parsed.refs) == 4
+    assert sum(r.startswith("data:image/jpeg;base64,") for r in parsed.refs) == 5
     # The stage times and the config are on it; the scene data is there.
     for stage in summary["wall_seconds"]:
         assert f"<td>{stage}</td>" in text

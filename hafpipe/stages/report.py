@@ -38,6 +38,8 @@ THUMB_QUALITY = 82
 PICTURES = (("planes.png", "Planes: each plane's Delaunay mesh on image 1"),
             ("normals.png", "Normals: each plane's normal at its points, in both images"),
             ("matches.png", "Matches, coloured by plane (grey: on no plane)"),
+            ("uncertainty.png", "Uncertainty: each plane's predicted 1σ transfer ellipses on "
+                                "image 2 (magnified as the legend says)"),
             ("scene.png", "The 3D scene: plane points and patches (camera 1 frame)"))
 
 
