@@ -341,6 +341,40 @@ def crossval_command(option, values, homogr_dir, oxford_dirs, methods, seeds, co
     click.echo(f"wrote {paths['md']}")
 
 
+@eval_group.command("wadham")
+@report_options("Write the JSON here [default: OUT/wadham.json].")
+@config_option
+@click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
+              help="Override one pipeline option (repeatable).")
+@click.option("--close", "close_px", type=click.FloatRange(min=0, min_open=True), default=2.0,
+              show_default=True, help="Sampson distance (px) counted as explained.")
+@click.option("--runs", "runs_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=None, help="Folder of the run folders [default: OUT/cache/wadham-NAME].")
+@click.option("--force", is_flag=True, help="Redo every stage (after editing hafpipe's code).")
+def wadham_command(directory, out_dir, json_path, config, overrides, close_px, runs_dir, force):
+    """F and planes of hafpipe run against matches made by hand (Wadham College).
+
+    Runs the pipeline (uncalibrated, through segment) on every pair 1 → k
+    with a corrPnts<k>.mat, then scores the run's F (Sampson distance of the
+    hand-made matches, beside an F fitted to them) and its planes (share of
+    hand-made matches one plane explains). A sanity check of the two stages.
+    Writes wadham.md, wadham.csv and wadham.json into --out.
+
+    DIRECTORY holds the views 001.* … and corrPnts<k>.mat (im_pos1, im_pos2:
+    N×2 at half resolution), as the authors publish them.
+
+    \b
+    Example (in make eval):
+      hafpipe eval wadham ../shared/data/vgg/wadham_college --out docs/results --json docs/results/wadham.json
+    """
+    from ..eval import wadham
+
+    paths = wadham.run(directory, out_dir, preset=config, overrides=overrides,
+                       close_px=close_px, json_path=json_path, runs_dir=runs_dir, force=force,
+                       progress=reporter())
+    click.echo(f"wrote {paths['md']}")
+
+
 # --------------------------------------------------------------------------
 # planes
 # --------------------------------------------------------------------------
