@@ -38,6 +38,7 @@ bench: $(STAMP)
 	$(HAFPIPE) bench rhe --out docs/bench
 	$(HAFPIPE) bench affine-speed --out docs/bench
 	$(HAFPIPE) bench uncertainty --out docs/bench
+	$(HAFPIPE) bench sample-noise --out docs/bench
 
 ## bench-scale: peak memory and time of `hafpipe run` against image size (0.3–24 MP) and
 ## the working size's cost (about 30 min on 2 cores) → docs/bench/scale.md, working_size.md

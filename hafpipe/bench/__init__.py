@@ -30,6 +30,8 @@ working_size   ``measure_one(kind, path, side) -> dict``         ``run(out_dir, 
 uncertainty    ``run_synthetic(scenes, draws, sigmas, …)``       ``run(out_dir, …) -> Path``
                ``-> UncertaintyResult``; ``run_real(…)``
                (Model House planes)
+sample_noise   ``evaluate(levels, runs_dir, …)``                 ``run(out_dir, levels, …)
+               ``-> NoiseResult`` (runs the pipeline)            -> dict``
 =============  ===============================================  ==========================
 
 * :mod:`.synthetic` — planes of random cameras, three affine regimes
@@ -51,4 +53,6 @@ uncertainty    ``run_synthetic(scenes, draws, sigmas, …)``       ``run(out_dir
   against the spread of repeated synthetic draws (coverage of 1σ / 2σ), and
   against the error over the ground truth's floor on real planes
   (:mod:`.uncertainty_real`).
+* :mod:`.sample_noise` — the main job on the rendered sample with image
+  noise added: planes found, normal and H errors against the exact truth.
 """

@@ -20,6 +20,7 @@ BENCHES = {
     "scale": "hafpipe.cli.bench.scale:scale_command",
     "working-size": "hafpipe.cli.bench.scale:working_size_command",
     "uncertainty": "hafpipe.cli.bench.uncertainty:uncertainty_command",
+    "sample-noise": "hafpipe.cli.bench.sample_noise:sample_noise_command",
 }
 
 
