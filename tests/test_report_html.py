@@ -256,6 +256,9 @@ def test_batch_page_reads_batch_json_when_present(tmp_path):
     row = Page(text).rows["pair-a-b"]
     assert "no_plane" in row and "no plane & none" in row and "2.5" in row
     assert "from batch.json" in text and "from the folder" not in text
+    doc = json.loads((out / "batch.json").read_text())
+    (out / "batch.json").write_text(json.dumps({**doc, "complete": False, "n_pairs": 4}))
+    assert "batch.json, incomplete: 1 of 4 pairs finished" in write_batch_report(out).read_text()
     (out / "batch.json").write_text('{"kind": "other"}')
     with pytest.raises(InputError, match="not a hafpipe batch record"):
         write_batch_report(out)

@@ -79,7 +79,9 @@ def read_pairs(out_dir) -> tuple[list[dict], str]:
     -------
     (rows, source)
         ``rows``: ``{name, folder, image1, image2, status, error, seconds,
-        n_planes}`` per pair; ``source``: ``"batch.json"`` or ``"pair folders"``.
+        n_planes}`` per pair; ``source``: ``"batch.json"`` (with how many
+        pairs of how many finished, when the record says it is incomplete)
+        or ``"pair folders"``.
 
     Raises
     ------
@@ -105,6 +107,9 @@ def read_pairs(out_dir) -> tuple[list[dict], str]:
                 raise InputError(f"{record}: each pair needs a name")
             rows.append({"folder": p["name"], "image1": None, "image2": None, "status": None,
                          "error": None, "seconds": None, "n_planes": None, **p})
+        if doc.get("complete") is False:   # running, or an interrupted batch
+            return rows, (f"{BATCH_FILE}, incomplete: {len(rows)} of "
+                          f"{doc.get('n_pairs', '?')} pairs finished")
         return rows, BATCH_FILE
     folders = sorted(d for d in out.iterdir() if d.is_dir() and any(
         (d / f).is_file() for f in ("summary.json", FAILED, "inputs.json")))
