@@ -20,7 +20,7 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(HAFPIPE) run data_samples/corner_1.png data_samples/corner_2.png \
 	    --cameras data_samples/corner_1.P data_samples/corner_2.P --out out/corner
-	@echo "Results: out/corner/summary.json, pictures in out/corner/render/"
+	@echo "Results: out/corner/report.html (open it in a browser), summary.json, pictures in out/corner/render/"
 
 ## test: the whole test suite (real-data tests skip where ../shared/data is absent)
 test: $(STAMP)
