@@ -52,6 +52,9 @@ DEFAULTS: dict[str, dict] = {
         "threshold": 1.0,         # px, Sampson distance
         "confidence": 0.999,
         "max_iterations": 10000,
+        "model": "auto",          # scene model: auto (decided from the matches) | planar | general
+        "planar_threshold": 3.0,  # px: transfer error of the dominant homography's inliers
+        "planar_share": 0.85,     # planar when one H explains this share of F's inliers
     },
     "segment": {
         "method": "ha",           # solver for plane hypotheses: ha | dlt | haf | 3pt
@@ -144,12 +147,18 @@ OPTIONS: dict[str, dict] = {
         "flann_checks": Integer(1),
         "seed": Integer(0, INT32_MAX),
         "max_image_side": Integer(16, or_zero=True),
+        "escalate": Flag(),
+        "escalate_min_inliers": Integer(0),
+        "escalate_max_tilt": Number(1.0, 16.0),
     },
     "fundamental": {
         "method": Choice(("magsac", "ransac8")),
         "threshold": _POSITIVE,
         "confidence": Number(0.0, 1.0, low_open=True, high_open=True),
         "max_iterations": Integer(1, INT32_MAX),
+        "model": Choice(("auto", "planar", "general")),
+        "planar_threshold": _POSITIVE,
+        "planar_share": _UNIT,
     },
     "segment": {
         "method": Choice(("ha", "dlt", "haf", "3pt")),

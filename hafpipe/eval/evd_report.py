@@ -17,10 +17,11 @@ def _px(v) -> str:
 
 
 def verdict(ps, limit: float) -> str:
-    """hafpipe's outcome on a pair in words: ``solved, 0.9 px``, ``wrong
-    plane, 494 px``, ``no plane: <message>``, ``failed: <message>``."""
+    """hafpipe's outcome on a pair in words: ``solved, 0.9 px``, ``not
+    solved, 494.0 px``, ``no plane (exit 3)`` (the message is in the JSON),
+    ``failed: <message>``."""
     if ps.status != "done":
-        return f"{'no plane' if ps.status == 'no_plane' else 'failed'}: {ps.error}"
+        return "no plane (exit 3)" if ps.status == "no_plane" else f"failed: {ps.error}"
     if ps.solved(limit):
         return f"solved, {_px(ps.error_px)}"
     return f"not solved, {_px(ps.error_px)}"

@@ -86,6 +86,19 @@ class MatchConfig:
         pixels (``x = (x' + ½)/s − ½``, ``A_full = S2 A S1⁻¹`` with
         ``S = diag(1/sx, 1/sy)`` each image's factor); the radii above are in
         the working pixels. Default :data:`WORKING_SIZE`.
+    escalate : bool
+        Matching on demand (MODS, Mishkin–Matas–Perdoch 2015), done by the
+        match stage (:func:`hafpipe.features.on_demand.match_on_demand`, not
+        by :func:`hafpipe.features.asift.match`): after matching with these
+        options, verify the geometry (the dominant homography's inliers,
+        USAC_MAGSAC at 3 px) and, when fewer than ``escalate_min_inliers``,
+        match again with ``max_tilt = escalate_max_tilt`` (ASIFT only).
+    escalate_min_inliers : int
+        The dominant homography's inliers at which the first matching is
+        reliable (no escalation).
+    escalate_max_tilt : float
+        The largest simulated tilt of the escalated matching (≤
+        :data:`MAX_TILT`; not above ``max_tilt``: no escalation).
     """
 
     method: str = "asift"
@@ -103,6 +116,9 @@ class MatchConfig:
     flann_checks: int = 32
     seed: int = 0
     max_image_side: int = WORKING_SIZE
+    escalate: bool = True
+    escalate_min_inliers: int = 100
+    escalate_max_tilt: float = 8.0
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -127,6 +143,13 @@ class MatchConfig:
         _check_int("flann_checks", self.flann_checks, low=1)
         _check_int("seed", self.seed, low=0)
         _check_int("max_image_side", self.max_image_side, low=0)
+        if not isinstance(self.escalate, bool):
+            raise InputError(f"match escalate must be true or false, got {self.escalate!r}")
+        _check_int("escalate_min_inliers", self.escalate_min_inliers, low=0)
+        _check_number("escalate_max_tilt", self.escalate_max_tilt, low=1.0)
+        if self.escalate_max_tilt > MAX_TILT:
+            raise InputError(f"match escalate_max_tilt must be ≤ {MAX_TILT:g}, "
+                             f"got {self.escalate_max_tilt}")
         if 0 < self.max_image_side < 16:
             raise InputError(f"match max_image_side must be 0 or ≥ 16, "
                              f"got {self.max_image_side}")

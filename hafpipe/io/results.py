@@ -176,7 +176,9 @@ class Summary(FieldAccess):
         ``inputs.json``'s content.
     n_matches : int; match_source : str
     fundamental : dict
-        ``{F, source, n_inliers}``.
+        ``{F, source, n_inliers, model, evidence}``: ``model`` ``"planar"`` or
+        ``"general"`` (the fundamental stage's scene model), ``evidence``
+        its evidence (None in a run folder made before the decision).
     calibrated : bool; n_planes : int
     planes : list of dict
         ``{id, n_inliers, inliers, H: {spec: 3×3}, rms_px: {spec: px},

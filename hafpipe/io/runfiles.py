@@ -34,6 +34,8 @@ read into, so that callers can move to attributes one at a time.
 """
 from __future__ import annotations
 
+import json
+
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -218,6 +220,11 @@ class MatchSet(FieldAccess):
         match.max_image_side`` when they were matched downscaled, else 1
         (and 1 for external files). The later stages' pixel thresholds are
         multiplied by it. Files without it read as 1.
+    on_demand : dict or None
+        The matching-on-demand record of ASIFT matching
+        (:func:`hafpipe.features.on_demand.match_on_demand`: ``escalated``,
+        ``min_inliers``, ``levels``); None for external matches and files
+        written before it existed.
     fingerprint : str or None; seconds : float or None
     """
 
@@ -232,6 +239,7 @@ class MatchSet(FieldAccess):
     labels: np.ndarray
     source: str
     pixel_scale: float = 1.0
+    on_demand: dict | None = None
     fingerprint: str | None = None
     seconds: float | None = None
 
@@ -256,6 +264,8 @@ class MatchSet(FieldAccess):
         # pixel_scale only when it is not 1, so that files of full-size
         # matching keep their bytes.
         extra = {} if self.pixel_scale == 1.0 else {"pixel_scale": np.float64(self.pixel_scale)}
+        if self.on_demand is not None:
+            extra["on_demand"] = json.dumps(self.on_demand)
         return _save_npz(self, path, source=self.source, **_seconds(self.seconds), x1=self.x1,
                          x2=self.x2, A=self.A, ratio=self.ratio, size1=self.size1,
                          labels=self.labels, **extra)
@@ -267,6 +277,7 @@ class MatchSet(FieldAccess):
         return cls(x1=d["x1"], x2=d["x2"], A=d["A"], ratio=d["ratio"], size1=d["size1"],
                    labels=d["labels"], source=str(d["source"]),
                    pixel_scale=float(d["pixel_scale"]) if "pixel_scale" in d else 1.0,
+                   on_demand=json.loads(str(d["on_demand"])) if "on_demand" in d else None,
                    **_meta(d))
 
     def threshold(self, px: float) -> float:
@@ -297,6 +308,18 @@ class Fundamental(FieldAccess):
         ``--focal-35mm``) or ``exif``; None when uncalibrated. A file
         without it (written before it existed) reads as ``cameras`` when F
         came from the cameras, else ``config`` (the only other source then).
+    model : str or None
+        The scene model the matches support: ``"planar"`` (one plane
+        explains them: F is not determined by the matches) or ``"general"``
+        (:func:`hafpipe.stages.fundamental.scene_model`); None in a file
+        written before the decision existed (read as ``"general"`` by the
+        later stages).
+    evidence : dict or None
+        The decision's evidence (JSON-ready: inlier counts, shares, GRIC
+        scores, the rule that decided; see ``scene_model``).
+    plane_H : (3, 3) float64 or None
+        The dominant homography of the decision (x2 ≃ H x1, pixels), when
+        one was found.
     fingerprint : str or None; seconds : float or None
     """
 
@@ -314,10 +337,20 @@ class Fundamental(FieldAccess):
     R: np.ndarray | None = None
     t: np.ndarray | None = None
     calibration_source: str | None = None
+    model: str | None = None
+    evidence: dict | None = None
+    plane_H: np.ndarray | None = None
     fingerprint: str | None = None
     seconds: float | None = None
 
+    #: The values of :attr:`model`.
+    MODELS = ("planar", "general")
+
     def __post_init__(self):
+        if self.model is not None and self.model not in self.MODELS:
+            raise InputError(f"model must be one of {', '.join(self.MODELS)}, got {self.model!r}")
+        if self.plane_H is not None:
+            _set(self, plane_H=as_finite_array(self.plane_H, "plane_H", (3, 3)))
         inl = np.asarray(self.inliers)
         if inl.ndim != 1 or inl.dtype != np.bool_:
             raise InputError(f"inliers must be a 1-d bool array, got {inl.dtype} {inl.shape}")
@@ -347,6 +380,13 @@ class Fundamental(FieldAccess):
         """``(K1, K2, R, t)``, or None for an uncalibrated run."""
         return (self.K1, self.K2, self.R, self.t) if self.calibrated else None
 
+    @property
+    def f_undetermined(self) -> bool:
+        """Whether F is not to be trusted: a planar scene whose F was
+        estimated from the matches (from the cameras, F is exact whatever
+        the scene)."""
+        return self.model == "planar" and self.source != "cameras"
+
     def save(self, path) -> Path:
         """Write ``fundamental.npz``."""
         arrays = dict(F=self.F, inliers=self.inliers, source=self.source, **_seconds(self.seconds),
@@ -354,6 +394,10 @@ class Fundamental(FieldAccess):
         if self.calibrated:
             arrays.update(K1=self.K1, K2=self.K2, R=self.R, t=self.t,
                           calibration_source=self.calibration_source)
+        if self.model is not None:
+            arrays.update(model=self.model, evidence=json.dumps(self.evidence or {}))
+        if self.plane_H is not None:
+            arrays.update(plane_H=self.plane_H)
         return _save_npz(self, path, **arrays)
 
     @classmethod
@@ -364,8 +408,13 @@ class Fundamental(FieldAccess):
         calib = {k: d[k] for k in ("K1", "K2", "R", "t")} if calibrated else {}
         if calibrated and "calibration_source" in d:
             calib["calibration_source"] = str(d["calibration_source"])
+        model = {}
+        if "model" in d:
+            model = dict(model=str(d["model"]), evidence=json.loads(str(d["evidence"])))
+        if "plane_H" in d:
+            model["plane_H"] = d["plane_H"]
         return cls(F=d["F"], inliers=d["inliers"], source=str(d["source"]),
-                   calibrated=calibrated, **calib, **_meta(d))
+                   calibrated=calibrated, **calib, **model, **_meta(d))
 
 
 # -- planes.npz ---------------------------------------------------------------

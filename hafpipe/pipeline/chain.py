@@ -131,12 +131,14 @@ class Stage:
 STAGES: tuple[Stage, ...] = (
     Stage("match", ("matches.npz",), (INPUTS,), ("MatchSet",), inputs=("images", "matches_file"),
           progress=True,
-          summary="ASIFT matching: matches.npz, each match with its local affine frame."),
+          summary="ASIFT matching: matches.npz, each match with its local affine frame "
+                  "(on demand: more simulated tilts when no homography verifies)."),
     Stage("fundamental", ("fundamental.npz",), (INPUTS, "match"), ("Fundamental",),
           inputs=("cameras",), config_extra=("cameras",),
           summary="Fundamental matrix: exact from the cameras, else USAC_MAGSAC; K, R, t "
-                  "when calibrated (cameras, [cameras] K1, --focal-px/--focal-35mm or EXIF) "
-                  "(fundamental.npz)."),
+                  "when calibrated (cameras, [cameras] K1, --focal-px/--focal-35mm or EXIF); "
+                  "the scene model, planar (one plane explains the matches: F is not "
+                  "determined) or general, with its evidence (fundamental.npz)."),
     Stage("segment", ("planes.npz",), ("match", "fundamental"), ("Planes",), progress=True,
           summary="Sequential-RANSAC plane segmentation with the HA 2-AC solver (planes.npz)."),
     Stage("affine", ("affines.npz",), (INPUTS, "match", "fundamental", "segment"), ("AffineSet",),

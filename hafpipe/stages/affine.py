@@ -7,7 +7,10 @@ Sources (``affine.sources``):
   incident triangle, so several per point); with ``affine.delaunay_grid_px``
   > 0 the mesh is built on the points thinned to that grid instead, and each
   point gets the affine of its coarse triangle's homography (far more
-  accurate on dense matches);
+  accurate on dense matches). In a planar scene whose F came from the
+  matches (``fundamental.model = planar``: F is not determined, and 3PT
+  needs it), each plane point's local affine fit on its 8 nearest
+  neighbours of the same plane instead (quality NaN);
 * ``asift`` — the local affine frames recovered from ASIFT's simulated views
   (one per match; about 17 % median error);
 * ``refined`` — photometric refinement of the best initial AC of each point
@@ -29,7 +32,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..features.delaunay import (delaunay_affines, delaunay_triangles, grid_delaunay_affines,
-                                 mean_per_point)
+                                 mean_per_point, neighbour_affines)
 from ..io import images as img_io
 from ..io.runfiles import AffineSet
 from ..methods import AC_SOURCES
@@ -78,12 +81,26 @@ def run(job) -> AffineSet:
         rows["quality"].append(np.asarray(quality, np.float64))
 
     dl_mean = np.full((n, 2, 2), np.nan)
+    # A planar scene whose F came from the matches: F is not determined, and
+    # the Delaunay ACs (3PT with F per triangle) would inherit its error.
+    # Then each plane point's AC is the local affine fit on its nearest
+    # neighbours of the same plane instead (no F).
+    use_f = not f.f_undetermined
+    if not use_f and "delaunay" in section["sources"]:
+        log.info("affine: planar scene, F not determined by the matches: 'delaunay' ACs are "
+                 "local affine fits on each point's plane neighbours (3PT needs F)")
     for k in range(len(planes)):
         idx = np.nonzero(labels == k)[0]
         tri = delaunay_triangles(m.x1[idx], section["max_edge_factor"])
         tri_all.append(idx[tri])
         tri_plane.append(np.full(len(tri), k, np.int64))
-        if "delaunay" in section["sources"] or "refined" in section["sources"]:
+        if not use_f and ("delaunay" in section["sources"] or "refined" in section["sources"]):
+            A = neighbour_affines(m.x1[idx], m.x2[idx])
+            ok = np.all(np.isfinite(A), axis=(1, 2))
+            dl_mean[idx] = A
+            if "delaunay" in section["sources"]:
+                add(idx[ok], A[ok], "delaunay", np.full(int(ok.sum()), np.nan))
+        elif "delaunay" in section["sources"] or "refined" in section["sources"]:
             if section["delaunay_grid_px"] > 0:
                 p, A, _ = grid_delaunay_affines(m.x1[idx], m.x2[idx], f.F,
                                                 section["delaunay_grid_px"],
@@ -103,7 +120,7 @@ def run(job) -> AffineSet:
         add(on_plane[asift_ok], m.A[on_plane[asift_ok]], "asift",
             np.full(int(asift_ok.sum()), np.nan))
     if "refined" in section["sources"]:
-        add(*_refined(ws, m, f.F, on_plane, dl_mean, cfg, job.progress))
+        add(*_refined(ws, m, f.F if use_f else None, on_plane, dl_mean, cfg, job.progress))
     empty = {"A": (0, 2, 2), "x2": (0, 2)}
     arrays = {k: (np.concatenate(v) if v else np.empty(empty.get(k, (0,))))
               for k, v in rows.items()}
@@ -116,7 +133,8 @@ def run(job) -> AffineSet:
 
 
 def _refined(ws, m, F, on_plane, dl_mean, cfg, progress=None):
-    """Photometric refinement of one initial AC per plane point (F: for ``affine.epipolar``)."""
+    """Photometric refinement of one initial AC per plane point (F: for ``affine.epipolar``;
+    None in a planar scene whose F the matches do not determine: no epipolar correction)."""
     from ..features.refine_affine import refine_affines
 
     from ..features.refine_options import RefineOptions
@@ -142,7 +160,7 @@ def _refined(ws, m, F, on_plane, dl_mean, cfg, progress=None):
                        min_ncc=section["refine_min_ncc"], progress=progress)
     keep = np.asarray(r.accepted, bool)
     idx, A, x2, ncc = idx[keep], r.A[keep], r.x2[keep], np.asarray(r.ncc)[keep]
-    if section["epipolar"] and len(idx):
+    if section["epipolar"] and len(idx) and F is not None:
         # Closest ACs consistent with F at the (refined) pairs (BMVC 2016).
         from ..features.epipolar import correct_affines
 

@@ -103,6 +103,11 @@ def resolve_source(aff: dict, wanted: str | None, default: str) -> str | None:
     return None
 
 
+#: The ``error`` of a method that needs F on a planar scene whose F came from the matches.
+PLANAR_SKIP = ("skipped: planar scene (fundamental.model = planar), F is not determined by "
+               "the matches; this method needs F: give the cameras (--cameras P1 P2)")
+
+
 def calibration(f, who: str = "rhe") -> Calibration:
     """The run's :class:`~hafpipe.methods.Calibration` from ``fundamental.npz``.
 
@@ -189,7 +194,7 @@ def run(job) -> Estimates:
     # The inlier threshold in the pixels of the images as matched (MatchSet.pixel_scale).
     section = {**section, "threshold": m.threshold(section["threshold"])}
     f = fundamental_stage.load(ws)
-    F = f.F
+    F = None if f.f_undetermined else f.F    # a planar scene does not determine F
     planes = segment_stage.load(ws)
     aff = affine_stage.load(ws)
     n = len(m.x1)
@@ -209,6 +214,13 @@ def run(job) -> Estimates:
             method, text = spec.method, str(spec)
             entry = {"affine_source": None}
             t0 = time.perf_counter()
+            if F is None and method.needs_F:
+                entry.update(H=None, error=PLANAR_SKIP, seconds=0.0)
+                log.info("estimate: plane %d, %s: %s", k, text, PLANAR_SKIP)
+                rec["methods"][text] = entry
+                step(job.progress, k * len(specs) + len(rec["methods"]), n_fits, "estimate",
+                     "fit")
+                continue
             try:
                 fields = dict(x1=x1, x2=x2, F=F, shared=shared)
                 if method.needs_acs:

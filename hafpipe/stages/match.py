@@ -3,7 +3,10 @@
 Reads ``inputs.json`` (what the run is about, written by
 :func:`hafpipe.pipeline.inputs.record_inputs`) and returns the matches for
 ``matches.npz``. With an external matches file no matching is done: its
-correspondences (and labels) are used, without affines.
+correspondences (and labels) are used, without affines. ASIFT matching is
+done on demand (:func:`hafpipe.features.on_demand.match_on_demand`: more
+simulated tilts when the first matches verify no reliable homography; the
+record in ``MatchSet.on_demand``).
 """
 from __future__ import annotations
 
@@ -52,17 +55,22 @@ def run(job) -> MatchSet:
                           labels=(m.labels if m.labels is not None else np.full(n, -1)),
                           source="file")
     else:
-        from ..features import asift
+        from ..features.on_demand import match_on_demand
 
         check_match_memory(inputs, job.cfg)
         g1 = img_io.read_grey(inputs.image_path(1))
         g2 = img_io.read_grey(inputs.image_path(2))
-        m = asift.match(g1, g2, job.cfg["match"], progress=job.progress)
+        m, record = match_on_demand(g1, g2, job.cfg["match"], progress=job.progress)
         del g1, g2
         n = len(m.x1)
+        if record["escalated"]:
+            log.info("match: escalated (%s)", ", ".join(
+                f"max_tilt {lv['max_tilt']:g}: {lv['matches']} matches, {lv['inliers']} "
+                "inliers" for lv in record["levels"]))
         result = MatchSet(x1=m.x1, x2=m.x2, A=m.A, ratio=m.ratio, size1=m.size1,
                           labels=np.full(n, -1, dtype=np.int64), source=job.cfg["match"]["method"],
-                          pixel_scale=pixel_scale(inputs, job.cfg["match"]["max_image_side"]))
+                          pixel_scale=pixel_scale(inputs, job.cfg["match"]["max_image_side"]),
+                          on_demand=record)
     if n < 4:
         raise NoPlaneError(f"only {n} matches between the images: too few to find a plane")
     log.info("match: %d correspondences (%s)", n, result.source)

@@ -9,6 +9,12 @@ within ``assign_threshold`` (0: the search threshold), planes are refitted
 until stable, and planes that one homography explains and whose points
 interleave (a plane split in two) are merged (:mod:`hafpipe.robust.merge`).
 Planes are numbered by decreasing support.
+
+The candidates are F's inliers (``segment.use_fundamental_inliers``), except
+in a planar scene whose F came from the matches (``fundamental.npz``
+``model = "planar"``, not from the cameras): F is not determined there, so
+every match is searched, without F (``min_support_fraction`` then applies to
+the matches F or the dominant H explains, ``evidence.n_consistent``).
 """
 from __future__ import annotations
 
@@ -16,7 +22,7 @@ import logging
 
 import numpy as np
 
-from ..errors import DegenerateConfigurationError, NoPlaneError
+from ..errors import DegenerateConfigurationError, InputError, NoPlaneError
 from ..features.delaunay import neighbour_affines
 from ..io.runfiles import Planes
 from ..progress import step
@@ -81,12 +87,24 @@ def run(job) -> Planes:
     f = fundamental_stage.load(job.ws)
     n = len(m.x1)
     candidates = np.arange(n)
-    if section["use_fundamental_inliers"]:
-        candidates = np.nonzero(f.inliers)[0]
+    planar = f.f_undetermined      # one plane and F from the matches: F means nothing
     solver = SOLVERS.get(section["method"])
+    if planar and solver is not None and solver.uses_fundamental:
+        raise InputError(f"segment.method {section['method']} needs F, which a planar scene "
+                         "does not determine (fundamental.model = planar): use ha or dlt, or "
+                         "give the cameras")
+    if section["use_fundamental_inliers"] and not planar:
+        candidates = np.nonzero(f.inliers)[0]
+    # The share is of the geometrically consistent matches: F's inliers, or in
+    # a planar scene the matches F or the dominant H explains.
+    consistent = len(candidates)
+    if planar and f.evidence and f.evidence.get("n_consistent") is not None:
+        consistent = int(f.evidence["n_consistent"])
     A = segmentation_affines(m) if solver is not None and solver.uses_affines else None
     min_support = max(int(section["min_support"]),
-                      int(np.ceil(section["min_support_fraction"] * len(candidates))))
+                      int(np.ceil(section["min_support_fraction"] * consistent)))
+    if planar:
+        log.info("segment: planar scene, F not determined: searching all %d matches", n)
     if len(candidates) < min_support:
         raise NoPlaneError(
             f"only {len(candidates)} matches consistent with F: fewer than the "
@@ -101,7 +119,8 @@ def run(job) -> Planes:
                 f"(matcher's or local fit): fewer than the smallest plane ({min_support}); "
                 "no plane found")
     try:
-        result = search(m, candidates, A, f.F, section, min_support, progress)
+        result = search(m, candidates, A, None if planar else f.F, section, min_support,
+                        progress)
     except DegenerateConfigurationError as exc:
         raise NoPlaneError(f"no plane found: the matches are degenerate ({exc})") from None
     Hs, lab = list(result.homographies), np.asarray(result.labels)

@@ -83,7 +83,9 @@ def run(job) -> Summary:
     return Summary(
         inputs=inputs.as_dict(), n_matches=len(m), match_source=m.source,
         fundamental=None if f is None else {"F": f.F.tolist(), "source": f.source,
-                                            "n_inliers": int(f.inliers.sum())},
+                                            "n_inliers": int(f.inliers.sum()),
+                                            "model": f.model or "general",
+                                            "evidence": f.evidence},
         calibrated=calibrated, n_planes=len(planes), planes=planes,
         stage_seconds={k: None if v is None else float(v) for k, v in stage_seconds.items()},
         wall_seconds=dict(job.wall), config=job.cfg, warnings=warnings,
