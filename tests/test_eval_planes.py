@@ -264,12 +264,14 @@ def test_eval_planes_on_rendered_sequence(tmp_path):
     assert doc["config"]["pipeline"]["match"]["max_tilt"] == 2.0
     run = out / "cache" / "planes-synth" / "000-001"
     assert (run / "normals.json").is_file() and (out / "planes.md").is_file()
-    # Every file is written atomically (a new inode): an up-to-date stage keeps its own.
+    # Every file is written atomically (a new inode): an up-to-date stage keeps its
+    # own; the summary and the report page are rewritten by every run.
+    rewritten = {"summary.json", "report.html"}
     inodes = {p.name: p.stat().st_ino for p in run.glob("*.*")}
     main(args)
     assert {p.name: p.stat().st_ino for p in run.glob("*.*")
-            if p.name != "summary.json"} == {k: v for k, v in inodes.items()
-                                             if k != "summary.json"}
+            if p.name not in rewritten} == {k: v for k, v in inodes.items()
+                                            if k not in rewritten}
     again = json.loads(js.read_text())
     assert again == doc
 
