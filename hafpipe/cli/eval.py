@@ -204,22 +204,36 @@ def _homogr_methods() -> list[str]:
     return method_names()
 
 
+def single_plane_options(name: str, pairs_help: str):
+    """The options of the single-plane evaluations (``eval homogr``, ``eval oxford``)."""
+    def decorate(f):
+        for option in reversed([
+            report_options(f"Write the JSON here [default: OUT/{name}.json]."),
+            config_option,
+            click.option("--methods", type=RegisteredNames(_homogr_methods), default=None,
+                         help=f"Comma-separated ({', '.join(_homogr_methods())}) [default: "
+                              "all; peers only where installed]."),
+            click.option("--seeds", type=click.IntRange(min=1), default=3, show_default=True,
+                         help="Seeds 0…N−1 per method; errors are means over them."),
+            click.option("--pairs", type=NameList(), default=None, help=pairs_help),
+            click.option("--threshold", type=click.FloatRange(min=0, min_open=True),
+                         default=None, help="Inlier threshold (px) of every method "
+                                            "[default: estimate.threshold]."),
+            click.option("--sweep", type=NumberList(lambda t: t > 0,
+                                                    "thresholds must be positive (px)"),
+                         default=None, help="Comma-separated further thresholds (px) for "
+                                            "the sensitivity table."),
+            click.option("--cache", "cache_dir",
+                         type=click.Path(file_okay=False, path_type=Path), default=None,
+                         help=f"Folder of the match caches [default: OUT/cache/{name}]."),
+        ]):
+            f = option(f)
+        return f
+    return decorate
+
+
 @eval_group.command("homogr")
-@report_options("Write the JSON here [default: OUT/homogr.json].")
-@config_option
-@click.option("--methods", type=RegisteredNames(_homogr_methods), default=None,
-              help=f"Comma-separated ({', '.join(_homogr_methods())}) [default: all; peers "
-                   "only where installed].")
-@click.option("--seeds", type=click.IntRange(min=1), default=3, show_default=True,
-              help="Seeds 0…N−1 per method; errors are means over them.")
-@click.option("--pairs", type=NameList(), default=None, help="Comma-separated subset of pairs.")
-@click.option("--threshold", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="Inlier threshold (px) of every method [default: estimate.threshold].")
-@click.option("--sweep", type=NumberList(lambda t: t > 0, "thresholds must be positive (px)"),
-              default=None,
-              help="Comma-separated further thresholds (px) for the sensitivity table.")
-@click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path),
-              default=None, help="Folder of the match caches [default: OUT/cache/homogr].")
+@single_plane_options("homogr", "Comma-separated subset of pairs.")
 def homogr_command(directory, out_dir, json_path, config, methods, seeds, pairs, threshold,
                    sweep, cache_dir):
     """Single-homography accuracy on the homogr pairs (annotated validation points).
@@ -249,22 +263,7 @@ def homogr_command(directory, out_dir, json_path, config, methods, seeds, pairs,
 
 
 @eval_group.command("oxford")
-@report_options("Write the JSON here [default: OUT/oxford.json].")
-@config_option
-@click.option("--methods", type=RegisteredNames(_homogr_methods), default=None,
-              help="Comma-separated, as for eval homogr [default: all; peers only where "
-                   "installed].")
-@click.option("--seeds", type=click.IntRange(min=1), default=3, show_default=True,
-              help="Seeds 0…N−1 per method; errors are means over them.")
-@click.option("--pairs", type=NameList(), default=None,
-              help="Comma-separated subset of pairs, e.g. 'graf 1-2,graf 1-3'.")
-@click.option("--threshold", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="Inlier threshold (px) of every method [default: estimate.threshold].")
-@click.option("--sweep", type=NumberList(lambda t: t > 0, "thresholds must be positive (px)"),
-              default=None,
-              help="Comma-separated further thresholds (px) for the sensitivity table.")
-@click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path),
-              default=None, help="Folder of the match caches [default: OUT/cache/oxford].")
+@single_plane_options("oxford", "Comma-separated subset of pairs, e.g. 'graf 1-2,graf 1-3'.")
 def oxford_command(directory, out_dir, json_path, config, methods, seeds, pairs, threshold,
                    sweep, cache_dir):
     """Single-homography accuracy on Oxford affine sequences (e.g. graf).
