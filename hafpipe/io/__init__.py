@@ -12,6 +12,8 @@
 * :mod:`~hafpipe.io.matches` — external correspondences (plain text,
   ``_pts.txt``, AdelaideRMF ``.mat``);
 * :mod:`~hafpipe.io.truth` — ground truth of synthetic scenes (``truth.json``);
+* :mod:`~hafpipe.io.containers` — the containers' common base (mapping
+  access to their fields, the save/validation helpers);
 * :mod:`~hafpipe.io.runfiles` — the run folder's input and array files as
   typed containers (:class:`RunInputs`, :class:`MatchSet`,
   :class:`Fundamental`, :class:`Planes`, :class:`AffineSet`), each with

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .runfiles import FieldAccess, _array, _meta, _save_json, _save_npz, _set
+from .containers import FieldAccess, _array, _meta, _save_json, _save_npz, _set
 from .atomic import write_text_atomic
 from .schema import load_json, load_npz, save_json
 
