@@ -232,6 +232,18 @@ def single_plane_options(name: str, pairs_help: str):
     return decorate
 
 
+def _run_single_plane(run, directory, out_dir, json_path, config, methods, seeds, pairs,
+                      threshold, sweep, cache_dir):
+    """Call a single-plane evaluation's ``run`` with the options of
+    :func:`single_plane_options`."""
+    from ..eval.homogr import HomogrConfig
+
+    cfg = HomogrConfig(preset=config, seeds=seeds, threshold=threshold, sweep=sweep or ())
+    paths = run(directory, out_dir, methods=methods, config=cfg, pairs=pairs,
+                json_path=json_path, cache_dir=cache_dir, progress=reporter())
+    click.echo(f"wrote {paths['md']}")
+
+
 @eval_group.command("homogr")
 @single_plane_options("homogr", "Comma-separated subset of pairs.")
 def homogr_command(directory, out_dir, json_path, config, methods, seeds, pairs, threshold,
@@ -255,11 +267,8 @@ def homogr_command(directory, out_dir, json_path, config, methods, seeds, pairs,
     """
     from ..eval import homogr
 
-    cfg = homogr.HomogrConfig(preset=config, seeds=seeds, threshold=threshold,
-                              sweep=sweep or ())
-    paths = homogr.run(directory, out_dir, methods=methods, config=cfg, pairs=pairs,
-                       json_path=json_path, cache_dir=cache_dir, progress=reporter())
-    click.echo(f"wrote {paths['md']}")
+    _run_single_plane(homogr.run, directory, out_dir, json_path, config, methods, seeds, pairs,
+                      threshold, sweep, cache_dir)
 
 
 @eval_group.command("oxford")
@@ -281,13 +290,10 @@ def oxford_command(directory, out_dir, json_path, config, methods, seeds, pairs,
       hafpipe eval oxford ../shared/data/oxford_affine/graf --out docs/results --seeds 3 --json docs/results/oxford.json
       hafpipe eval oxford ../shared/data/oxford_affine --pairs 'graf 1-2' --seeds 1 --out /tmp/eval
     """
-    from ..eval import homogr, oxford
+    from ..eval import oxford
 
-    cfg = homogr.HomogrConfig(preset=config, seeds=seeds, threshold=threshold,
-                              sweep=sweep or ())
-    paths = oxford.run(directory, out_dir, methods=methods, config=cfg, pairs=pairs,
-                       json_path=json_path, cache_dir=cache_dir, progress=reporter())
-    click.echo(f"wrote {paths['md']}")
+    _run_single_plane(oxford.run, directory, out_dir, json_path, config, methods, seeds, pairs,
+                      threshold, sweep, cache_dir)
 
 
 @eval_group.command("crossval")

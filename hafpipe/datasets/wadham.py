@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from . import discover, find_image
+from . import discover
 
 __all__ = ["HandPair", "HALF", "find_pairs"]
 
@@ -53,20 +53,6 @@ class HandPair:
     source: Path
 
 
-def _view_image(folder: Path, number: int) -> Path | None:
-    for stem in (f"{number:03d}", str(number)):
-        found = find_image(folder, stem)
-        if found is not None:
-            return found
-        prefixed = [p for p in sorted(folder.iterdir())
-                    if p.is_file() and p.stem.endswith(f".{stem}")]
-        for p in prefixed:
-            hit = find_image(folder, p.stem)
-            if hit is not None:
-                return hit
-    return None
-
-
 def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
     from scipy.io import loadmat
 
@@ -93,13 +79,16 @@ def _pairs(folder: Path) -> list[HandPair]:
                    if p.is_file() and (m := _CORR.match(p.name)))
     if not files:
         return []
-    first = _view_image(folder, 1)
+    from .vgg import read_sequence       # the views' images, named as in every VGG set
+
+    images = {int(v.id): v.image for v in read_sequence(folder).views if v.image is not None}
+    first = images.get(1)
     if first is None:
         raise InputError(f"{folder}: corrPnts files but no image of view 1 (001.*)")
     h1, w1 = read_grey(first).shape
     out = []
     for k, path in files:
-        second = _view_image(folder, k)
+        second = images.get(k)
         if second is None:
             raise InputError(f"{folder}: {path.name} but no image of view {k} ({k:03d}.*)")
         h2, w2 = read_grey(second).shape
