@@ -51,13 +51,6 @@ class WadhamResult:
     seconds: float = 0.0
 
 
-def _sampson(F, x1, x2) -> np.ndarray:
-    from ..geometry import sampson_error
-
-    h = (lambda x: np.column_stack([x, np.ones(len(x))]))
-    return sampson_error(np.asarray(F, np.float64), h(x1), h(x2), absolute=True)
-
-
 def _floor_F(x1, x2, close_px: float):
     import cv2
 
@@ -118,14 +111,15 @@ def evaluate(data, config=None, *, runs_dir, close_px: float = 2.0, force: bool 
         row["seconds"] = time.perf_counter() - t0
         ws = Workspace(run_dir)
         floor = _floor_F(hp.x1, hp.x2, close_px)
-        row["floor"] = None if floor is None else _stats(_sampson(floor, hp.x1, hp.x2), close_px)
+        sampson = fundamental_stage.sampson_distance
+        row["floor"] = None if floor is None else _stats(sampson(floor, hp.x1, hp.x2), close_px)
         row["F"] = row["n_planes"] = row["hand_on_planes"] = row["matches_on_planes"] = None
         row["n_matches"] = None
         if ws.exists("match"):
             row["n_matches"] = len(match_stage.load(ws).x1)
         if ws.exists("fundamental"):
             f = fundamental_stage.load(ws)
-            row["F"] = _stats(_sampson(f.F, hp.x1, hp.x2), close_px)
+            row["F"] = _stats(sampson(f.F, hp.x1, hp.x2), close_px)
         if row["ok"] and ws.exists("segment"):
             planes = segment_stage.load(ws)
             scale = float(match_stage.load(ws).pixel_scale)
