@@ -313,4 +313,5 @@ def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
     if not res.success:
         raise EstimationError(f"ransac_homography ({method}): {res.reason}")
     cov = fit_covariance(problem, res.model, np.flatnonzero(res.inliers), est.weighting)
-    return replace(res, model=est.to_pixels(res.model), covariance=cov)
+    H = est.to_pixels(res.model) if cov is None else cov.H    # the same problem.to_pixels
+    return replace(res, model=H, covariance=cov)

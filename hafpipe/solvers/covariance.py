@@ -55,7 +55,7 @@ import numpy as np
 from .refine import _broadcast_weights, _chart, _factors, _terms
 
 __all__ = ["HomographyCovariance", "fit_covariance", "homography_covariance",
-           "transfer_jacobian", "unit_vector",
+           "transfer_covariance", "transfer_jacobian", "unit_vector",
            "GAUGES"]
 
 #: The parameterisations a covariance is computed in (``HomographyCovariance.gauge``).
@@ -113,8 +113,7 @@ class HomographyCovariance:
         ----------
         x : (N, 2) image-1 pixel coordinates.
         """
-        Jx = transfer_jacobian(self.unit.reshape(3, 3), x)          # (N, 2, 9)
-        return np.einsum("nai,ij,nbj->nab", Jx, self.cov, Jx)
+        return transfer_covariance(self.H, self.cov, x)
 
     def transfer_sigma(self, x) -> np.ndarray:
         """RMS 2-D transfer σ (N,) in px: ``√trace`` of :meth:`transfer_covariance`
@@ -138,6 +137,14 @@ def unit_vector(H) -> np.ndarray:
     u = np.asarray(H, dtype=np.float64).reshape(9)
     u = u / np.linalg.norm(u)
     return -u if u[8] < 0 else u
+
+
+def transfer_covariance(H, cov, x) -> np.ndarray:
+    """Covariance (N, 2, 2) in px² of the points ``H(x)`` of (N, 2) ``x``, given
+    the (9, 9) covariance ``cov`` of ``vec(H)/‖H‖_F`` (as stored in
+    ``estimates.json``'s ``cov``)."""
+    Jx = transfer_jacobian(unit_vector(H).reshape(3, 3), x)          # (N, 2, 9)
+    return np.einsum("nai,ij,nbj->nab", Jx, np.asarray(cov, dtype=np.float64), Jx)
 
 
 def transfer_jacobian(H, x) -> np.ndarray:

@@ -177,7 +177,7 @@ def transfer_ellipses(job, x1, labels):
         return None
     from ..features.delaunay import grid_thin
     from ..geometry import apply_homography
-    from ..solvers.covariance import HomographyCovariance
+    from ..solvers.covariance import transfer_covariance
     from . import estimate as estimate_stage
 
     methods = {}
@@ -192,14 +192,10 @@ def transfer_ellipses(job, x1, labels):
         if e is None or e.get("cov") is None:
             continue
         H = np.array(e["H"])
-        cov = HomographyCovariance(H=H, cov=np.array(e["cov"]), gauge=e["cov_gauge"],
-                                   dof=e["cov_dof"], sigma0=e["cov_sigma0"],
-                                   sigma0_from=e["cov_sigma0_from"], redundancy=np.nan,
-                                   n_points=0, n_affines=0, point_sigma=np.nan)
         idx = np.asarray(rec["inliers"], dtype=np.int64)
         keep = idx[grid_thin(x1[idx], ELLIPSE_GRID_PX, origin=(0.0, 0.0), pick="centre")]
         pts.append(apply_homography(H, x1[keep]))
-        covs.append(cov.transfer_covariance(x1[keep]))
+        covs.append(transfer_covariance(H, e["cov"], x1[keep]))
         labs.append(np.full(len(keep), rec["id"], dtype=np.int64))
     if not pts:
         return None
