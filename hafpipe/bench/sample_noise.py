@@ -123,7 +123,7 @@ def evaluate(levels=DEFAULT_LEVELS, *, runs_dir, samples=None, preset=None, over
     """
     from ..config import load_config
     from ..datasets.sample import read_sample
-    from ..geometry import transfer_error
+    from ..geometry import apply_homography, transfer_error
     from ..io.results import Estimates, Normals
     from ..pipeline import Workspace, run_pipeline
     from ..stages import match as match_stage
@@ -181,10 +181,10 @@ def evaluate(levels=DEFAULT_LEVELS, *, runs_dir, samples=None, preset=None, over
                 normal = n.get("normal", p.get("normal"))
                 if normal is not None:
                     row["normal_error_deg"] = _angle(normal, plane.normal)
+                truth_xb = apply_homography(np.asarray(plane.H, float), grids[k])
                 for name, r in e.get("methods", {}).items():
                     if r.get("H") is not None:
-                        err = transfer_error(np.asarray(r["H"], float), grids[k],
-                                             _apply(plane.H, grids[k]))
+                        err = transfer_error(np.asarray(r["H"], float), grids[k], truth_xb)
                         row["h_error_px"][name] = float(np.mean(err))
             result.rows.append(row)
         if progress is not None:
@@ -193,12 +193,6 @@ def evaluate(levels=DEFAULT_LEVELS, *, runs_dir, samples=None, preset=None, over
                                  if r["sigma"] == sigma))
     result.seconds = time.perf_counter() - t_all
     return result
-
-
-def _apply(H, x):
-    from ..geometry import apply_homography
-
-    return apply_homography(np.asarray(H, float), x)
 
 
 def summary(result: NoiseResult) -> dict:

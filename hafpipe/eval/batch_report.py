@@ -27,17 +27,15 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..io.atomic import write_text_atomic
+from ..io.batchrecord import BATCH_FILE, BATCH_KIND
+from ..pipeline.makefile import FAILED     # a failed pair's one-line error, in its folder
 
 log = logging.getLogger(__name__)
 
 __all__ = ["BATCH_FILE", "REPORT_FILE", "read_pairs", "score_pair", "write_batch_report"]
 
-#: The batch's record (``hafpipe batch``) and the page, in ``OUT``.
-BATCH_FILE = "batch.json"
+#: The page, in ``OUT`` (beside the batch's record ``BATCH_FILE``).
 REPORT_FILE = "report.html"
-BATCH_KIND = "hafpipe-batch"
-#: In a pair folder of ``make batch``: the stderr of its failed stage.
-FAILED = "failed.txt"
 
 
 def _last_line(path: Path) -> str:

@@ -196,11 +196,10 @@ def run_h(run_dir, xa, xb) -> dict:
 
 def _fundamental_model(run_dir) -> str | None:
     """``model`` of the run's fundamental stage, when the run recorded one."""
+    from ..io.runfiles import Fundamental
+
     path = Path(run_dir) / "fundamental.npz"
-    if not path.is_file():
-        return None
-    with np.load(path, allow_pickle=False) as d:
-        return str(d["model"]) if "model" in d.files else None
+    return Fundamental.load(path).model if path.is_file() else None
 
 
 def _score_pair(pair, run_dir, cfg, config: EVDConfig, progress) -> PairScore:

@@ -114,16 +114,14 @@ def evaluate(data, config=None, *, runs_dir, close_px: float = 2.0, force: bool 
         sampson = fundamental_stage.sampson_distance
         row["floor"] = None if floor is None else _stats(sampson(floor, hp.x1, hp.x2), close_px)
         row["F"] = row["n_planes"] = row["hand_on_planes"] = row["matches_on_planes"] = None
-        row["n_matches"] = None
-        if ws.exists("match"):
-            row["n_matches"] = len(match_stage.load(ws).x1)
+        m = match_stage.load(ws) if ws.exists("match") else None
+        row["n_matches"] = None if m is None else len(m.x1)
         if ws.exists("fundamental"):
             f = fundamental_stage.load(ws)
             row["F"] = _stats(sampson(f.F, hp.x1, hp.x2), close_px)
         if row["ok"] and ws.exists("segment"):
             planes = segment_stage.load(ws)
-            scale = float(match_stage.load(ws).pixel_scale)
-            thr = cfg["segment"]["threshold"] * scale
+            thr = m.threshold(cfg["segment"]["threshold"])
             row["n_planes"] = int(len(planes.H))
             if len(planes.H):
                 err = np.min([transfer_error(H, hp.x1, hp.x2) for H in planes.H], axis=0)

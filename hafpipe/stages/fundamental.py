@@ -247,12 +247,13 @@ def dominant_homography(x1, x2, affines, threshold: float, section) -> np.ndarra
         except HafpipeError:
             pass
     # A many-to-one set (one point matched from everywhere) fits a rank-1 H: no plane.
-    candidates = [H for H in candidates
-                  if not coincident(x1[(e := _transfer(H, x1, x2) < threshold)], x2[e],
-                                    threshold)]
-    if not candidates:
+    inlying = [_transfer(H, x1, x2) < threshold for H in candidates]
+    kept = [(H, e) for H, e in zip(candidates, inlying)
+            if not coincident(x1[e], x2[e], threshold)]
+    if not kept:
         return None
-    support = [int(np.sum(_transfer(H, x1, x2) < threshold)) for H in candidates]
+    candidates = [H for H, _ in kept]
+    support = [int(np.sum(e)) for _, e in kept]
     best = int(np.argmax(support))
     return candidates[best] if support[best] >= 8 else None
 

@@ -22,6 +22,7 @@ import logging
 import numpy as np
 
 from ..io.results import Estimates, ReportPage
+from . import estimate as estimate_stage
 from . import fundamental as fundamental_stage
 from . import match as match_stage
 from . import segment as segment_stage
@@ -62,7 +63,7 @@ def run(job) -> ReportPage:
 
     ws = job.ws
     s = summary_stage.load(ws)
-    est = Estimates.load(ws.verified("estimate")) if job.has("estimate") else Estimates()
+    est = estimate_stage.load(ws) if job.has("estimate") else Estimates()
     f = fundamental_stage.load(ws) if job.has("fundamental") else None
     pictures, links = [], []
     if job.has("render"):

@@ -43,7 +43,7 @@ def run(job) -> Summary:
     m = match.load(ws)
     f = fundamental.load(ws) if job.has("fundamental") else None   # none after --until match
     seg = segment.load(ws) if job.has("segment") else None   # none after --until fundamental
-    est = Estimates.load(ws.verified("estimate")) if job.has("estimate") else Estimates()
+    est = estimate.load(ws) if job.has("estimate") else Estimates()
     nrm = Normals.load(ws.verified("normals")) if job.has("normals") else Normals()
     normals = {p["id"]: p for p in nrm.planes}
     stage_seconds = {"match": m.seconds}
