@@ -150,6 +150,10 @@ OPTIONS: dict[str, dict] = {
         "escalate": Flag(),
         "escalate_min_inliers": Integer(0),
         "escalate_max_tilt": Number(1.0, 16.0),
+        "escalate_rootsift": Flag(),
+        "escalate_fginn_radius": _NON_NEGATIVE,
+        "escalate_keep": Choice(("inliers", "all")),
+        "escalate_keep_px": _POSITIVE,
     },
     "fundamental": {
         "method": Choice(("magsac", "ransac8")),

@@ -89,6 +89,25 @@ def test_two_planes_are_general():
     assert ev["share_f_explained_by_h"] < 0.85
 
 
+def test_matches_kept_by_the_verified_homography_are_planar():
+    """Matching on demand that kept only its verified H's matches: planar by
+    construction, whatever F's extra support (here two planes' matches)."""
+    from hafpipe.stages.fundamental import kept_by_homography
+
+    x1, x2 = two_planes(np.random.default_rng(1))
+    sec = _section()
+    cv2.setRNGSeed(0)
+    F = robust_fundamental(x1, x2, sec)
+    inl = sampson_distance(F, x1, x2) < sec["threshold"]
+    model, ev, _ = scene_model(x1, x2, F, inl, sec, kept_by_h=True)
+    assert model == "planar" and "verified homography" in ev["rule"]
+    level = {"max_tilt": 8.0, "matches": 900}
+    assert kept_by_homography({"escalated": True, "levels": [{}, {**level, "kept": 80}]})
+    assert not kept_by_homography({"escalated": True, "levels": [{}, {**level, "kept": 900}]})
+    assert not kept_by_homography({"escalated": False, "levels": [level]})
+    assert not kept_by_homography(None)
+
+
 def test_forced_model_keeps_the_evidence():
     rng = np.random.default_rng(2)
     x1, x2, on = one_plane(rng)

@@ -274,12 +274,18 @@ def _detect_views(image: np.ndarray, sift, cfg: MatchConfig, tilts, rolls, progr
     return kps, (np.concatenate(descs) if descs else None)
 
 
-def _detect(image: np.ndarray, cfg: MatchConfig, progress=None, label: str = "detect") -> Features:
+def _detect(image: np.ndarray, cfg: MatchConfig, progress=None, label: str = "detect",
+            skip_views: int = 0) -> Features:
+    # skip_views (ASIFT): detect only the views from this index on (matching on
+    # demand has the first ones already); ``view`` still indexes the full list.
     sift = cv2.SIFT.create(nfeatures=int(cfg.n_features),
                            contrastThreshold=float(cfg.contrast_threshold))
     if cfg.method == "asift" and cfg.n_tilts > 0:
         tilts, rolls = view_params(cfg.n_tilts, cfg.tilt_step, cfg.roll_step)
-        kps, desc = _detect_views(image, sift, cfg, tilts, rolls, progress, label)
+        kps, desc = _detect_views(image, sift, cfg, tilts[skip_views:], rolls[skip_views:],
+                                  progress, label)
+        for kp in kps:
+            kp.class_id += skip_views
         per_view = True
     else:  # plain SIFT is the single view t = 1, φ = 0
         tilts, rolls = np.ones(1), np.zeros(1)
@@ -335,28 +341,41 @@ def match(image1, image2, config=None,
     """
     cfg = _as_config(config)
     images = [_as_grey(image1, "image1"), _as_grey(image2, "image2")]
-    feats, originals = [], []
-    for k, img in enumerate(images):
-        t0 = time.perf_counter()
-        small, sx, sy = _downscale(img, cfg.max_image_side)
-        if min(small.shape) < MIN_IMAGE_SIDE:
-            raise InputError(f"image{k + 1} would be {small.shape[1]}×{small.shape[0]} px "
-                             f"after downscaling to max_image_side = {cfg.max_image_side}; "
-                             f"need at least {MIN_IMAGE_SIDE} px per side")
-        f = _detect(small, cfg, progress, f"detect{k + 1}")
-        del small
-        feats.append(f)
-        originals.append(f if (sx, sy) == (1.0, 1.0) else f.to_original(sx, sy, img.shape))
-        if progress is not None:
-            at = "" if f is originals[-1] else f" at {f.image_shape[1]}×{f.image_shape[0]}"
-            progress(f"detect{k + 1}: {len(f)} keypoints{at} "
-                     f"({time.perf_counter() - t0:.2f} s)")
+    pairs = [_detect_working(img, cfg, progress, k) for k, img in enumerate(images)]
+    return _match_working(pairs[0], pairs[1], cfg, progress)
+
+
+def _detect_working(img: np.ndarray, cfg: MatchConfig, progress, k: int,
+                    skip_views: int = 0) -> tuple[Features, Features]:
+    """Image ``k`` (0, 1) detected at the working size: (working, original) features
+    (the same object when the image is not downscaled)."""
+    t0 = time.perf_counter()
+    small, sx, sy = _downscale(img, cfg.max_image_side)
+    if min(small.shape) < MIN_IMAGE_SIDE:
+        raise InputError(f"image{k + 1} would be {small.shape[1]}×{small.shape[0]} px "
+                         f"after downscaling to max_image_side = {cfg.max_image_side}; "
+                         f"need at least {MIN_IMAGE_SIDE} px per side")
+    f = _detect(small, cfg, progress, f"detect{k + 1}", skip_views=skip_views)
+    del small
+    original = f if (sx, sy) == (1.0, 1.0) else f.to_original(sx, sy, img.shape)
+    if progress is not None:
+        at = "" if f is original else f" at {f.image_shape[1]}×{f.image_shape[0]}"
+        progress(f"detect{k + 1}: {len(f)} keypoints{at} "
+                 f"({time.perf_counter() - t0:.2f} s)")
+    return f, original
+
+
+def _match_working(pair1: tuple[Features, Features], pair2: tuple[Features, Features],
+                   cfg: MatchConfig, progress, matcher=None) -> MatchTable:
+    """Match the working features, then express the matches in the original images.
+
+    ``matcher(f1, f2, cfg)`` replaces :func:`match_features` (matching on demand)."""
     t0 = time.perf_counter()
     # Matched in the working pixels, where the radii (same point, de-duplication)
     # were chosen; then expressed in the original images.
-    m = match_features(feats[0], feats[1], cfg)
-    if any(f is not o for f, o in zip(feats, originals)):
-        m = matches_in(m, *originals)
+    m = (matcher or match_features)(pair1[0], pair2[0], cfg)
+    if any(f is not o for f, o in (pair1, pair2)):
+        m = matches_in(m, pair1[1], pair2[1])
     if progress is not None:
         progress(f"match: {len(m)} matches ({time.perf_counter() - t0:.2f} s)")
     return m

@@ -99,6 +99,20 @@ class MatchConfig:
     escalate_max_tilt : float
         The largest simulated tilt of the escalated matching (≤
         :data:`MAX_TILT`; not above ``max_tilt``: no escalation).
+    escalate_rootsift : bool
+        The escalated matching compares RootSIFT descriptors
+        (:mod:`hafpipe.features.tentative`).
+    escalate_fginn_radius : float
+        Pixels: the escalated matching's ratio-test rival is the first
+        neighbour farther than this from the nearest one (MODS's first
+        geometrically inconsistent neighbour; 10 px as MODS), among
+        :data:`~hafpipe.features.tentative.FGINN_NEIGHBOURS` neighbours.
+    escalate_keep : ``"inliers"`` or ``"all"``
+        After escalating, keep only the matches of the verified homography
+        (within ``escalate_keep_px``; when it has at least 8 distinct
+        inliers), as MODS returns them, or every match.
+    escalate_keep_px : float
+        The transfer error (px) under which ``"inliers"`` keeps a match.
     """
 
     method: str = "asift"
@@ -119,6 +133,10 @@ class MatchConfig:
     escalate: bool = True
     escalate_min_inliers: int = 100
     escalate_max_tilt: float = 8.0
+    escalate_rootsift: bool = True
+    escalate_fginn_radius: float = 10.0
+    escalate_keep: str = "inliers"
+    escalate_keep_px: float = 5.0
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -150,6 +168,14 @@ class MatchConfig:
         if self.escalate_max_tilt > MAX_TILT:
             raise InputError(f"match escalate_max_tilt must be ≤ {MAX_TILT:g}, "
                              f"got {self.escalate_max_tilt}")
+        if not isinstance(self.escalate_rootsift, bool):
+            raise InputError(f"match escalate_rootsift must be true or false, "
+                             f"got {self.escalate_rootsift!r}")
+        _check_number("escalate_fginn_radius", self.escalate_fginn_radius, low=0.0)
+        if self.escalate_keep not in ("inliers", "all"):
+            raise InputError(f"match escalate_keep must be inliers or all, "
+                             f"got {self.escalate_keep!r}")
+        _check_number("escalate_keep_px", self.escalate_keep_px, low=0.0, strict=True)
         if 0 < self.max_image_side < 16:
             raise InputError(f"match max_image_side must be 0 or ≥ 16, "
                              f"got {self.max_image_side}")

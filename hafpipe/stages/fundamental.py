@@ -156,7 +156,8 @@ def run(job) -> Fundamental:
                 R, t = pose.R, pose.t
     inliers = sampson_distance(F, x1, x2) < section["threshold"]
     log.info("fundamental: %s, %d/%d inliers", source, int(inliers.sum()), len(x1))
-    model, evidence, plane_H = scene_model(x1, x2, F, inliers, section, affines=m.A)
+    model, evidence, plane_H = scene_model(x1, x2, F, inliers, section, affines=m.A,
+                                           kept_by_h=kept_by_homography(m.on_demand))
     log.info("fundamental: scene model %s (%s)", model, evidence["rule"])
     decided = dict(model=model, evidence=evidence, plane_H=plane_H)
     if calib is None:
@@ -266,7 +267,17 @@ def _transfer(H, x1, x2) -> np.ndarray:
     return np.where(np.isfinite(e), e, np.inf)
 
 
-def scene_model(x1, x2, F, f_inliers, section, affines=None
+def kept_by_homography(on_demand) -> bool:
+    """Whether matching on demand kept only the matches of its verified
+    homography (``matches.npz`` ``on_demand``: escalated, and its last level
+    kept fewer matches than it found)."""
+    if not on_demand or not on_demand.get("escalated"):
+        return False
+    last = on_demand["levels"][-1]
+    return last.get("kept") is not None and last["kept"] < last["matches"]
+
+
+def scene_model(x1, x2, F, f_inliers, section, affines=None, kept_by_h: bool = False
                 ) -> tuple[str, dict, np.ndarray | None]:
     """One plane or a general 3D scene, decided from the matches (DEGENSAC-style).
 
@@ -283,7 +294,11 @@ def scene_model(x1, x2, F, f_inliers, section, affines=None
       dominant plane: an F fitted to outliers, as a free epipole lets it);
 
     and ``"general"`` otherwise, or when no H with at least 8 inliers
-    exists. ``model = "planar"`` / ``"general"`` in ``section`` forces the
+    exists. Matches that matching on demand kept for lying on its verified
+    homography (``kept_by_h``) are ``"planar"`` by construction: any F's
+    support off the dominant H is then within that H's band, no evidence
+    of depth (EVD's fox: an F explained 34 such matches, and the scene was
+    judged general). ``model = "planar"`` / ``"general"`` in ``section`` forces the
     answer (the evidence is still computed). GRIC scores of H and F
     (σ = ``threshold`` / 2 on the matches either model explains; F's
     Sampson distance, H's transfer error / √2) are recorded beside, as
@@ -296,6 +311,8 @@ def scene_model(x1, x2, F, f_inliers, section, affines=None
     section : ``[fundamental]`` (``model``, ``planar_threshold``,
         ``planar_share``, ``threshold``, ``confidence``, ``max_iterations``).
     affines : (N, 2, 2) the matcher's ACs (NaN where none), or None.
+    kept_by_h : the matches are those of matching on demand's verified
+        homography (:func:`kept_by_homography`).
 
     Returns
     -------
@@ -330,6 +347,9 @@ def scene_model(x1, x2, F, f_inliers, section, affines=None
               planar_threshold=t_h, planar_share=share)
     if n_h < 8:
         model, rule = "general", f"no homography with 8 inliers ({n_h})"
+    elif kept_by_h:
+        model, rule = "planar", ("the matches are those matching on demand kept on its "
+                                 "verified homography")
     elif n_f and n_hf >= share * n_f:
         model, rule = "planar", (f"one H explains {n_hf}/{n_f} of F's inliers "
                                  f"(≥ {share:g}): F is not determined")
