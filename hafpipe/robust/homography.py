@@ -13,6 +13,7 @@ import numpy as np
 
 from ..errors import EstimationError
 from ..scratch import scratch
+from ..solvers import kernels
 from ..solvers.covariance import fit_covariance
 from ..solvers.problem import AffineWeighting, Problem, prepare
 from ..solvers.refine import lm_refine
@@ -126,6 +127,19 @@ class HomographyEstimator:
             v *= v
             out += v
         return out
+
+    def score(self, models, loss, out):
+        """Loss rows of ``models`` (B, 3, 3) into ``out`` (B, N) and their sums (B,)
+        by the compiled kernel (:func:`hafpipe.solvers.kernels.score_transfer`):
+        the same values as ``loss.cost_(self.residuals(models))``. None when the
+        kernels are off or the loss has no kernel form (the caller then does that)."""
+        spec = loss.kernel_spec() if kernels.use_kernels() else None
+        if spec is None:
+            return None
+        kind, t2, table = spec
+        return kernels.score_transfer(np.ascontiguousarray(models, dtype=np.float64),
+                                      self._X1, self._u2, self._v2, float(self._inv_k2),
+                                      kind, float(t2), table, out)
 
     def sample_ok(self, idx):
         """Reject samples that no plane seen from the front of both cameras can give.

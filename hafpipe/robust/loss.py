@@ -53,6 +53,7 @@ DEFAULT_MAX_THRESHOLD_RATIO = 5.0
 
 #: Entries of the MAGSAC++ tables over r²/τ² ∈ [0, 1].
 _TABLE_SIZE = 4097
+_NO_TABLE = np.zeros(2)      # the table argument of the MSAC kernel (unused)
 
 
 class Loss:
@@ -88,6 +89,11 @@ class Loss:
         """Replace squared residuals (any shape) by their loss, in place; NaN → τ_max²."""
         raise NotImplementedError
 
+    def kernel_spec(self):
+        """(kind, τ_max², table) of this loss for the compiled scoring kernel
+        (:func:`hafpipe.solvers.kernels.score_transfer`), or None when it has none."""
+        return None
+
     def weights(self, r2: np.ndarray) -> np.ndarray:
         """IRLS weights in [0, 1] of squared residuals; 0 at and beyond τ_max."""
         return (r2 < self.t2).astype(np.float64)
@@ -100,6 +106,10 @@ class MsacLoss(Loss):
 
     def __init__(self, threshold: float, max_threshold: float | None = None):
         super().__init__(threshold)
+
+    def kernel_spec(self):
+        from ..solvers.kernels import LOSS_MSAC
+        return LOSS_MSAC, self.t2, _NO_TABLE
 
     def cost_(self, r2):
         # r < τ ⇔ min(r², τ²) < τ², and fmin maps NaN to τ².
@@ -123,6 +133,10 @@ class MagsacLoss(Loss):
         super().__init__(threshold, max_threshold)
         self.dof = int(dof)
         self._grid, self._rho, self._w = _magsac_tables(self.dof)
+
+    def kernel_spec(self):
+        from ..solvers.kernels import LOSS_TABLE
+        return LOSS_TABLE, self.t2, self._rho
 
     def cost_(self, r2):
         # Tables are over s = r²/τ_max² ∈ [0, 1]; beyond 1 (and NaN) the loss is τ_max².

@@ -93,6 +93,11 @@ class Estimator(Protocol):
         Cheap test that rejects samples before solving them (degenerate or
         geometrically inconsistent minimal sets). Optional: :func:`ransac`
         accepts every sample of an estimator that has no ``sample_ok``.
+    score(models, loss, out) -> (B,) or None
+        Optional, speed only: the loss rows of ``models`` under ``loss``
+        written into ``out`` (B, N) — what ``loss.cost_(residuals(models))``
+        gives — and their sums, in one pass (a compiled kernel); None when
+        it cannot (then :func:`ransac` uses ``residuals`` and the loss).
     """
 
     sample_size: int
@@ -322,6 +327,7 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
     # samples are the same whatever the batch size and LO settings.
     lo_rng = rng.spawn(1)[0]
     sample_ok = getattr(estimator, "sample_ok", None)
+    score = getattr(estimator, "score", None)
     batch_size = max(1, min(int(batch_size), MAX_BATCH_ELEMENTS // n))
 
     best_model, best_r2, best_cost, best_count = None, None, math.inf, 0
@@ -342,10 +348,14 @@ def ransac(estimator: Estimator, threshold: float, confidence: float = 0.999,
             pos = np.flatnonzero(valid)[ok]
             models = models[ok]
             if pos.size:
-                r2 = estimator.residuals(models, out=scratch.get("r2", (pos.size, n)))
-                # The loss in place: an inlier costs less than in_cost; NaN gets the cap.
-                loss.cost_(r2)
-                cost[pos] = r2.sum(axis=1)
+                r2 = scratch.get("r2", (pos.size, n))
+                sums = None if score is None else score(models, loss, r2)
+                if sums is None:
+                    r2 = estimator.residuals(models, out=r2)
+                    # The loss in place: an inlier costs less than in_cost; NaN gets the cap.
+                    loss.cost_(r2)
+                    sums = r2.sum(axis=1)
+                cost[pos] = sums
                 rows[pos] = np.arange(pos.size)
 
         # Replay the batch in draw order: new-best events and the stopping point.

@@ -52,7 +52,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .refine import _broadcast_weights, _chart, _factors, _terms
+from . import kernels
+from .refine import _broadcast_weights, _c, _chart, _factors, _kernel_args, _terms
 
 __all__ = ["HomographyCovariance", "fit_covariance", "homography_covariance",
            "transfer_covariance", "transfer_jacobian", "unit_vector",
@@ -187,12 +188,20 @@ def fit_covariance(problem, Hn, idx=None, weighting=None) -> HomographyCovarianc
     base, P = _chart(Hn / np.linalg.norm(Hn), problem.basis)
     Hb = base.reshape(3, 3)            # the point of the chart: a multiple of Hn
     X = np.column_stack([x1, np.ones(n)])
-    r, J = _terms(Hb, X, x2, A, pw, aw)
-    if not np.all(np.isfinite(r)) or np.any(np.abs(r) >= 1e6):
-        return None
-    Jp = J[:, :2].reshape(-1, 9) @ P
-    Jall = J.reshape(-1, 9) @ P
-    N = Jall.T @ Jall
+    if kernels.use_kernels():
+        x2k, Ak, has_A, pwk, awk = _kernel_args(x2, A, pw, aw)
+        r2_all, N, _, r2_point, N_point, rmax = kernels.normal_equations(
+            _c(Hb), X, x2k, Ak, has_A, pwk, awk, _c(P), True)
+        if not rmax < 1e6:
+            return None
+    else:
+        r, J = _terms(Hb, X, x2, A, pw, aw)
+        if not np.all(np.isfinite(r)) or np.any(np.abs(r) >= 1e6):
+            return None
+        Jp = J[:, :2].reshape(-1, 9) @ P
+        Jall = J.reshape(-1, 9) @ P
+        N, N_point = Jall.T @ Jall, Jp.T @ Jp
+        r2_point, r2_all = float(np.sum(r[:, :2] ** 2)), float(np.sum(r ** 2))
     dof = P.shape[1]
     try:
         w = np.linalg.eigvalsh(N)
@@ -201,8 +210,7 @@ def fit_covariance(problem, Hn, idx=None, weighting=None) -> HomographyCovarianc
         N_inv = np.linalg.inv(N)
     except np.linalg.LinAlgError:
         return None
-    r2_point, r2_all = float(np.sum(r[:, :2] ** 2)), float(np.sum(r ** 2))
-    f_point, _ = _factors(r2_point, r2_all, Jp.T @ Jp, N, pw, aw)
+    f_point, _ = _factors(r2_point, r2_all, N_point, N, pw, aw)
     m_all = 2 * np.count_nonzero(pw > 0) + (0 if aw is None else 4 * np.count_nonzero(aw > 0))
     redundancy = float(m_all - dof)
     if f_point is not None:

@@ -37,7 +37,7 @@ import numpy as np
 from ..errors import DegenerateConfigurationError, InputError
 from ..geometry import (Normalization, affine_from_homography, normalize_homography,
                         plane_compatible_basis, rank2)
-from . import SOLVERS, Solver, refine_homography
+from . import SOLVERS, Solver, kernels, refine_homography
 from .conditioning import POINT_CONDITION_TOL, point_conditioning
 from ..types import (MAX_MAGNITUDE, as_affines, as_matrix3, as_points, as_weights,
                      check_positive)
@@ -336,6 +336,10 @@ class Problem:
 
     def _affine_residuals2(self, Hn, idx):
         """Squared relative affine residuals Σ_rc ((A(H) − A)_rc / (‖A‖_F/2))², (len(idx),)."""
+        if kernels.use_kernels():
+            from .refine import _c
+            return kernels.affine_residuals2(_c(Hn), _c(self.x1[idx]), _c(self.A[idx]),
+                                             _c(self.affine_scale[idx]))
         ra = (affine_from_homography(Hn, self.x1[idx]) - self.A[idx]) / (
             self.affine_scale[idx][:, None, None])
         return np.sum(ra ** 2, axis=(1, 2))

@@ -26,6 +26,7 @@ from scipy.optimize import least_squares
 
 from ..geometry import affine_from_homography, apply_homography
 from ..scratch import scratch
+from . import kernels
 
 
 def _residuals(H, x1, x2, A, point_w, affine_w):
@@ -188,8 +189,13 @@ def variance_factors(H, x1, x2, A, basis=None, point_weight=1.0, affine_weight=N
     n = x1.shape[0]
     pw, aw = _broadcast_weights(n, A, point_weight, affine_weight)
     X = np.column_stack([x1, np.ones(n)])
-    r, J = _terms(H / np.linalg.norm(H), X, x2, A, pw, aw)
     _, P = _chart(H, basis)
+    if kernels.use_kernels():
+        x2k, Ak, has_A, pwk, awk = _kernel_args(x2, A, pw, aw)
+        cost, N, _, r2p, Np, _ = kernels.normal_equations(
+            _c(H / np.linalg.norm(H)), X, x2k, Ak, has_A, pwk, awk, _c(P), True)
+        return _factors(r2p, cost, Np, N, pw, aw)
+    r, J = _terms(H / np.linalg.norm(H), X, x2, A, pw, aw)
     Jp = J[:, :2].reshape(-1, 9) @ P
     Jall = J.reshape(-1, 9) @ P
     return _factors(float(np.sum(r[:, :2] ** 2)), float(np.sum(r ** 2)), Jp.T @ Jp,
@@ -248,6 +254,8 @@ def lm_refine(H0, x1, x2, A=None, basis=None, point_weight=1.0, affine_weight=No
     X = np.column_stack([x1, np.ones(n)])
     pw, aw = _broadcast_weights(n, A, point_weight, affine_weight)
     base, P = _chart(H0, basis)
+    if kernels.use_kernels():
+        return _lm_compiled(H0, X, x2, A, pw, aw, base, P, max_iterations, rtol, factors)
     R = 2 if A is None else 6
     r = scratch.get("lm_r", (n, R))
     J = scratch.get("lm_J", (n, R, 9))
@@ -303,3 +311,41 @@ def lm_refine(H0, x1, x2, A=None, basis=None, point_weight=1.0, affine_weight=No
         x0 = np.zeros(P.shape[1])
         return H0, result(x0, state if not np.any(x) else evaluate(x0))[1]
     return result(x, state)
+
+
+def _kernel_args(x2, A, pw, aw):
+    """The arrays of a kernel call: C-contiguous, writable float64 (numba
+    compiles one variant per layout; read-only or broadcast views would add
+    variants), with placeholders for the affine ones when ``A`` is None."""
+    x2, pw = _c(x2), _c(pw)
+    if A is None:
+        return x2, np.zeros((1, 2, 2)), False, pw, pw
+    return x2, _c(A), True, pw, _c(aw)
+
+
+def _c(a):
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    return a if a.flags.writeable else a.copy()
+
+
+def _lm_compiled(H0, X, x2, A, pw, aw, base, P, max_iterations, rtol, factors):
+    """:func:`lm_refine` by :func:`hafpipe.solvers.kernels.lm_loop` (same results)."""
+    x2k, Ak, has_A, pwk, awk = _kernel_args(x2, A, pw, aw)
+    Pk = _c(P)
+    x, cost0, cost, N, r2p, Np, status = kernels.lm_loop(
+        _c(base), Pk, X, x2k, Ak, has_A, pwk, awk, int(max_iterations), float(rtol),
+        bool(factors))
+    if status == 1:
+        return (H0, (None, None)) if factors else H0
+    h = base + P @ x
+    if not cost < cost0 or not np.all(np.isfinite(h)):
+        if not factors:
+            return H0
+        if np.any(x):   # the sums at the start, not at the rejected x
+            cost, N, _, r2p, Np, _ = kernels.normal_equations(
+                _c(base).reshape(3, 3), X, x2k, Ak, has_A, pwk, awk, Pk, True)
+        return H0, _factors(r2p, cost, Np, N, pw, aw)
+    H = h.reshape(3, 3)
+    if not factors:
+        return H
+    return H, _factors(r2p, cost, Np, N, pw, aw)

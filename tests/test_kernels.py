@@ -1,0 +1,204 @@
+"""The compiled kernels (hafpipe.solvers.kernels) against their numpy references.
+
+Exact synthetic data: the compiled and the reference paths give the same
+normal equations, LM fits, variance factors, covariances, affine residuals
+and RANSAC results to 1e-9; noisy data: the same up to rounding; the same
+seed gives the same result. No timings here (those are benchmarks).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hafpipe import ransac_homography
+from hafpipe.solvers import kernels
+from hafpipe.solvers.covariance import fit_covariance
+from hafpipe.solvers.problem import prepare
+from hafpipe.solvers.refine import _broadcast_weights, _chart, _terms, lm_refine, variance_factors
+from hafpipe.synthetic import random_plane_scene
+
+pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba not installed")
+
+TOL = 1e-9
+
+
+@pytest.fixture
+def reference(monkeypatch):
+    """Switch the callers to the numpy reference for the duration of a test."""
+    def switch(on: bool):
+        monkeypatch.setattr(kernels, "ENABLED", not on)
+    return switch
+
+
+def _data(seed, n=40, noise=0.0):
+    rng = np.random.default_rng(seed)
+    sc = random_plane_scene(rng, n_points=n)
+    x1 = sc.x1 + rng.normal(0, noise, sc.x1.shape)
+    x2 = sc.x2 + rng.normal(0, noise, sc.x2.shape)
+    A = sc.A @ (np.eye(2) + rng.normal(0, 0.02 * noise, sc.A.shape))
+    return sc, x1, x2, A
+
+
+def _normalized(method, seed, noise=0.0, n=40):
+    sc, x1, x2, A = _data(seed, n, noise)
+    pb = prepare(x1, x2, A, sc.F, method, point_sigma=1.0)
+    x1n, x2n, An, pw, aw = pb.take()
+    Ht = pb.norm.T2 @ sc.H @ np.linalg.inv(pb.norm.T1)
+    return pb, x1n, x2n, An, pw, aw, Ht / np.linalg.norm(Ht)
+
+
+def _rel(a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
+
+
+@pytest.mark.parametrize("method", ["dlt", "3pt", "ha", "haf"])
+@pytest.mark.parametrize("noise", [0.0, 1.0])
+def test_normal_equations_match_the_jacobian(method, noise):
+    pb, x1, x2, A, pw, aw, Ht = _normalized(method, 3, noise)
+    rng = np.random.default_rng(1)
+    H = Ht + rng.normal(0, 1e-3, (3, 3))                  # off the optimum: r ≠ 0
+    pw = pw * rng.uniform(0.5, 1.5, pw.shape)             # unequal weights
+    n = len(x1)
+    pwb, awb = _broadcast_weights(n, A, pw, aw)
+    X = np.column_stack([x1, np.ones(n)])
+    _, P = _chart(H, pb.basis)
+    r, J = _terms(H, X, x2, A, pwb, awb)
+    Jall, Jp = J.reshape(-1, 9) @ P, J[:, :2].reshape(-1, 9) @ P
+    has_A = A is not None
+    cost, N, g, r2p, Np, rmax = kernels.normal_equations(
+        np.ascontiguousarray(H), X, np.ascontiguousarray(x2),
+        np.ascontiguousarray(A) if has_A else np.zeros((1, 2, 2)), has_A,
+        np.ascontiguousarray(pwb), np.ascontiguousarray(awb if has_A else pwb),
+        np.ascontiguousarray(P), True)
+    assert cost == pytest.approx(float(np.sum(r ** 2)), rel=TOL)
+    assert r2p == pytest.approx(float(np.sum(r[:, :2] ** 2)), rel=TOL)
+    assert _rel(N, Jall.T @ Jall) < TOL
+    assert _rel(Np, Jp.T @ Jp) < TOL
+    assert _rel(g, Jall.T @ r.reshape(-1)) < TOL
+    assert rmax == pytest.approx(float(np.max(np.abs(r))), rel=TOL)
+
+
+def test_a_point_at_infinity_counts_as_the_reference_does():
+    pb, x1, x2, A, pw, aw, Ht = _normalized("ha", 4, 1.0)
+    n = len(x1)
+    pwb, awb = _broadcast_weights(n, A, pw, aw)
+    X = np.column_stack([x1, np.ones(n)])
+    # put point 0 on the line at infinity of H: h3·x = 0
+    h3 = Ht[2]
+    X[0, 1] = -(h3[0] * X[0, 0] + h3[2]) / h3[1]
+    _, P = _chart(Ht, None)
+    r, J = _terms(Ht, X, x2, A, pwb, awb)
+    assert np.any(r == 1e6)
+    Jall = J.reshape(-1, 9) @ P
+    cost, N, g, _, _, rmax = kernels.normal_equations(
+        np.ascontiguousarray(Ht), X, np.ascontiguousarray(x2), np.ascontiguousarray(A), True,
+        np.ascontiguousarray(pwb), np.ascontiguousarray(awb), np.ascontiguousarray(P), False)
+    assert cost == pytest.approx(float(np.sum(r ** 2)), rel=TOL)
+    assert _rel(N, Jall.T @ Jall) < TOL
+    assert rmax >= 1e6
+
+
+@pytest.mark.parametrize("method", ["dlt", "3pt", "ha", "haf"])
+@pytest.mark.parametrize("noise", [0.0, 1.0])
+def test_lm_refine_compiled_equals_reference(method, noise, reference):
+    pb, x1, x2, A, pw, aw, Ht = _normalized(method, 5, noise)
+    H0 = Ht + np.random.default_rng(2).normal(0, 2e-3, (3, 3))
+    out = {}
+    for ref in (False, True):
+        reference(ref)
+        out[ref] = lm_refine(H0, x1, x2, A, pb.basis, pw, aw, factors=True)
+    (Hc, fc), (Hr, fr) = out[False], out[True]
+    assert _rel(Hc / np.linalg.norm(Hc), Hr / np.linalg.norm(Hr)) < TOL
+    for a, b in zip(fc, fr):
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert a == pytest.approx(b, rel=1e-7, abs=1e-12)
+    if noise == 0.0:   # exact data: LM reaches the truth
+        Hc = Hc / np.linalg.norm(Hc)
+        assert _rel(Hc * np.sign(Hc[2, 2]), Ht * np.sign(Ht[2, 2])) < 1e-8
+
+
+def test_lm_refine_without_a_step_returns_the_start_and_its_factors(reference):
+    pb, x1, x2, A, pw, aw, Ht = _normalized("ha", 6, 1.0)
+    out = {}
+    for ref in (False, True):
+        reference(ref)
+        out[ref] = lm_refine(Ht, x1, x2, A, None, pw, aw, max_iterations=0, factors=True)
+        assert out[ref][0] is Ht
+    for a, b in zip(out[False][1], out[True][1]):
+        assert a == pytest.approx(b, rel=1e-7)
+
+
+@pytest.mark.parametrize("method", ["ha", "haf", "3pt"])
+def test_variance_factors_and_covariance_compiled_equal_reference(method, reference):
+    pb, x1, x2, A, pw, aw, Ht = _normalized(method, 7, 1.0)
+    H = lm_refine(Ht, x1, x2, A, pb.basis, pw, aw)
+    f, cov = {}, {}
+    for ref in (False, True):
+        reference(ref)
+        f[ref] = variance_factors(H, x1, x2, A, pb.basis, pw, aw)
+        cov[ref] = fit_covariance(pb, H)
+    for a, b in zip(f[False], f[True]):
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert a == pytest.approx(b, rel=1e-7)
+    assert _rel(cov[False].cov, cov[True].cov) < 1e-7 * max(1.0, np.abs(cov[True].cov).max())
+    assert cov[False].sigma0 == pytest.approx(cov[True].sigma0, rel=1e-7)
+    assert cov[False].sigma0_from == cov[True].sigma0_from
+
+
+def test_affine_residuals_compiled_equal_reference(reference):
+    pb, *_, Ht = _normalized("ha", 8, 1.0)
+    idx = np.arange(0, pb.n, 2)
+    reference(False)
+    a = pb._affine_residuals2(Ht, idx)
+    reference(True)
+    b = pb._affine_residuals2(Ht, idx)
+    assert _rel(a, b) < TOL
+
+
+@pytest.mark.parametrize("method", ["3pt", "ha", "haf"])
+def test_ransac_exact_data_compiled_equals_reference_and_is_repeatable(method, reference):
+    sc, x1, x2, A = _data(9, n=60)
+    rng = np.random.default_rng(0)
+    bad = rng.choice(60, 20, replace=False)                 # 1/3 outliers
+    x2 = x2.copy()
+    x2[bad] += rng.uniform(-80, 80, (20, 2))
+    out = []
+    for ref in (False, False, True):
+        reference(ref)
+        out.append(ransac_homography(x1, x2, A, sc.F, method=method, threshold=2.0, seed=3))
+    (a, b, r) = out
+    assert np.array_equal(a.inliers, b.inliers) and np.array_equal(a.H, b.H)   # same seed
+    assert np.array_equal(a.inliers, r.inliers)
+    assert not a.inliers[bad].any()
+    assert _rel(a.H, r.H) < TOL
+    assert _rel(a.H, sc.H / sc.H[2, 2]) < 1e-8
+
+
+def test_warm_up_compiles_everything():
+    assert kernels.warm_up() >= 0.0
+
+
+@pytest.mark.parametrize("scoring", ["msac", "magsac"])
+def test_scoring_kernel_equals_residuals_and_loss(scoring):
+    from hafpipe.robust.homography import HomographyEstimator
+    from hafpipe.robust.loss import make_loss
+
+    sc, x1, x2, A = _data(10, n=80, noise=1.0)
+    x2 = x2.copy()
+    x2[:30] += np.random.default_rng(1).uniform(-30, 30, (30, 2))   # costs at every level
+    est = HomographyEstimator(prepare(x1, x2, A, None, "ha"))
+    loss = make_loss(scoring, 2.0)
+    models, ok = est.solve(np.random.default_rng(2).integers(0, 80, (16, 2)))
+    models = models[ok]
+    ref = loss.cost_(est.residuals(models))
+    out = np.empty_like(ref)
+    sums = est.score(models, loss, out)
+    assert _rel(out, ref) < TOL
+    assert _rel(sums, ref.sum(axis=1)) < TOL
+    inf_model = np.zeros((1, 3, 3))            # maps every point to infinity: NaN → the cap
+    out1 = np.empty((1, est.n))
+    est.score(inf_model, loss, out1)
+    assert np.all(out1 == loss.t2)
