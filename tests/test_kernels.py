@@ -202,3 +202,38 @@ def test_scoring_kernel_equals_residuals_and_loss(scoring):
     out1 = np.empty((1, est.n))
     est.score(inf_model, loss, out1)
     assert np.all(out1 == loss.t2)
+
+
+@pytest.mark.parametrize("method", ["ha", "haf"])
+@pytest.mark.parametrize("noise", [0.0, 1.0])
+def test_variance_components_compiled_equal_reference(method, noise, reference):
+    sc, x1, x2, A = _data(11, n=30, noise=noise)
+    if noise:
+        A = A @ (np.eye(2) + np.random.default_rng(3).normal(0, 0.03, A.shape))
+    pb = prepare(x1, x2, A, sc.F, method, point_sigma=1.0)
+    out = {}
+    for ref in (False, True):
+        reference(ref)
+        out[ref] = pb.variance_component_sigma(np.arange(pb.n))
+    a, b = out[False], out[True]
+    assert (a is None) == (b is None)
+    if noise == 0.0:
+        assert a is None            # noise-free: nothing to estimate
+        return
+    assert a.sigma == pytest.approx(b.sigma, rel=TOL)
+    assert _rel(a.H, b.H) < TOL
+    assert _rel(a.t_weight, b.t_weight) < TOL
+
+
+def test_bench_robustness_keeps_the_other_sections_of_speed_md(tmp_path):
+    from hafpipe.bench.robustness import SPEED_BEGIN, SPEED_END, update_speed_file
+
+    p = tmp_path / "speed.md"
+    assert update_speed_file(p, "## A\n\nx\n").startswith("# Speed\n\n" + SPEED_BEGIN)
+    p.write_text("# Speed\n\n## Matching\n\nm\n")
+    first = update_speed_file(p, "## A\n\nx\n")
+    assert first.startswith("# Speed\n\n## Matching\n\nm\n") and SPEED_END in first
+    p.write_text(first + "\n## Render\n\nr\n")
+    second = update_speed_file(p, "## A\n\ny\n")
+    assert "## Matching\n\nm\n" in second and "## Render\n\nr\n" in second
+    assert "y" in second and "\nx\n" not in second

@@ -30,18 +30,21 @@ own stopping rule (``RANSACUpdateNumIters``) and its returned inlier count —
 the number its loop ran, unless the best model was found after that bound —
 and none for MAGSAC.
 
-Speed: on ``--speed-trials`` data sets of the 50 %-outlier kind, HA-RSC and
-cv2 RANSAC (and MAGSAC, for reference) are timed call by call, interleaved in
-one process; the table gives the median wall and CPU time and the ratio
-HA-RSC / cv2 RANSAC. Small dense linear algebra is much slower with several
+Speed: on ``--speed-trials`` data sets of the 50 %-outlier kind, HA-RSC,
+HAF-RSC and 3PT-RSC — each with the compiled kernels and with the numpy
+reference path — and cv2 RANSAC and USAC_MAGSAC are timed call by call,
+interleaved in one process; the table gives the median wall and CPU time and
+the median ratios to both OpenCV calls. Small dense linear algebra is much slower with several
 BLAS threads on a busy machine (idle OpenBLAS threads spin between calls and
 slow every other thread, OpenCV's included), so by default the benchmark runs
 OpenBLAS single-threaded (``--blas-threads``, 0 leaves it alone) and says so
 in its output.
 
 Outputs in ``--out``: ``robustness.csv`` (one row per ratio, seed and method),
-``robustness.md`` (failure and iteration tables), ``speed.md`` (the speed
-table, also appended to ``robustness.md``).
+``robustness.md`` (failure and iteration tables), and the speed table, appended
+to ``robustness.md`` and kept as the estimator section of ``speed.md``
+(between :data:`SPEED_BEGIN` and :data:`SPEED_END`; the file's other sections
+are left alone).
 """
 from __future__ import annotations
 
@@ -294,25 +297,55 @@ def run_benchmark(seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
     return RobustnessResult(records, rows, tuple(ratios))
 
 
+#: The rows of the speed table: (label, robustness row, compiled kernels on).
+SPEED_ROWS = (("HA-RSC", "HA-RSC", True), ("HA-RSC (numpy reference)", "HA-RSC", False),
+              ("HAF-RSC", "HAF-RSC", True), ("HAF-RSC (numpy reference)", "HAF-RSC", False),
+              ("3PT-RSC", "3PT-RSC", True), ("3PT-RSC (numpy reference)", "3PT-RSC", False),
+              ("cv2 RANSAC", "cv2 RANSAC", True), ("cv2 MAGSAC", "cv2 MAGSAC", True))
+
+
 def speed_table(trials=30, points=1000, sigma=1.0, affine_noise=0.02, threshold=3.0,
                 max_iterations=1000, confidence=0.999, ratio=0.5):
-    """Median wall / CPU ms per call, interleaved on the same data sets."""
-    names = ("HA-RSC", "cv2 RANSAC", "cv2 MAGSAC")
+    """Median wall / CPU ms per call, interleaved on the same data sets.
+
+    Each hafpipe method runs twice per data set, with the compiled kernels
+    (:mod:`hafpipe.solvers.kernels`) and with the numpy reference (its
+    "before"); the kernels are compiled or loaded first (:func:`warm_up`,
+    its seconds returned), so no timing includes compilation. Returns
+    (med, ratios, warm): ``med`` label → (wall, CPU) medians in ms,
+    ``ratios`` label → medians over data sets of its wall time over cv2
+    RANSAC's and over cv2 MAGSAC's, then the same of CPU times; ``warm``
+    the warm-up's seconds.
+    """
+    from ..solvers import kernels
+
     data = [make_trial(10_000 + s, ratio, points, sigma, affine_noise) for s in range(trials)]
-    for name in names:                                  # warm-up: imports, caches
-        run_method(name, data[0], threshold, max_iterations, confidence, 0)
-    wall = {k: [] for k in names}
-    cpu = {k: [] for k in names}
+    rows = SPEED_ROWS if kernels.AVAILABLE else tuple(r for r in SPEED_ROWS if r[2])
+    warm = kernels.warm_up()
+
+    def call(row, trial, seed):
+        _, name, compiled = row
+        if compiled:
+            return run_method(name, trial, threshold, max_iterations, confidence, seed)
+        with kernels.disabled():
+            return run_method(name, trial, threshold, max_iterations, confidence, seed)
+
+    for row in rows:                                     # warm-up: imports, caches
+        call(row, data[0], 0)
+    wall = {r[0]: [] for r in rows}
+    cpu = {r[0]: [] for r in rows}
     for i, trial in enumerate(data):
-        order = names if i % 2 == 0 else names[::-1]    # neither always goes first
-        for name in order:
-            _, _, _, w, c = run_method(name, trial, threshold, max_iterations, confidence, i)
-            wall[name].append(w * 1e3)
-            cpu[name].append(c * 1e3)
-    med = {k: (float(np.median(wall[k])), float(np.median(cpu[k]))) for k in names}
-    ratio_w = med["HA-RSC"][0] / med["cv2 RANSAC"][0]
-    ratio_c = med["HA-RSC"][1] / med["cv2 RANSAC"][1]
-    return med, ratio_w, ratio_c
+        order = rows if i % 2 == 0 else rows[::-1]      # neither always goes first
+        for row in order:
+            _, _, _, w, c = call(row, trial, i)
+            wall[row[0]].append(w * 1e3)
+            cpu[row[0]].append(c * 1e3)
+    med = {k: (float(np.median(wall[k])), float(np.median(cpu[k]))) for k in wall}
+    ratios = {}
+    for k in wall:
+        ratios[k] = tuple(float(np.median(np.array(t[k]) / np.array(t[ref])))
+                          for t in (wall, cpu) for ref in ("cv2 RANSAC", "cv2 MAGSAC"))
+    return med, ratios, warm
 
 
 def method_order(records) -> list[str]:
@@ -381,19 +414,47 @@ def markdown_text(summary, ratios, params) -> str:
     return "".join(text)
 
 
-def speed_markdown(med, ratio_w, ratio_c, params) -> str:
-    """The speed section (also ``speed.md``) from :func:`speed_table`'s figures."""
+#: The markers of the estimator section that ``bench robustness`` keeps in
+#: ``speed.md`` (the rest of that file is left as it is).
+SPEED_BEGIN = "<!-- begin: hafpipe bench robustness (estimators) -->"
+SPEED_END = "<!-- end: hafpipe bench robustness (estimators) -->"
+
+
+def speed_markdown(med, ratios, warm, params) -> str:
+    """The speed section (also in ``speed.md``) from :func:`speed_table`'s figures."""
     lines = [
         "\n## Speed at 50 % outliers\n\n",
         f"{params['speed_trials']} data sets of {params['points']} correspondences, each "
-        "method called once per data set, interleaved in one process; median per call.\n\n",
-        "| method | wall (ms) | CPU (ms) |\n|---|---:|---:|\n",
+        "method called once per data set, interleaved in one process; median per call, "
+        "and the median over data sets of the ratio to OpenCV's call on the same data. "
+        "hafpipe's methods run with the compiled kernels (numba, `hafpipe.solvers.kernels`) "
+        "and with the numpy reference path (`HAFPIPE_KERNELS=numpy`: the estimators "
+        "before the kernels).\n\n",
+        "| method | wall (ms) | CPU (ms) | wall × cv2 RANSAC | wall × cv2 MAGSAC "
+        "| CPU × cv2 RANSAC | CPU × cv2 MAGSAC |\n"
+        "|---|---:|---:|---:|---:|---:|---:|\n",
     ]
     for name, (w, c) in med.items():
-        lines.append(f"| {name} | {w:.2f} | {c:.2f} |\n")
-    lines.append(f"\nHA-RSC / cv2 RANSAC: **{ratio_w:.2f}×** wall, {ratio_c:.2f}× CPU "
-                 f"(< 1: HA-RSC faster). BLAS: {params['blas']}.\n")
+        r = " | ".join(f"{v:.2f}" for v in ratios[name])
+        lines.append(f"| {name} | {w:.2f} | {c:.2f} | {r} |\n")
+    lines.append(f"\n< 1: faster than OpenCV. Kernels compiled or loaded from their cache "
+                 f"before timing ({warm:.2f} s here). BLAS: {params['blas']}.\n")
     return "".join(lines)
+
+
+def update_speed_file(path, section: str) -> str:
+    """``speed.md`` with its estimator section (between :data:`SPEED_BEGIN` and
+    :data:`SPEED_END`) replaced by ``section``, other sections kept; the
+    section is appended when absent."""
+    body = f"{SPEED_BEGIN}\n{section.strip()}\n{SPEED_END}\n"
+    old = Path(path).read_text() if Path(path).exists() else ""
+    if SPEED_BEGIN in old and SPEED_END in old:
+        head, rest = old.split(SPEED_BEGIN, 1)
+        tail = rest.split(SPEED_END, 1)[1].lstrip("\n")
+        return head + body + ("\n" + tail if tail else "")
+    if not old.strip() or old.lstrip().startswith("# Speed at 50 % outliers"):
+        return "# Speed\n\n" + body   # the file this benchmark used to write alone
+    return old.rstrip("\n") + "\n\n" + body
 
 
 def run(out_dir, seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
@@ -402,8 +463,9 @@ def run(out_dir, seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
     """Run the benchmark, write robustness.csv, robustness.md, speed.md; return the .md path.
 
     ``methods``: rows of the tables (see :func:`method_rows`; default
-    :data:`METHODS`); the speed table always times HA-RSC, cv2 RANSAC and
-    cv2 MAGSAC. ``progress``: a :class:`hafpipe.progress.Progress` hearing
+    :data:`METHODS`); the speed table always times the rows of
+    :data:`SPEED_ROWS` (HA, HAF, 3PT compiled and numpy reference, cv2 RANSAC,
+    cv2 MAGSAC). ``progress``: a :class:`hafpipe.progress.Progress` hearing
     the steps of :func:`run_benchmark` (``steps``).
     """
     import cv2
@@ -433,11 +495,11 @@ def run(out_dir, seeds=100, ratios=DEFAULT_RATIOS, points=1000, sigma=1.0,
                   threshold=threshold, max_iterations=max_iterations, confidence=confidence,
                   fail_px=fail_px, blas=blas, cv2_threads=cv2.getNumThreads(),
                   seconds=seconds, speed_trials=speed_trials)
-    med, rw, rc = speed_table(speed_trials, points, sigma, affine_noise, threshold,
-                              max_iterations, confidence)
-    speed = speed_markdown(med, rw, rc, params)
+    med, speed_ratios, warm = speed_table(speed_trials, points, sigma, affine_noise,
+                                          threshold, max_iterations, confidence)
+    speed = speed_markdown(med, speed_ratios, warm, params)
     write_text_atomic(out / "robustness.csv", csv_text(result.records))
-    write_text_atomic(out / "speed.md", speed.lstrip("\n").replace("## ", "# ", 1))
+    write_text_atomic(out / "speed.md", update_speed_file(out / "speed.md", speed))
     md = write_text_atomic(out / "robustness.md",
                            markdown_text(result.summary, ratios, params) + speed)
     return md

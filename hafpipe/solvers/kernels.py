@@ -16,6 +16,9 @@ code:
 * :func:`lm_loop` — the whole Levenberg–Marquardt iteration of ``lm_refine``
   (same damping, step test, stopping rules; the p × p systems by LU with
   partial pivoting, as LAPACK's ``gesv``);
+* :func:`vce_loop` — the whole variance-component σ estimate (its LM
+  steps, variance factors and t weights) of
+  :meth:`hafpipe.solvers.problem.Problem.variance_component_sigma`;
 * :func:`affine_residuals2` — the squared relative affine residuals of the
   t weights and the outlier gate;
 * :func:`score_transfer` — RANSAC's scoring of a batch of models: the
@@ -43,12 +46,13 @@ numpy reference otherwise (and the tests compare the two).
 """
 from __future__ import annotations
 
+import contextlib
 import os
 
 import numpy as np
 
 __all__ = ["ENABLED", "AVAILABLE", "normal_equations", "lm_loop", "affine_residuals2",
-           "score_transfer", "warm_up", "use_kernels", "LOSS_MSAC", "LOSS_TABLE"]
+           "score_transfer", "vce_loop", "warm_up", "use_kernels", "disabled", "LOSS_MSAC", "LOSS_TABLE"]
 
 try:  # pragma: no cover - exercised by the environment
     import numba
@@ -70,6 +74,18 @@ ENABLED = AVAILABLE and os.environ.get("HAFPIPE_KERNELS", "numba").lower() != "n
 _BIG = 1e6          # the residual of a point mapped to infinity (refine._residuals)
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+
+@contextlib.contextmanager
+def disabled():
+    """Within the block the callers use the numpy reference (benchmarks time
+    both paths side by side; tests compare them)."""
+    global ENABLED
+    saved, ENABLED = ENABLED, False
+    try:
+        yield
+    finally:
+        ENABLED = saved
 
 
 def use_kernels() -> bool:
@@ -363,6 +379,103 @@ def lm_loop(base, P, X, x2, A, has_A, pw, aw, max_iterations, rtol, want_point):
 
 
 # --------------------------------------------------------------------------
+# the variance-component σ estimate
+# --------------------------------------------------------------------------
+_EPS = np.finfo(np.float64).eps
+
+
+@njit(**_JIT)
+def _chart_k(H, has_basis, Mb, e):
+    """(base (9,), P (9, p)) of :func:`hafpipe.solvers.refine._chart` (same LAPACK calls)."""
+    if not has_basis:
+        h = H.copy().reshape(9)
+        h0 = h / np.sqrt(np.sum(h * h))
+        vt = np.linalg.svd(h0.reshape(1, 9))[2]
+        return h0, np.ascontiguousarray(vt[1:].T)
+    E = np.zeros((9, 3))
+    for i in range(3):
+        for j in range(3):
+            E[3 * i + j, j] = e[i]
+    G = np.empty((9, 4))
+    for i in range(9):
+        G[i, 0] = H[i // 3, i % 3]
+        for j in range(3):
+            G[i, 1 + j] = -E[i, j]
+    mv = Mb.copy().reshape(9)
+    v0 = np.linalg.lstsq(G, mv, rcond=9 * _EPS)[0][1:]
+    return mv + E @ v0, E
+
+
+@njit(**_JIT)
+def _factors_k(r2_point, r2_all, N_point, N, pw, aw, has_A):
+    """:func:`hafpipe.solvers.refine._factors`; NaN for None."""
+    N_inv = np.linalg.pinv(N)
+    share_point = np.trace(N_inv @ N_point)
+    share_all = np.trace(N_inv @ N)
+    m_point = 2.0 * np.count_nonzero(pw > 0)
+    red_point = m_point - share_point
+    f_point = r2_point / red_point if red_point > 0.5 else np.nan
+    if not has_A:
+        return f_point, np.nan
+    red_aff = 4.0 * np.count_nonzero(aw > 0) - (share_all - share_point)
+    f_aff = (r2_all - r2_point) / red_aff if red_aff > 0.5 else np.nan
+    return f_point, f_aff
+
+
+@njit(**_JIT)
+def _lm_factors(H0, has_basis, Mb, e, X, x2, A, pw, aw, max_iterations):
+    """``lm_refine(H0, …, factors=True)`` with affines: (H, f_point, f_affine), NaN for None."""
+    base, P = _chart_k(H0, has_basis, Mb, e)
+    x, cost0, cost, N, r2p, Np, status = lm_loop(base, P, X, x2, A, True, pw, aw,
+                                                 max_iterations, 1e-10, True)
+    if status == 1:
+        return H0, np.nan, np.nan
+    h = base + P @ x
+    if not cost < cost0 or not np.all(np.isfinite(h)):
+        if np.any(x != 0.0):
+            cost, N, _, r2p, Np, _ = normal_equations(base.copy().reshape(3, 3), X, x2, A, True,
+                                                      pw, aw, P, True)
+        fp, fa = _factors_k(r2p, cost, Np, N, pw, aw, True)
+        return H0, fp, fa
+    fp, fa = _factors_k(r2p, cost, Np, N, pw, aw, True)
+    return h.reshape(3, 3), fp, fa
+
+
+@njit(**_JIT)
+def vce_loop(H, has_basis, Mb, e, x1, x2, A, scale, pw, unit, sigma, iterations, lo, hi,
+             exact, t_dof, t_model):
+    """The iteration of :meth:`hafpipe.solvers.problem.Problem.variance_component_sigma`.
+
+    Returns (ok, H, σ_rel, ω (n,), affine scale² σ²·f_a of the last step);
+    ok False where the reference returns None (no redundancy, noise-free
+    data). ``scale`` (n,) the ACs' ‖A‖_F/2 (of the affine residuals).
+    """
+    n = x1.shape[0]
+    X = np.empty((n, 3))
+    for t in range(n):
+        X[t, 0] = x1[t, 0]
+        X[t, 1] = x1[t, 1]
+        X[t, 2] = 1.0
+    omega = np.ones(n)
+    w = np.empty(n)
+    aff_scale2 = np.nan
+    for it in range(iterations):
+        for t in range(n):
+            w[t] = unit[t] * np.sqrt(omega[t]) / sigma
+        H, fp, fa = _lm_factors(H, has_basis, Mb, e, X, x2, A, pw, w,
+                                30 if it == iterations - 1 else 1)
+        if np.isnan(fp) or np.isnan(fa) or not (fp > exact and fa > exact):
+            return False, H, sigma, omega, aff_scale2
+        aff_scale2 = sigma ** 2 * fa
+        if t_model:
+            r2 = affine_residuals2(H, x1, A, scale)
+            for t in range(n):
+                omega[t] = (t_dof + 4.0) / (t_dof + r2[t] / aff_scale2)
+        sigma = min(max(sigma * np.sqrt(fa / fp), lo), hi)
+    return True, H, sigma, omega, aff_scale2
+
+
+# --------------------------------------------------------------------------
 # scoring: transfer errors and the robust loss in one pass
 # --------------------------------------------------------------------------
 #: Loss kinds of :func:`score_transfer` (see :meth:`hafpipe.robust.loss.Loss.kernel_spec`).
@@ -459,6 +572,10 @@ def warm_up() -> float:
             normal_equations(H, X, x2, A, has_A, w, w, P, True)
             lm_loop(H.reshape(9) / np.linalg.norm(H), P, X, x2, A, has_A, w, w, 2, 1e-10, True)
     affine_residuals2(H, X[:, :2].copy(), A, w)
+    M3, e3 = np.diag([1.0, 1.0, 0.0]), np.array([0.1, 0.2, 1.0])
+    for hb in (False, True):
+        vce_loop(H, hb, M3, e3, X[:, :2].copy(), x2, A, w, w, w, 0.05, 2, 1e-5, 1e2, 1e-12,
+                 4.0, True)
     out = np.empty((1, 4))
     for kind in (LOSS_MSAC, LOSS_TABLE):
         score_transfer(H[None].copy(), X.T.copy(), x2[:, 0].copy(), x2[:, 1].copy(), 1.0, kind,

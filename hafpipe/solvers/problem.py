@@ -316,6 +316,16 @@ class Problem:
         H = start
         lo, hi = (r * self.point_sigma for r in _RATIO_RANGE)
         t_model = bool(AFFINE_T_DOF and np.isfinite(AFFINE_T_DOF))
+        if kernels.use_kernels() and iterations > 0:   # the same loop, compiled
+            from .refine import _c
+            Mb, e = self.basis if self.basis is not None else (np.zeros((3, 3)), np.zeros(3))
+            ok, H, sigma, omega, aff_scale2 = kernels.vce_loop(
+                _c(H), self.basis is not None, _c(Mb), _c(e), _c(x1), _c(x2), _c(A),
+                _c(self.affine_scale[isub]), _c(pw), _c(unit), float(sigma), int(iterations),
+                float(lo), float(hi), _EXACT, float(AFFINE_T_DOF), t_model)
+            if not ok:
+                return None
+            iterations = 0
         for it in range(iterations):
             w = unit * np.sqrt(omega) / sigma
             # one LM step per σ update (a joint iteration), a full LM at the last

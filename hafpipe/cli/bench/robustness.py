@@ -43,7 +43,10 @@ def robustness_command(out_dir, seeds, max_iterations, ratios, points, sigma, af
                        threshold, fail_px, speed_trials, methods, blas_threads):
     """Failure rate and iterations vs outlier ratio; speed vs OpenCV.
 
-    Writes robustness.csv, robustness.md and speed.md into --out.
+    Writes robustness.csv and robustness.md into --out, and the speed table
+    (HA, HAF, 3PT with the compiled kernels and the numpy reference, against
+    OpenCV RANSAC and USAC_MAGSAC) as the estimator section of speed.md there
+    (its other sections are kept).
 
     \b
     Examples:
