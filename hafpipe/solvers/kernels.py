@@ -28,12 +28,16 @@ code:
 Same arithmetic as the numpy reference up to the order of summation: the
 tests (``tests/test_kernels.py``) pin both to each other to 1e-9.
 
-Compilation. ``@njit(cache=True)``: nothing compiles at import; the first
-call of each kernel compiles it (about 3 s for all of them on a 2-core
-machine, see ``docs/bench/speed.md``) and stores the machine code beside
-the module in ``__pycache__``, so later processes load it in milliseconds.
+Compilation. The kernels live in :mod:`hafpipe.solvers._kernels_numba`,
+imported (with numba) on the first access to one of them, so commands that
+never estimate a homography do not pay numba's import. ``@njit(cache=True)``:
+nothing compiles at import; the first call of each kernel compiles it (about
+30 s of CPU for all of them, once per installation, see
+``docs/bench/speed.md``) and stores the machine code in ``__pycache__``
+beside the module (or numba's user cache directory when that is not
+writable), so later processes load it in a fraction of a second.
 :func:`warm_up` compiles (or loads) them all on tiny data, for benchmarks
-that must keep it out of their timings.
+that must keep that out of their timings.
 
 Threads. The kernels are serial (one small problem each; parallel loops
 would cost more than they save at these sizes), so they use one thread
@@ -47,33 +51,37 @@ numpy reference otherwise (and the tests compare the two).
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import os
 
 import numpy as np
 
 __all__ = ["ENABLED", "AVAILABLE", "normal_equations", "lm_loop", "affine_residuals2",
-           "score_transfer", "vce_loop", "warm_up", "use_kernels", "disabled", "LOSS_MSAC", "LOSS_TABLE"]
+           "score_transfer", "vce_loop", "warm_up", "use_kernels", "disabled",
+           "LOSS_MSAC", "LOSS_TABLE"]
 
-try:  # pragma: no cover - exercised by the environment
-    import numba
-    from numba import njit
-    AVAILABLE = True
-except ImportError:  # pragma: no cover
-    numba = None
-    AVAILABLE = False
+#: numba is installed (it is imported only when a kernel is first used, so
+#: that commands which never estimate do not pay its import).
+AVAILABLE = importlib.util.find_spec("numba") is not None
 
-    def njit(*args, **kwargs):
-        def wrap(f):
-            return f
-        return wrap if not args or not callable(args[0]) else args[0]
-
-#: Whether the callers use the compiled kernels (numba importable and
+#: Whether the callers use the compiled kernels (numba installed and
 #: ``HAFPIPE_KERNELS`` not set to ``numpy``).
 ENABLED = AVAILABLE and os.environ.get("HAFPIPE_KERNELS", "numba").lower() != "numpy"
 
-_BIG = 1e6          # the residual of a point mapped to infinity (refine._residuals)
+#: Loss kinds of :func:`score_transfer` (see :meth:`hafpipe.robust.loss.Loss.kernel_spec`).
+LOSS_MSAC, LOSS_TABLE = 0, 1
 
-_JIT = dict(cache=True, nogil=True, error_model="numpy")
+_KERNELS = ("normal_equations", "lm_loop", "affine_residuals2", "score_transfer", "vce_loop")
+
+
+def __getattr__(name):
+    """The kernels, from :mod:`hafpipe.solvers._kernels_numba` on first access."""
+    if name in _KERNELS:
+        from . import _kernels_numba as impl
+        for k in _KERNELS:
+            globals()[k] = getattr(impl, k)
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @contextlib.contextmanager
@@ -90,466 +98,10 @@ def disabled():
 
 def use_kernels() -> bool:
     """True when the compiled path is on (:data:`ENABLED`, read at each call so
-    that tests can switch it)."""
+    that tests and benchmarks can switch it)."""
     return ENABLED
 
 
-# --------------------------------------------------------------------------
-# normal equations of the weighted geometric cost
-# --------------------------------------------------------------------------
-@njit(**_JIT)
-def _accumulate(H, X, x2, A, has_A, pw, aw, M, b, Mp, want_point):
-    """Σ over terms of j jᵀ (M, 9×9), j r (b, 9); the point terms' Σ j jᵀ in Mp.
-
-    Returns (cost, r2_point, max |r|) with non-finite residuals counted as
-    ``_BIG`` and their Jacobian rows as zero (as :func:`refine._terms`);
-    max |r| is inf when a residual was non-finite.
-    """
-    n = X.shape[0]
-    for i in range(9):
-        b[i] = 0.0
-        for j in range(9):
-            M[i, j] = 0.0
-            Mp[i, j] = 0.0
-    cost = 0.0
-    r2p = 0.0
-    rmax = 0.0
-    val = np.empty(6)
-    b_unused = np.zeros(9)
-    for t in range(n):
-        x0, x1_, x2_ = X[t, 0], X[t, 1], X[t, 2]
-        q0 = H[0, 0] * x0 + H[0, 1] * x1_ + H[0, 2] * x2_
-        q1 = H[1, 0] * x0 + H[1, 1] * x1_ + H[1, 2] * x2_
-        q2 = H[2, 0] * x0 + H[2, 1] * x1_ + H[2, 2] * x2_
-        inv_s = 1.0 / q2
-        p0 = q0 * inv_s
-        p1 = q1 * inv_s
-        xs0, xs1, xs2 = x0 * inv_s, x1_ * inv_s, x2_ * inv_s
-        w = pw[t]
-        R = 6 if has_A else 2
-        for k in range(R):
-            if k < 2:
-                pk = p0 if k == 0 else p1
-                r = (pk - x2[t, k]) * w
-                base = 3 * k
-                val[0] = xs0 * w
-                val[1] = xs1 * w
-                val[2] = xs2 * w
-                val[3] = -pk * val[0]
-                val[4] = -pk * val[1]
-                val[5] = -pk * val[2]
-            else:
-                kk = k - 2
-                rr = kk // 2
-                c = kk % 2
-                prr = p0 if rr == 0 else p1
-                h3c = H[2, c]
-                a = (H[rr, c] - h3c * prr) * inv_s
-                wa = aw[t]
-                r = (a - A[t, rr, c]) * wa
-                f = wa * inv_s
-                base = 3 * rr
-                val[0] = -h3c * f * xs0
-                val[1] = -h3c * f * xs1
-                val[2] = -h3c * f * xs2
-                val[c] += f
-                g = (h3c * prr * inv_s - a) * wa
-                val[3] = g * xs0
-                val[4] = g * xs1
-                val[5] = g * xs2
-                val[3 + c] -= prr * f
-            if not np.isfinite(r):
-                cost += _BIG * _BIG
-                if k < 2:
-                    r2p += _BIG * _BIG
-                rmax = np.inf
-                continue
-            ar = abs(r)
-            if ar > rmax:
-                rmax = ar
-            cost += r * r
-            _add_term(M, b, base, val, r)
-            if k < 2:
-                r2p += r * r
-                if want_point:
-                    _add_term(Mp, b_unused, base, val, 0.0)
-    # only the upper triangle was accumulated (row ≤ column): mirror it
-    for i in range(9):
-        for j in range(i):
-            M[i, j] = M[j, i]
-            Mp[i, j] = Mp[j, i]
-    return cost, r2p, rmax
-
-
-@njit(**_JIT)
-def _add_term(M, b, base, val, r):
-    """M += j jᵀ (upper triangle), b += j r for the term whose Jacobian row j has
-    ``val[0:3]`` at columns base..base+2 and ``val[3:6]`` at columns 6..8."""
-    for u in range(3):
-        vu = val[u]
-        b[base + u] += vu * r
-        b[6 + u] += val[3 + u] * r
-        for v in range(u, 3):
-            M[base + u, base + v] += vu * val[v]
-            M[6 + u, 6 + v] += val[3 + u] * val[3 + v]
-        for v in range(3):
-            M[base + u, 6 + v] += vu * val[3 + v]
-
-
-@njit(**_JIT)
-def _project(P, M, out):
-    """out = Pᵀ M P (p × p)."""
-    p = P.shape[1]
-    tmp = np.zeros((9, p))
-    for i in range(9):
-        for j in range(p):
-            s = 0.0
-            for k in range(9):
-                s += M[i, k] * P[k, j]
-            tmp[i, j] = s
-    for i in range(p):
-        for j in range(p):
-            s = 0.0
-            for k in range(9):
-                s += P[k, i] * tmp[k, j]
-            out[i, j] = s
-
-
-@njit(**_JIT)
-def _project_vec(P, b, out):
-    p = P.shape[1]
-    for i in range(p):
-        s = 0.0
-        for k in range(9):
-            s += P[k, i] * b[k]
-        out[i] = s
-
-
-@njit(**_JIT)
-def _normal_at(x, base, P, X, x2, A, has_A, pw, aw, want_point, N, g, Np, M, b, Mp, H):
-    """The normal equations at parameters x (vec H = base + P x) into N, g, Np."""
-    p = P.shape[1]
-    for i in range(9):
-        s = base[i]
-        for j in range(p):
-            s += P[i, j] * x[j]
-        H[i // 3, i % 3] = s
-    cost, r2p, rmax = _accumulate(H, X, x2, A, has_A, pw, aw, M, b, Mp, want_point)
-    _project(P, M, N)
-    _project_vec(P, b, g)
-    if want_point:
-        _project(P, Mp, Np)
-    return cost, r2p, rmax
-
-
-@njit(**_JIT)
-def normal_equations(H, X, x2, A, has_A, pw, aw, P, want_point):
-    """(cost, N = PᵀJᵀJP, g = PᵀJᵀr, r2_point, N_point, max |r|) at ``H``.
-
-    ``X`` (n, 3) homogeneous image-1 points, ``x2`` (n, 2), ``A`` (n, 2, 2)
-    (any (n, 2, 2) array when ``has_A`` is False), ``pw``, ``aw`` (n,)
-    weights, ``P`` (9, p) the parametrisation's directions. ``N_point`` is
-    zero unless ``want_point``.
-    """
-    p = P.shape[1]
-    M = np.empty((9, 9))
-    Mp = np.empty((9, 9))
-    b = np.empty(9)
-    N = np.empty((p, p))
-    Np = np.zeros((p, p))
-    g = np.empty(p)
-    cost, r2p, rmax = _accumulate(H, X, x2, A, has_A, pw, aw, M, b, Mp, want_point)
-    _project(P, M, N)
-    _project_vec(P, b, g)
-    if want_point:
-        _project(P, Mp, Np)
-    return cost, N, g, r2p, Np, rmax
-
-
-@njit(**_JIT)
-def _lu_solve(Mat, rhs, out):
-    """Solve Mat out = rhs by LU with partial pivoting (LAPACK gesv's algorithm).
-    False when a pivot is exactly zero (numpy raises LinAlgError there)."""
-    p = Mat.shape[0]
-    a = Mat.copy()
-    y = rhs.copy()
-    for k in range(p):
-        piv = k
-        best = abs(a[k, k])
-        for i in range(k + 1, p):
-            v = abs(a[i, k])
-            if v > best:
-                best = v
-                piv = i
-        if a[piv, k] == 0.0:
-            return False
-        if piv != k:
-            for j in range(p):
-                tmp = a[k, j]
-                a[k, j] = a[piv, j]
-                a[piv, j] = tmp
-            tmp = y[k]
-            y[k] = y[piv]
-            y[piv] = tmp
-        for i in range(k + 1, p):
-            f = a[i, k] / a[k, k]
-            a[i, k] = f
-            for j in range(k + 1, p):
-                a[i, j] -= f * a[k, j]
-            y[i] -= f * y[k]
-    for i in range(p - 1, -1, -1):
-        s = y[i]
-        for j in range(i + 1, p):
-            s -= a[i, j] * out[j]
-        out[i] = s / a[i, i]
-    return True
-
-
-@njit(**_JIT)
-def lm_loop(base, P, X, x2, A, has_A, pw, aw, max_iterations, rtol, want_point):
-    """The Levenberg–Marquardt loop of :func:`hafpipe.solvers.refine.lm_refine`.
-
-    Returns (x, cost0, cost, N, r2_point, N_point, status): the parameters
-    reached (vec H = base + P x), the starting and final cost, the normal
-    matrix, the point terms' sums at x (N_point zero unless
-    ``want_point``), and status 0 (done), 1 (non-finite starting cost).
-    """
-    p = P.shape[1]
-    M = np.empty((9, 9))
-    Mp = np.empty((9, 9))
-    b = np.empty(9)
-    H = np.empty((3, 3))
-    x = np.zeros(p)
-    N = np.empty((p, p))
-    Np = np.zeros((p, p))
-    g = np.empty(p)
-    N2 = np.empty((p, p))
-    Np2 = np.zeros((p, p))
-    g2 = np.empty(p)
-    cost0, r2p, _ = _normal_at(x, base, P, X, x2, A, has_A, pw, aw, want_point,
-                               N, g, Np, M, b, Mp, H)
-    if not np.isfinite(cost0):
-        return x, cost0, cost0, N, r2p, Np, 1
-    cost = cost0
-    lam = 1e-3
-    step = np.empty(p)
-    Ad = np.empty((p, p))
-    neg_g = np.empty(p)
-    xn = np.empty(p)
-    for _ in range(max_iterations):
-        tr = 0.0
-        for i in range(p):
-            tr += N[i, i]
-        floor = 1e-12 * max(1.0, tr)
-        for i in range(p):
-            for j in range(p):
-                Ad[i, j] = N[i, j]
-            Ad[i, i] += lam * max(N[i, i], floor)
-            neg_g[i] = -g[i]
-        if not _lu_solve(Ad, neg_g, step):
-            break
-        gs = 0.0
-        sNs = 0.0
-        for i in range(p):
-            gs += g[i] * step[i]
-            t = 0.0
-            for j in range(p):
-                t += N[i, j] * step[j]
-            sNs += step[i] * t
-        predicted = -gs - 0.5 * sNs
-        if not predicted > rtol * cost:
-            break
-        for i in range(p):
-            xn[i] = x[i] + step[i]
-        c2, r2p2, _ = _normal_at(xn, base, P, X, x2, A, has_A, pw, aw, want_point,
-                                 N2, g2, Np2, M, b, Mp, H)
-        if np.isfinite(c2) and c2 < cost:
-            x[:] = xn
-            cost = c2
-            r2p = r2p2
-            N[:, :] = N2
-            g[:] = g2
-            Np[:, :] = Np2
-            lam = max(lam / 10.0, 1e-12)
-        else:
-            lam *= 10.0
-            if lam > 1e8:
-                break
-    return x, cost0, cost, N, r2p, Np, 0
-
-
-# --------------------------------------------------------------------------
-# the variance-component σ estimate
-# --------------------------------------------------------------------------
-_EPS = np.finfo(np.float64).eps
-
-
-@njit(**_JIT)
-def _chart_k(H, has_basis, Mb, e):
-    """(base (9,), P (9, p)) of :func:`hafpipe.solvers.refine._chart` (same LAPACK calls)."""
-    if not has_basis:
-        h = H.copy().reshape(9)
-        h0 = h / np.sqrt(np.sum(h * h))
-        vt = np.linalg.svd(h0.reshape(1, 9))[2]
-        return h0, np.ascontiguousarray(vt[1:].T)
-    E = np.zeros((9, 3))
-    for i in range(3):
-        for j in range(3):
-            E[3 * i + j, j] = e[i]
-    G = np.empty((9, 4))
-    for i in range(9):
-        G[i, 0] = H[i // 3, i % 3]
-        for j in range(3):
-            G[i, 1 + j] = -E[i, j]
-    mv = Mb.copy().reshape(9)
-    v0 = np.linalg.lstsq(G, mv, rcond=9 * _EPS)[0][1:]
-    return mv + E @ v0, E
-
-
-@njit(**_JIT)
-def _factors_k(r2_point, r2_all, N_point, N, pw, aw, has_A):
-    """:func:`hafpipe.solvers.refine._factors`; NaN for None."""
-    N_inv = np.linalg.pinv(N)
-    share_point = np.trace(N_inv @ N_point)
-    share_all = np.trace(N_inv @ N)
-    m_point = 2.0 * np.count_nonzero(pw > 0)
-    red_point = m_point - share_point
-    f_point = r2_point / red_point if red_point > 0.5 else np.nan
-    if not has_A:
-        return f_point, np.nan
-    red_aff = 4.0 * np.count_nonzero(aw > 0) - (share_all - share_point)
-    f_aff = (r2_all - r2_point) / red_aff if red_aff > 0.5 else np.nan
-    return f_point, f_aff
-
-
-@njit(**_JIT)
-def _lm_factors(H0, has_basis, Mb, e, X, x2, A, pw, aw, max_iterations):
-    """``lm_refine(H0, …, factors=True)`` with affines: (H, f_point, f_affine), NaN for None."""
-    base, P = _chart_k(H0, has_basis, Mb, e)
-    x, cost0, cost, N, r2p, Np, status = lm_loop(base, P, X, x2, A, True, pw, aw,
-                                                 max_iterations, 1e-10, True)
-    if status == 1:
-        return H0, np.nan, np.nan
-    h = base + P @ x
-    if not cost < cost0 or not np.all(np.isfinite(h)):
-        if np.any(x != 0.0):
-            cost, N, _, r2p, Np, _ = normal_equations(base.copy().reshape(3, 3), X, x2, A, True,
-                                                      pw, aw, P, True)
-        fp, fa = _factors_k(r2p, cost, Np, N, pw, aw, True)
-        return H0, fp, fa
-    fp, fa = _factors_k(r2p, cost, Np, N, pw, aw, True)
-    return h.reshape(3, 3), fp, fa
-
-
-@njit(**_JIT)
-def vce_loop(H, has_basis, Mb, e, x1, x2, A, scale, pw, unit, sigma, iterations, lo, hi,
-             exact, t_dof, t_model):
-    """The iteration of :meth:`hafpipe.solvers.problem.Problem.variance_component_sigma`.
-
-    Returns (ok, H, σ_rel, ω (n,), affine scale² σ²·f_a of the last step);
-    ok False where the reference returns None (no redundancy, noise-free
-    data). ``scale`` (n,) the ACs' ‖A‖_F/2 (of the affine residuals).
-    """
-    n = x1.shape[0]
-    X = np.empty((n, 3))
-    for t in range(n):
-        X[t, 0] = x1[t, 0]
-        X[t, 1] = x1[t, 1]
-        X[t, 2] = 1.0
-    omega = np.ones(n)
-    w = np.empty(n)
-    aff_scale2 = np.nan
-    for it in range(iterations):
-        for t in range(n):
-            w[t] = unit[t] * np.sqrt(omega[t]) / sigma
-        H, fp, fa = _lm_factors(H, has_basis, Mb, e, X, x2, A, pw, w,
-                                30 if it == iterations - 1 else 1)
-        if np.isnan(fp) or np.isnan(fa) or not (fp > exact and fa > exact):
-            return False, H, sigma, omega, aff_scale2
-        aff_scale2 = sigma ** 2 * fa
-        if t_model:
-            r2 = affine_residuals2(H, x1, A, scale)
-            for t in range(n):
-                omega[t] = (t_dof + 4.0) / (t_dof + r2[t] / aff_scale2)
-        sigma = min(max(sigma * np.sqrt(fa / fp), lo), hi)
-    return True, H, sigma, omega, aff_scale2
-
-
-# --------------------------------------------------------------------------
-# scoring: transfer errors and the robust loss in one pass
-# --------------------------------------------------------------------------
-#: Loss kinds of :func:`score_transfer` (see :meth:`hafpipe.robust.loss.Loss.kernel_spec`).
-LOSS_MSAC, LOSS_TABLE = 0, 1
-
-
-@njit(**_JIT)
-def score_transfer(models, X1, u2, v2, inv_k2, kind, t2, table, out):
-    """Loss rows (B, N) into ``out`` and their sums (B,) of squared transfer errors.
-
-    ``models`` (B, 3, 3) normalized homographies, ``X1`` (3, N) homogeneous
-    image-1 points, ``u2``, ``v2`` the image-2 targets divided by k2 (as
-    :meth:`hafpipe.robust.homography.HomographyEstimator.residuals`), so the
-    error is in pixels. ``kind`` LOSS_MSAC: ``min(r², t2)`` (NaN → t2);
-    LOSS_TABLE: ``t2 · table(r²/t2)`` below t2 (linear interpolation on the
-    uniform grid of [0, 1], as ``loss._lookup``), t2 at and beyond it.
-    """
-    B = models.shape[0]
-    n = X1.shape[1]
-    m = table.shape[0] - 1
-    inv_t2 = 1.0 / t2
-    sums = np.empty(B)
-    for bi in range(B):
-        h = models[bi]
-        acc = 0.0
-        for t in range(n):
-            x, y, z = X1[0, t], X1[1, t], X1[2, t]
-            w = inv_k2 / (h[2, 0] * x + h[2, 1] * y + h[2, 2] * z)
-            du = (h[0, 0] * x + h[0, 1] * y + h[0, 2] * z) * w - u2[t]
-            dv = (h[1, 0] * x + h[1, 1] * y + h[1, 2] * z) * w - v2[t]
-            r2 = du * du + dv * dv
-            if kind == LOSS_MSAC:
-                c = r2 if r2 < t2 else t2
-            elif r2 < t2:
-                sx = r2 * inv_t2 * m
-                i = int(sx)
-                if i > m - 1:
-                    i = m - 1
-                sx -= i
-                lo = table[i]
-                c = (lo + sx * (table[i + 1] - lo)) * t2
-            else:
-                c = t2
-            out[bi, t] = c
-            acc += c
-        sums[bi] = acc
-    return sums
-
-
-# --------------------------------------------------------------------------
-# affine residuals
-# --------------------------------------------------------------------------
-@njit(**_JIT)
-def affine_residuals2(H, x1, A, scale):
-    """Σ_rc ((A(H, x1_i) − A_i)_rc / scale_i)² (n,) — ``Problem._affine_residuals2``."""
-    n = x1.shape[0]
-    out = np.empty(n)
-    for t in range(n):
-        u, v = x1[t, 0], x1[t, 1]
-        s = H[2, 0] * u + H[2, 1] * v + H[2, 2]
-        y0 = (H[0, 0] * u + H[0, 1] * v + H[0, 2]) / s
-        y1 = (H[1, 0] * u + H[1, 1] * v + H[1, 2]) / s
-        acc = 0.0
-        for r in range(2):
-            yr = y0 if r == 0 else y1
-            for c in range(2):
-                a = (H[r, c] - yr * H[2, c]) / s
-                d = (a - A[t, r, c]) / scale[t]
-                acc += d * d
-        out[t] = acc
-    return out
-
-
-# --------------------------------------------------------------------------
 def warm_up() -> float:
     """Compile (or load from the cache) every kernel on tiny data; seconds taken.
 
@@ -567,17 +119,19 @@ def warm_up() -> float:
     A = np.tile(np.eye(2) * 1.1, (4, 1, 1))
     w = np.ones(4)
     H = np.diag([1.1, 1.1, 1.0])
+    from . import _kernels_numba as k
+
     for P in (np.linalg.svd(H.reshape(1, 9))[2][1:].T.copy(), np.eye(9)[:, :3].copy()):
         for has_A in (True, False):
-            normal_equations(H, X, x2, A, has_A, w, w, P, True)
-            lm_loop(H.reshape(9) / np.linalg.norm(H), P, X, x2, A, has_A, w, w, 2, 1e-10, True)
-    affine_residuals2(H, X[:, :2].copy(), A, w)
+            k.normal_equations(H, X, x2, A, has_A, w, w, P, True)
+            k.lm_loop(H.reshape(9) / np.linalg.norm(H), P, X, x2, A, has_A, w, w, 2, 1e-10, True)
+    k.affine_residuals2(H, X[:, :2].copy(), A, w)
     M3, e3 = np.diag([1.0, 1.0, 0.0]), np.array([0.1, 0.2, 1.0])
     for hb in (False, True):
-        vce_loop(H, hb, M3, e3, X[:, :2].copy(), x2, A, w, w, w, 0.05, 2, 1e-5, 1e2, 1e-12,
-                 4.0, True)
+        k.vce_loop(H, hb, M3, e3, X[:, :2].copy(), x2, A, w, w, w, 0.05, 2, 1e-5, 1e2,
+                   1e-12, 4.0, True)
     out = np.empty((1, 4))
     for kind in (LOSS_MSAC, LOSS_TABLE):
-        score_transfer(H[None].copy(), X.T.copy(), x2[:, 0].copy(), x2[:, 1].copy(), 1.0, kind,
-                       4.0, np.linspace(0.0, 1.0, 5), out)
+        k.score_transfer(H[None].copy(), X.T.copy(), x2[:, 0].copy(), x2[:, 1].copy(), 1.0,
+                         kind, 4.0, np.linspace(0.0, 1.0, 5), out)
     return time.perf_counter() - t0
