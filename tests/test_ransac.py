@@ -371,7 +371,11 @@ def test_robustness_bench_command_writes_tables(tmp_path):
     from hafpipe.bench.robustness import METHODS
     assert len(METHODS) == 7 and len(rows) == 1 + 2 * 2 * len(METHODS)
     md = (out / "robustness.md").read_text()
-    assert "| HA-RSC |" in md and "| HA-RSC (MSAC) |" in md and "HA-RSC / cv2 RANSAC" in (out / "speed.md").read_text()
+    assert "| HA-RSC |" in md and "| HA-RSC (MSAC) |" in md
+    speed = (out / "speed.md").read_text()
+    from hafpipe.solvers import kernels
+    assert "× cv2 MAGSAC" in speed and "| cv2 RANSAC |" in speed
+    assert ("| HA-RSC (numpy reference) |" in speed) == kernels.AVAILABLE
 
 
 def test_min_iterations_floor_overrides_adaptive_stop():
