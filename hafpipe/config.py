@@ -68,6 +68,9 @@ DEFAULTS: dict[str, dict] = {
         "merge": True,            # reassign to the nearest plane, merge planes split in two
         "assign_threshold": 0.0,  # px for the reassignment (0 = threshold)
         "merge_min_mixing": 0.5,  # merge two planes one H explains if this interleaved
+        "spatial_weight": 0.06,   # Potts weight of disagreeing neighbours (0: nearest plane)
+        "spatial_neighbours": 16,  # k of the joint (x1, x2) k-NN graph of both spatial rules
+        "min_coherence": 0.0,     # share of a plane's inliers its largest connected part holds
         "seed": 0,
     },
     "affine": {
@@ -176,6 +179,9 @@ OPTIONS: dict[str, dict] = {
         "merge": Flag(),
         "assign_threshold": _NON_NEGATIVE,
         "merge_min_mixing": _UNIT,
+        "spatial_weight": _NON_NEGATIVE,
+        "spatial_neighbours": Integer(1),
+        "min_coherence": _UNIT,
         "seed": Integer(0),
     },
     "affine": {

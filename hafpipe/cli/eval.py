@@ -307,8 +307,15 @@ def oxford_command(directory, out_dir, json_path, config, methods, seeds, pairs,
 @click.option("--oxford", "oxford_dirs", type=click.Path(path_type=Path), multiple=True,
               help="An Oxford affine sequence or folder of them (as for eval oxford); "
                    "repeatable.")
-@click.option("--methods", type=RegisteredNames(_homogr_methods), required=True,
-              help="Comma-separated methods of eval homogr, e.g. dlt,ha@refined.")
+@click.option("--adelaide", "adelaide_dir", type=click.Path(path_type=Path), default=None,
+              help="An AdelaideRMF folder (as for eval adelaide): a segment.* option, "
+                   "scored by ha's misclassification per sequence.")
+@click.option("--planes", "planes_dirs", type=click.Path(path_type=Path), multiple=True,
+              help="A calibrated VGG sequence (as for eval planes): a segment.* option, "
+                   "scored by the target misses per pair; repeatable.")
+@click.option("--methods", type=RegisteredNames(_homogr_methods), default=None,
+              help="Comma-separated methods of eval homogr, e.g. dlt,ha@refined "
+                   "(needed with --homogr / --oxford).")
 @click.option("--seeds", type=click.IntRange(min=1), default=3, show_default=True,
               help="Seeds 0…N−1 per method and value.")
 @config_option
@@ -317,14 +324,17 @@ def oxford_command(directory, out_dir, json_path, config, methods, seeds, pairs,
               help="Output folder (and its cache/ of matches, shared with the evaluations).")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Write the JSON here [default: OUT/crossval-OPTION.json].")
-def crossval_command(option, values, homogr_dir, oxford_dirs, methods, seeds, config, out_dir,
-                     json_path):
+def crossval_command(option, values, homogr_dir, oxford_dirs, adelaide_dir, planes_dirs,
+                     methods, seeds, config, out_dir, json_path):
     """Choose an option's value on some data sets or pairs, score it on the others.
 
     Runs eval homogr / eval oxford once per candidate value (on the cached
     matches) and reports, per method, the in-sample choice and error, the
     leave-one-data-set-out and leave-one-pair-out choices and their errors
-    on the held-out data. Writes crossval-OPTION.md, .csv and .json into --out.
+    on the held-out data. With --adelaide / --planes, a segment.* option
+    instead: eval adelaide / eval planes once per value, and the in-sample,
+    leave-one-sequence-out and leave-one-data-set-out figures. Writes
+    crossval-OPTION.md, .csv and .json into --out.
 
     \b
     Example (in make eval):
@@ -332,6 +342,26 @@ def crossval_command(option, values, homogr_dir, oxford_dirs, methods, seeds, co
     """
     from ..eval import crossval
 
+    if adelaide_dir is not None or planes_dirs:
+        if homogr_dir is not None or oxford_dirs:
+            raise click.UsageError("--adelaide/--planes (segmentation) and --homogr/--oxford "
+                                   "(single planes) are cross-validated in separate runs")
+        from ..eval import crossval_segment
+
+        seg = {}
+        for kind, d in ([("adelaide", adelaide_dir)] if adelaide_dir is not None else []) + [
+                ("planes", d) for d in planes_dirs]:
+            name = d.resolve().name or kind
+            if name in seg:
+                raise click.UsageError(f"two data sets named {name!r}")
+            seg[name] = (kind, d)
+        paths = crossval_segment.run(option, crossval.parse_values(option, values), seg,
+                                     seeds=seeds, preset=config, out_dir=out_dir,
+                                     json_path=json_path, progress=reporter())
+        click.echo(f"wrote {paths['md']}")
+        return
+    if not methods:
+        raise click.UsageError("--methods is needed with --homogr / --oxford")
     datasets = {}
     for kind, d in ([("homogr", homogr_dir)] if homogr_dir is not None else []) + [
             ("oxford", d) for d in oxford_dirs]:

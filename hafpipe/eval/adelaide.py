@@ -48,6 +48,18 @@ Segmentation (method ``ha``, the default)
    halves of one plane that a greedy search split apart interleave
    (0.66–0.91: physics, whose windows sit a little behind the wall). Then
    step 2 again.
+4. :func:`hafpipe.robust.merge.spatial_reassign` (``spatial_weight`` > 0):
+   the labels that minimise the Potts energy of
+   :mod:`hafpipe.robust.spatial` — squared residuals in units of the search
+   threshold, plus ``spatial_weight`` per pair of neighbours (the
+   ``spatial_neighbours``-NN graph in joint (x1, x2) space) on two different
+   planes — by α-expansion, alternated with refits. A point near the line
+   where two planes meet, which both map within the assignment threshold,
+   goes with its neighbours. With ``min_coherence`` > 0, step 1 also rejects
+   or regrows a hypothesis whose inliers are not one region
+   (:func:`hafpipe.robust.sequential.segment_planes`). Both settings are the
+   pipeline's defaults (``[segment]``), chosen by ``hafpipe eval crossval
+   --adelaide … --planes …`` (docs/results/crossval-segment.*.md).
 
 Baselines and ablations (same run, same options): ``dlt`` — the same
 three steps with the 4-point solver and no ACs; ``dlt-plain`` — sequential

@@ -111,7 +111,9 @@ def markdown(result) -> str:
                  f"{o.find_threshold:g} px, assignment threshold {o.assign_threshold:g} px, "
                  f"min support {o.min_support}, ≤ {o.max_planes} planes, merge when ≤ "
                  f"{100 * o.merge_max_lost:g} % of the union is lost and the mixing index is ≥ "
-                 f"{o.merge_min_mixing:g} ({o.mixing_neighbours}-NN); ACs refined "
+                 f"{o.merge_min_mixing:g} ({o.mixing_neighbours}-NN); spatial term "
+                 f"λ = {o.spatial_weight:g} on the {o.spatial_neighbours}-NN graph, "
+                 f"coherence ≥ {o.min_coherence:g}; ACs refined "
                  f"(patch radius {o.refine_patch_radius:g} px, NCC ≥ {o.refine_min_ncc:g})"
                  + ("" if result.refined_acs else " — refinement unavailable: neighbour fits")
                  + f". {result.seeds} seed(s) per method; errors are means over seeds, "

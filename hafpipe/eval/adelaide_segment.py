@@ -38,6 +38,12 @@ class AdelaideOptions:
     neighbour_k : int — neighbours of the local affine fits.
     refine_patch_radius : float — px, patch half-size of the refinement.
     refine_min_ncc : float — NCC an AC needs to be accepted.
+    spatial_weight : float — λ of the spatial (Potts) relabelling, step 4
+        (0: off); the pipeline's ``segment.spatial_weight``.
+    spatial_neighbours : int — k of its joint (x1, x2) k-NN graph (and of
+        the coherence rule).
+    min_coherence : float — share of a found plane's inliers its largest
+        connected part must hold (0: off); ``segment.min_coherence``.
     """
 
     find_threshold: float = 4.0
@@ -53,6 +59,9 @@ class AdelaideOptions:
     neighbour_k: int = 8
     refine_patch_radius: float = 15.0
     refine_min_ncc: float = 0.8
+    spatial_weight: float = 0.06
+    spatial_neighbours: int = 16
+    min_coherence: float = 0.0
 
     def __post_init__(self):
         for name in ("find_threshold", "assign_threshold", "refine_patch_radius"):
@@ -60,7 +69,7 @@ class AdelaideOptions:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"{name} must be a positive number, got {v!r}")
         for name in ("min_support", "max_planes", "max_iterations", "reassign_iterations",
-                     "mixing_neighbours", "neighbour_k"):
+                     "mixing_neighbours", "neighbour_k", "spatial_neighbours"):
             v = getattr(self, name)
             if int(v) != v or v < 1:
                 raise InputError(f"{name} must be a positive integer, got {v!r}")
@@ -70,6 +79,10 @@ class AdelaideOptions:
             raise InputError(f"merge_max_lost must be in [0, 1), got {self.merge_max_lost}")
         if not self.merge_min_mixing >= 0.0:
             raise InputError(f"merge_min_mixing must be ≥ 0, got {self.merge_min_mixing}")
+        if not (math.isfinite(self.spatial_weight) and self.spatial_weight >= 0.0):
+            raise InputError(f"spatial_weight must be ≥ 0, got {self.spatial_weight}")
+        if not 0.0 <= self.min_coherence <= 1.0:
+            raise InputError(f"min_coherence must be in [0, 1], got {self.min_coherence}")
 
 
 @dataclass(frozen=True)
@@ -307,7 +320,9 @@ def segment(x1, x2, acs: SequenceACs | None, method: str = DEFAULT_METHOD,
     res = segment_planes(x1, x2, method=solver.solver, threshold=options.find_threshold,
                          min_support=options.min_support, max_planes=options.max_planes,
                          seed=seed, confidence=options.confidence,
-                         max_iterations=options.max_iterations, **kw)
+                         max_iterations=options.max_iterations,
+                         min_coherence=options.min_coherence,
+                         neighbours=options.spatial_neighbours, **kw)
     Hs = [p.H for p in res.planes]
     labels = np.asarray(res.labels)
     if spec.post and Hs:
@@ -317,6 +332,14 @@ def segment(x1, x2, acs: SequenceACs | None, method: str = DEFAULT_METHOD,
             x1, x2, Hs, labels, options.assign_threshold, options.min_support,
             max_lost=options.merge_max_lost, min_mixing=options.merge_min_mixing,
             neighbours=options.mixing_neighbours, reassign_rounds=options.reassign_iterations)
+        if options.spatial_weight > 0 and len(Hs) > 1:
+            from ..robust.merge import spatial_reassign
+            from ..robust.spatial import neighbourhood_graph
+
+            G = neighbourhood_graph(x1, x2, options.spatial_neighbours)
+            Hs, labels = spatial_reassign(x1, x2, Hs, labels, options.assign_threshold,
+                                          options.min_support, G, options.spatial_weight,
+                                          scale=options.find_threshold)
     seconds = time.perf_counter() - t0
     H = np.array(Hs, np.float64).reshape(-1, 3, 3)
     return Segmentation(labels=np.asarray(labels, np.int64), homographies=H,

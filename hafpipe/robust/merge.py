@@ -154,3 +154,53 @@ def merge_interleaved(x1, x2, homographies, labels, threshold, min_support,
         Hs = [h for j, h in enumerate(Hs) if j not in (a, b)] + [H]
         Hs, labels = reassign_and_refit(x1, x2, Hs, t, min_support, reassign_rounds)
     return Hs, labels
+
+
+def spatial_reassign(x1, x2, homographies, labels, threshold, min_support, graph, weight,
+                     max_rounds=10, scale=None):
+    """Spatially coherent labels and refits, alternated (PEARL's loop).
+
+    Each round labels the points by :func:`hafpipe.robust.spatial.
+    spatial_labelling` (nearest plane within ``threshold`` traded against
+    disagreeing with the neighbours of ``graph``, weight ``weight``),
+    started from the current labels; drops the plane with fewest points
+    while one has fewer than ``min_support`` (its points then go to their
+    nearest plane) and refits every plane on its points (DLT + LM). Stops
+    when the labels repeat.
+
+    Parameters
+    ----------
+    x1, x2 : (N, 2); homographies : sequence of (3, 3); labels : (N,) start.
+    threshold : px; min_support : int;
+    graph : :func:`hafpipe.robust.spatial.neighbourhood_graph` of (x1, x2);
+    weight : λ (0: the labels of :func:`reassign_and_refit`);
+    scale : px, the residual of unit cost (the search threshold; default
+        ``threshold``).
+
+    Returns
+    -------
+    homographies : list of (3, 3); labels : (N,) int (−1 outlier).
+    """
+    from .spatial import spatial_labelling
+
+    Hs = [np.asarray(H, np.float64) for H in homographies]
+    labels = np.asarray(labels, np.int64)
+    if weight <= 0 or len(Hs) < 2:
+        return Hs, labels
+    for _ in range(max_rounds):
+        R = _residuals(Hs, x1, x2)
+        new = spatial_labelling(R, threshold, graph, weight, labels, scale=scale)
+        counts = np.bincount(new[new >= 0], minlength=len(Hs))
+        while len(Hs) and counts.min() < min_support:
+            k = int(np.argmin(counts))
+            Hs = [h for j, h in enumerate(Hs) if j != k]
+            R = np.delete(R, k, axis=0)
+            new, _ = assign_nearest(R, threshold, 1)
+            new = spatial_labelling(R, threshold, graph, weight, new, scale=scale)
+            counts = np.bincount(new[new >= 0], minlength=len(Hs))
+        Hs = [_fit(x1[new == j], x2[new == j], Hs[j]) for j in range(len(Hs))]
+        if np.array_equal(new, labels):
+            break
+        labels = new
+    return Hs, labels
+

@@ -92,6 +92,7 @@ def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
                    max_iterations=10000, refine=True, point_sigma=None, affine_sigma=None,
                    affine_weights=None, affine_sigma_scale=1.0, max_failures=2,
                    scoring: str = "msac", max_threshold: float | None = None,
+                   min_coherence: float = 0.0, neighbours: int = 16,
                    progress: ProgressCallback | None = None) -> SegmentationResult:
     """Multi-plane segmentation by sequential RANSAC.
 
@@ -116,6 +117,11 @@ def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
         "magsac": the segmentation stage and the AdelaideRMF figures use
         MSAC) or "magsac"; see :func:`~hafpipe.robust.ransac.ransac`.
     max_threshold : "magsac" only, as in :func:`~hafpipe.robust.ransac.ransac`.
+    min_coherence : 0 (off) or the share of a found plane's inliers that its
+        largest connected part in the ``neighbours``-NN graph of all
+        correspondences (:mod:`hafpipe.robust.spatial`) must hold; a plane
+        short of it is grown again from that part (:func:`_coherent`).
+    neighbours : k of that graph.
     progress : optional ``progress(attempt, result, n_remaining)`` called
         after each RANSAC run (``result`` masks refer to the remaining
         correspondences of that run).
@@ -158,6 +164,11 @@ def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
     remaining = np.arange(n)
     failures = attempts = 0
     weighting = problem.initial      # handed from run to run (see Notes)
+    graph = None
+    if min_coherence > 0:
+        from .spatial import neighbourhood_graph
+
+        graph = neighbourhood_graph(px1, px2, neighbours)
     while True:
         if len(found) >= max_planes:
             stop = f"max_planes ({max_planes}) reached"
@@ -178,17 +189,24 @@ def segment_planes(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
         if not res.success:
             failures += 1
             continue
-        members = remaining[res.inliers]
+        model, inliers = res.model, res.inliers
+        if graph is not None:
+            model, inliers = _coherent(est, model, inliers, remaining, graph, t2,
+                                       min_coherence, min_support)
+            if model is None:        # no coherent region of min_support: not a plane
+                failures += 1
+                continue
+        members = remaining[inliers]
         if coincident(px1[members], px2[members], threshold):
             # Many matches of one point (e.g. a repeated keypoint matched from
             # everywhere): a rank-deficient H, not a plane. Its points leave
             # the search, and the run counts as a failure.
             failures += 1
-            remaining = remaining[~res.inliers]
+            remaining = remaining[~inliers]
             continue
         failures = 0
-        found.append((res.model, remaining[res.inliers], res.n_inliers, res.iterations))
-        remaining = remaining[~res.inliers]
+        found.append((model, remaining[inliers], int(inliers.sum()), res.iterations))
+        remaining = remaining[~inliers]
 
     labels = np.full(n, -1)
     planes = []
@@ -231,6 +249,42 @@ def coincident(x1, x2, threshold) -> bool:
         if not np.isfinite(spread) or spread <= threshold:
             return True
     return False
+
+
+def _coherent(est, model, inliers, remaining, graph, t2, min_coherence, min_support,
+              rounds=5):
+    """A found plane made spatially coherent: (model, inliers) or (None, None).
+
+    A plane is a region: its inliers' largest connected part in ``graph``
+    (:func:`hafpipe.robust.spatial.coherent_parts`, over the remaining
+    correspondences' global indices) must hold ``min_coherence`` of them.
+    Otherwise the homography is refitted on that part alone (the
+    estimator's weighted linear solve) and its inliers among the remaining
+    correspondences are taken again, up to ``rounds`` times: a hypothesis
+    that mixes a true plane with points it maps by accident elsewhere moves
+    to that plane's own H. If the part falls below ``min_support``, there is
+    no plane. After the rounds, the largest part alone is the plane.
+    """
+    from .spatial import coherent_parts
+
+    for _ in range(rounds):
+        parts = coherent_parts(remaining[inliers], graph)
+        if not parts:
+            return None, None
+        if len(parts[0]) >= min_coherence * inliers.sum():
+            return model, inliers
+        seed = np.isin(remaining, parts[0])
+        if seed.sum() < min_support:
+            return None, None
+        H = est.refine(seed, model, final=False)
+        if H is None:
+            return None, None
+        r2 = est.residuals(H[None])[0]
+        model, inliers = H, np.where(np.isfinite(r2), r2, np.inf) < t2
+    parts = coherent_parts(remaining[inliers], graph)
+    if not parts or len(parts[0]) < min_support:
+        return None, None
+    return model, np.isin(remaining, parts[0])
 
 
 def _reassign(est, models, sets, t2, min_support, max_rounds):

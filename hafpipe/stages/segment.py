@@ -8,7 +8,13 @@ Then (``segment.merge``) every match is reassigned to its nearest plane
 within ``assign_threshold`` (0: the search threshold), planes are refitted
 until stable, and planes that one homography explains and whose points
 interleave (a plane split in two) are merged (:mod:`hafpipe.robust.merge`).
-Planes are numbered by decreasing support.
+Then (``segment.spatial_weight`` > 0) the labels are made spatially
+coherent: a graph cut with a Potts term on the k-NN graph of the
+correspondences in both images (:mod:`hafpipe.robust.spatial`), alternated
+with refits, moves points near a plane boundary to the plane of their
+neighbours; ``segment.min_coherence`` > 0 has the search reject or regrow a
+hypothesis whose inliers are not one region. Planes are numbered by
+decreasing support.
 
 The candidates are F's inliers (``segment.use_fundamental_inliers``), except
 in a planar scene whose F came from the matches (``fundamental.npz``
@@ -26,8 +32,9 @@ from ..errors import DegenerateConfigurationError, InputError, NoPlaneError
 from ..features.delaunay import neighbour_affines
 from ..io.runfiles import Planes
 from ..progress import step
-from ..robust.merge import merge_interleaved, reassign_and_refit
+from ..robust.merge import merge_interleaved, reassign_and_refit, spatial_reassign
 from ..robust.sequential import segment_planes
+from ..robust.spatial import neighbourhood_graph
 from ..solvers import SOLVERS
 from . import fundamental as fundamental_stage
 from . import match as match_stage
@@ -135,6 +142,13 @@ def run(job) -> Planes:
         Hs, lab = reassign_and_refit(xc1, xc2, Hs, t_assign, min_support)
         Hs, lab = merge_interleaved(xc1, xc2, Hs, lab, t_assign, min_support,
                                     min_mixing=section["merge_min_mixing"])
+    if len(Hs) > 1 and section["spatial_weight"] > 0:
+        # Spatially coherent labels (graph cut with a Potts term) and refits.
+        xc1, xc2 = m.x1[candidates], m.x2[candidates]
+        t_assign = section["assign_threshold"] or section["threshold"]
+        G = neighbourhood_graph(xc1, xc2, section["spatial_neighbours"])
+        Hs, lab = spatial_reassign(xc1, xc2, Hs, lab, t_assign, min_support, G,
+                                   section["spatial_weight"], scale=section["threshold"])
     if not len(Hs):  # the refit can drop every plane below min_support
         raise NoPlaneError("no plane found: no plane kept the minimum support "
                            f"of {min_support} matches after reassignment")
@@ -190,7 +204,9 @@ def search(m, candidates, A, F, section, min_support, progress):
         F=F, method=section["method"], threshold=section["threshold"],
         min_support=min_support, max_planes=most,
         max_iterations=section["max_iterations"], confidence=section["confidence"],
-        seed=section["seed"], progress=None if progress is None else report)
+        seed=section["seed"], min_coherence=section["min_coherence"],
+        neighbours=section["spatial_neighbours"],
+        progress=None if progress is None else report)
     if progress is not None and found[0] < most:   # the search ended before max_planes
         step(progress, found[0], found[0], "segment", "plane")
     return result
