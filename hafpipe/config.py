@@ -70,7 +70,7 @@ DEFAULTS: dict[str, dict] = {
         "merge_min_mixing": 0.5,  # merge two planes one H explains if this interleaved
         "spatial_weight": 0.06,   # Potts weight of disagreeing neighbours (0: nearest plane)
         "spatial_neighbours": 16,  # k of the joint (x1, x2) k-NN graph of both spatial rules
-        "min_coherence": 0.0,     # share of a plane's inliers its largest connected part holds
+        "min_coherence": 0.5,     # share of a plane's inliers its largest connected part holds
         "seed": 0,
     },
     "affine": {

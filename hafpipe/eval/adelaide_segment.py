@@ -61,7 +61,7 @@ class AdelaideOptions:
     refine_min_ncc: float = 0.8
     spatial_weight: float = 0.06
     spatial_neighbours: int = 16
-    min_coherence: float = 0.0
+    min_coherence: float = 0.5
 
     def __post_init__(self):
         for name in ("find_threshold", "assign_threshold", "refine_patch_radius"):

@@ -11,6 +11,14 @@ below ``min_support`` are dropped (and their points reassigned;
 the weakest first, :func:`hafpipe.robust.assign.assign_nearest`), planes whose
 point set changed are refitted on it, and assignment and refit alternate
 until the labels are stable (at most a few rounds).
+
+A plane is also a region: with ``min_coherence`` > 0 each hypothesis that
+RANSAC accepts must have its inliers mostly in one connected part of the
+k-NN graph of all correspondences in both images
+(:mod:`hafpipe.robust.spatial`); one that does not — a homography that maps
+points scattered over several planes — is refitted on its largest part and
+its inliers taken again (:func:`_coherent`), or, if no coherent part of
+``min_support`` remains, counts as a failed run.
 """
 from __future__ import annotations
 
