@@ -135,3 +135,16 @@ def test_eval_evd_real_adam(tmp_path):
     res = evd.evaluate(SHARED / "evd", evd.EVDConfig(pairs=("adam",)))
     (p,) = res.pairs
     assert p.solved(5.0) and p.baseline_solved(5.0)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (SHARED / "evd" / "cafe").is_dir(), reason="../shared/data/evd absent")
+def test_eval_evd_real_cafe_and_fox_escalate_to_the_right_plane(tmp_path):
+    """cafe (a wrong 50-match plane beat the right one before matching on
+    demand verified and kept its homography's matches) and fox (judged a
+    general scene): both escalate, keep the verified H's matches, are
+    planar and solved."""
+    res = evd.evaluate(SHARED / "evd", evd.EVDConfig(pairs=("cafe", "fox"), baseline=False))
+    for p in res.pairs:
+        assert p.fundamental_model == "planar", p.pair
+        assert p.solved(5.0), (p.pair, p.error_px, p.error)

@@ -92,7 +92,9 @@ class MatchConfig:
         by :func:`hafpipe.features.asift.match`): after matching with these
         options, verify the geometry (the dominant homography's inliers,
         USAC_MAGSAC at 3 px) and, when fewer than ``escalate_min_inliers``,
-        match again with ``max_tilt = escalate_max_tilt`` (ASIFT only).
+        match again with ``max_tilt = escalate_max_tilt`` (ASIFT only; the
+        first views' keypoints reused, RootSIFT and the FGINN rival, the
+        verified homography's matches kept: ``escalate_*`` below).
     escalate_min_inliers : int
         The dominant homography's inliers at which the first matching is
         reliable (no escalation).
@@ -132,7 +134,7 @@ class MatchConfig:
     max_image_side: int = WORKING_SIZE
     escalate: bool = True
     escalate_min_inliers: int = 100
-    escalate_max_tilt: float = 8.0
+    escalate_max_tilt: float = 16.0
     escalate_rootsift: bool = True
     escalate_fginn_radius: float = 10.0
     escalate_keep: str = "inliers"

@@ -9,8 +9,8 @@ USAC_MAGSAC at :data:`VERIFY_PX`, seeded): with at least
 ``match.escalate_min_inliers`` inliers the pair is easy and its matches are
 kept — an easy pair costs one USAC_MAGSAC call more than plain ASIFT.
 
-Level 2 (escalated): ``max_tilt = match.escalate_max_tilt`` (8: the extreme
-views of EVD). Only the new simulated views are detected — the views of
+Level 2 (escalated): ``max_tilt = match.escalate_max_tilt`` (16: the
+extreme views of EVD; see below). Only the new simulated views are detected — the views of
 level 1 are the first ones of level 2's list (:func:`~.views.view_params`),
 and their keypoints are reused. The tentative correspondences take RootSIFT
 descriptors and the MODS first-geometrically-inconsistent-neighbour rival
@@ -25,9 +25,14 @@ inliers, the later stages' searches would otherwise find other "planes"
 a wide-baseline pair is then lost; ``"all"`` keeps every match.
 
 Measured on the EVD pairs (matches within 5 px of the H of the verified
-correspondences, max_tilt 4 → 8): girl 26 → 120, cafe 20 → 60, fox 2 → 85,
-cat 0 → 13; a finer roll step (36° instead of 72°) gave less (girl 63, cafe
-54, fox 23) for more time.
+correspondences, plain SIFT rule, max_tilt 4 → 8): girl 26 → 120, cafe
+20 → 60, fox 2 → 85, cat 0 → 13; a finer roll step (36° instead of 72°) gave
+less (girl 63, cafe 54, fox 23) for more time. With RootSIFT + FGINN, max_tilt
+8 → 16 (same count; error of the verified H on the verified
+correspondences): cat 18 → 53 (10.6 → 5.0 px), fox 101 → 245 (5.7 → 1.7
+px), cafe 76 → 91 (2.9 → 3.3 px), girl 148 → 252 (1.9 → 2.7 px): at 8, cat
+and fox stayed unsolved, and no count of distinct inliers at 8 told them
+from the solved pairs (fox 50, girl 49), so the one escalation goes to 16.
 """
 from __future__ import annotations
 
