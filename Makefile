@@ -56,6 +56,7 @@ eval: $(STAMP)
 	$(HAFPIPE) eval oxford $(DATA)/oxford_affine/graf --out docs/results --seeds 5 --sweep 1,3,4,6 --json docs/results/oxford.json
 	$(HAFPIPE) eval crossval --option estimate.magsac_cutoff --values 2,3,5,8 --homogr $(DATA)/homogr --oxford $(DATA)/oxford_affine/graf --methods dlt,dlt@refined,ha@asift,ha@refined --seeds 3 --out docs/results
 	$(HAFPIPE) eval crossval --option estimate.scoring --values magsac,msac --homogr $(DATA)/homogr --oxford $(DATA)/oxford_affine/graf --methods dlt,dlt@refined,ha@asift,ha@refined --seeds 3 --out docs/results
+	$(HAFPIPE) eval crossval --option estimate.lo_fit --values joint,points --homogr $(DATA)/homogr --oxford $(DATA)/oxford_affine/graf --methods dlt,dlt@refined,ha@asift,ha@refined --seeds 3 --out docs/results
 	$(HAFPIPE) eval evd $(DATA)/evd --out docs/results --json docs/results/evd.json
 	$(HAFPIPE) eval wadham $(DATA)/vgg/wadham_college --out docs/results --json docs/results/wadham.json
 	$(HAFPIPE) eval planes $(DATA)/vgg/model_house --out docs/results --json docs/results/planes.json

@@ -90,6 +90,7 @@ DEFAULTS: dict[str, dict] = {
         "threshold": 2.0,         # px, RANSAC inlier threshold
         "scoring": "magsac",      # hafpipe's RANSAC loss: msac | magsac (MAGSAC++)
         "magsac_cutoff": 5.0,     # MAGSAC++ residual cut-off, × threshold (authors' 10 px)
+        "lo_fit": "joint",        # LO fits: joint (points + affines) | points (alone)
         "confidence": 0.999,
         "max_iterations": 5000,
         "normalize": True,
@@ -201,6 +202,7 @@ OPTIONS: dict[str, dict] = {
         "threshold": _POSITIVE,
         "scoring": Choice(("magsac", "msac")),
         "magsac_cutoff": Number(1.0),
+        "lo_fit": Choice(("joint", "points")),
         "confidence": Number(0.0, 1.0, low_open=True, high_open=True),
         "max_iterations": Integer(1, INT32_MAX),
         "normalize": Flag(),

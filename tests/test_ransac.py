@@ -416,3 +416,34 @@ def test_robust_package_exports():
 
     assert robust.ransac_homography is ransac_homography is hafpipe.ransac_homography
     assert robust.HomographyEstimator is HomographyEstimator
+
+
+@pytest.mark.parametrize("method", ["ha", "haf"])
+def test_points_only_lo_fits_ignore_the_affines(method):
+    """``lo_fit="points"``: an LO fit of exact points is exact whatever the
+    affines say; the joint fit (the default) is pulled by wrong affines."""
+    s, x1, x2, A, truth = planted(5)
+    bad = A.copy()
+    bad[truth] = A[truth] @ np.array([[1.3, 0.2], [-0.1, 0.8]])   # every AC wrong
+    problem = prepare(x1, x2, bad, s.F, method, True, 1.0, 0.05, None)
+    errors = {}
+    for lo_fit in ("points", "joint"):
+        est = HomographyEstimator(problem, lo_fit=lo_fit)
+        Hn = est.refine(truth, final=False)
+        errors[lo_fit] = h_error(est.to_pixels(Hn), s)
+    assert errors["points"] < 1e-6
+    assert errors["joint"] > 1e-2
+    # too few points for a points-only fit: the solver's own rows
+    few = np.zeros_like(truth)
+    few[np.flatnonzero(truth)[:3]] = True
+    np.testing.assert_array_equal(HomographyEstimator(problem, lo_fit="points").refine(few),
+                                  HomographyEstimator(problem, lo_fit="joint").refine(few))
+    assert HomographyEstimator(problem, lo_fit="points").lo_sample_size == \
+        7 * (3 if method == "haf" else 4)
+    assert HomographyEstimator(problem).lo_sample_size == 7 * problem.solver.sample_size
+
+
+def test_lo_fit_is_checked():
+    s, x1, x2, A, _ = planted(6)
+    with pytest.raises(InputError, match="lo_fit"):
+        ransac_homography(x1, x2, A, method="ha", lo_fit="affine")

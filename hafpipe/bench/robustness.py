@@ -188,13 +188,14 @@ def run_method(name: str, trial: Trial, threshold: float, max_iterations: int,
     count implied by OpenCV's stopping rule
     (:func:`cv2_implied_iterations`); None otherwise.
     """
+    from ..config import DEFAULTS
     from ..methods import PlaneInput, get_method
 
     method_name, scoring = (rows or method_rows([name]))[name]
     method = get_method(method_name)
-    section = {"threshold": threshold, "confidence": confidence,
-               "max_iterations": max_iterations, "seed": seed, "refine": True,
-               "normalize": True, "scoring": scoring, "magsac_cutoff": 5.0}
+    section = dict(DEFAULTS["estimate"], threshold=threshold, confidence=confidence,
+                   max_iterations=max_iterations, seed=seed, refine=True, normalize=True,
+                   scoring=scoring)
     inp = PlaneInput(trial.x1, trial.x2, trial.A if method.needs_acs else None,
                      trial.F if method.needs_F else None)
     w0, c0 = time.perf_counter(), time.process_time()

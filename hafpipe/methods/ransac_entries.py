@@ -21,16 +21,17 @@ __all__ = ["DERIVED_AFFINE_SIGMA_SCALE", "scoring_options", "opencv_estimator", 
 
 
 def scoring_options(section: Mapping) -> dict:
-    """The ``scoring`` / ``max_threshold`` arguments of :func:`ransac_homography`.
+    """The ``scoring`` / ``max_threshold`` / ``lo_fit`` arguments of :func:`ransac_homography`.
 
     Parameters
     ----------
     section : the ``[estimate]`` config section (``scoring``, ``threshold``,
-        ``magsac_cutoff``).
+        ``magsac_cutoff``, ``lo_fit``).
 
     Returns
     -------
-    dict with ``scoring`` and ``max_threshold`` (``magsac_cutoff × threshold``).
+    dict with ``scoring``, ``max_threshold`` (``magsac_cutoff × threshold``)
+    and ``lo_fit``.
 
     Raises
     ------
@@ -40,7 +41,8 @@ def scoring_options(section: Mapping) -> dict:
     from ..robust.loss import make_loss
 
     opts = {"scoring": section["scoring"],
-            "max_threshold": section["magsac_cutoff"] * section["threshold"]}
+            "max_threshold": section["magsac_cutoff"] * section["threshold"],
+            "lo_fit": section["lo_fit"]}
     make_loss(opts["scoring"], section["threshold"], opts["max_threshold"])
     return opts
 

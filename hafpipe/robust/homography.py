@@ -11,7 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..errors import EstimationError
+from ..errors import EstimationError, InputError
 from ..scratch import scratch
 from ..solvers import kernels
 from ..solvers.covariance import fit_covariance
@@ -20,7 +20,16 @@ from ..solvers.refine import lm_refine
 from ..types import check_count
 from .ransac import RansacResult, check_parameters, ransac
 
-__all__ = ["HomographyEstimator", "ransac_homography", "default_min_inliers"]
+__all__ = ["HomographyEstimator", "ransac_homography", "default_min_inliers", "LO_FITS",
+           "POINTS_ONLY_MINIMUM"]
+
+#: The values of ``lo_fit`` (:class:`HomographyEstimator`, :func:`ransac_homography`).
+LO_FITS = ("joint", "points")
+
+#: Points a points-only fit needs: a free homography (8 dof, 4 points; two
+#: more so that one bad point cannot carry it) or one compatible with F (3
+#: dof, 3 points as 3PT).
+POINTS_ONLY_MINIMUM = {"free": 6, "F": 4}
 
 
 class HomographyEstimator:
@@ -45,6 +54,18 @@ class HomographyEstimator:
         (:func:`lm_refine`) or with the weighted linear solve.
     weighting : AffineWeighting, optional
         The affine weighting to start from (default ``problem.initial``).
+    lo_fit : "joint" | "points"
+        What the local-optimisation fits (``refine(final=False)``) use:
+        the solver's rows, points and affines (``"joint"``), or the points
+        alone (``"points"``: the affine rows weigh 0 whenever the set has
+        enough points for a points-only fit, :data:`POINTS_ONLY_MINIMUM`).
+        With ``"points"`` LO climbs the points' own robust cost, as the
+        points-only RANSAC's LO does, and the affines enter the minimal
+        samples and the final fit only: meant for 2-AC samples whose noisy
+        affines bent the model towards part of the plane (homogr's Eiffel,
+        seed 0). Measured, it does not hold out of sample (``hafpipe eval
+        crossval --option estimate.lo_fit``), so ``"joint"`` stays the
+        pipeline's default.
 
     Attributes
     ----------
@@ -57,8 +78,11 @@ class HomographyEstimator:
     """
 
     def __init__(self, problem: Problem, active=None, lm: bool = True,
-                 weighting: AffineWeighting | None = None):
+                 weighting: AffineWeighting | None = None, lo_fit: str = "joint"):
+        if lo_fit not in LO_FITS:
+            raise InputError(f"lo_fit must be one of {', '.join(LO_FITS)}, got {lo_fit!r}")
         self.problem = problem
+        self.lo_fit = lo_fit
         self.weighting = problem.initial if weighting is None else weighting
         self.active = None if active is None else np.asarray(active, dtype=np.intp)
         self.lm = bool(lm)
@@ -207,7 +231,7 @@ class HomographyEstimator:
         pb = self.problem
         scale = None if weights is None else np.sqrt(np.asarray(weights, np.float64)[local])
         if not final:
-            H, ok = pb.solve(idx, scale, self.weighting)
+            H, ok = pb.solve(idx, scale, self._lo_weighting(idx.size))
             return H if ok else None
         # Final fit = Problem.fit's steps: the σ estimate on this set, then
         # LM (from the current model, close to the optimum already) or the
@@ -227,6 +251,25 @@ class HomographyEstimator:
             return model
         _, _, A, pw, aw = pb.take(idx, scale, self.weighting)
         return lm_refine(model, pb.x1[idx], pb.x2[idx], A, pb.basis, pw, aw)
+
+    @property
+    def lo_sample_size(self) -> int:
+        """The inliers of one LO fit (:func:`hafpipe.robust.ransac.ransac`'s
+        ``lo_sample_size``): 7 × the minimal sample of the rows LO fits
+        (Lebeda et al. 2012) — of the points alone (4 points, 3 with F) with
+        ``lo_fit="points"``, of the solver otherwise."""
+        if self.lo_fit == "points" and self.weighting.row_w is not None:
+            return 7 * (3 if self.problem.basis is not None else 4)
+        return 7 * self.sample_size
+
+    def _lo_weighting(self, n_fit: int) -> AffineWeighting:
+        """The weighting of a local-optimisation fit of ``n_fit``
+        correspondences (see ``lo_fit``)."""
+        w = self.weighting
+        minimum = POINTS_ONLY_MINIMUM["F" if self.problem.basis is not None else "free"]
+        if self.lo_fit == "joint" or w.row_w is None or n_fit < minimum:
+            return w
+        return AffineWeighting(w.sigma, w.gate, w.t_weight, np.zeros_like(w.row_w))
 
     def to_pixels(self, Hn):
         """Normalized model(s) (..., 3, 3) → pixels with ``H[2, 2] = 1``
@@ -250,7 +293,8 @@ def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
                       confidence=0.999, max_iterations=10000, seed=0, refine=True,
                       point_sigma=None, affine_sigma=None, affine_weights=None, *,
                       affine_sigma_scale=1.0, min_inliers=None, normalize=True,
-                      batch_size=64, scoring="magsac", max_threshold=None) -> RansacResult:
+                      batch_size=64, scoring="magsac", max_threshold=None,
+                      lo_fit="joint") -> RansacResult:
     """Robust homography from correspondences with outliers (LO-RANSAC).
 
     Minimal samples are solved by ``method`` (``SOLVERS[method].sample_size``
@@ -291,6 +335,11 @@ def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
         :mod:`hafpipe.robust.loss`.
     max_threshold : "magsac" only: residual (px) where its loss saturates;
         default 5 × threshold (10 px at 2 px, the MAGSAC++ authors' default).
+    lo_fit : "joint" (default) | "points" — the local optimisation's fits on
+        the solver's point and affine rows, or on the points alone (see
+        :class:`HomographyEstimator`; the same for the point solvers).
+        ``estimate.lo_fit`` of the config; ``"points"`` did not hold out of
+        sample (``eval crossval``, docs/results/crossval-estimate.lo_fit.md).
 
     Returns
     -------
@@ -320,10 +369,11 @@ def ransac_homography(x1, x2, affines=None, F=None, method="ha", threshold=2.0,
         point_sigma = threshold / 2.0
     problem = prepare(x1, x2, affines, F, method, normalize, point_sigma, affine_sigma,
                       affine_weights, affine_sigma_scale=affine_sigma_scale)
-    est = HomographyEstimator(problem, lm=refine)
+    est = HomographyEstimator(problem, lm=refine, lo_fit=lo_fit)
     min_support = default_min_inliers(est.sample_size) if min_inliers is None else int(min_inliers)
     res = ransac(est, threshold, confidence, max_iterations, seed, min_support=min_support,
-                 batch_size=batch_size, scoring=scoring, max_threshold=max_threshold)
+                 batch_size=batch_size, scoring=scoring, max_threshold=max_threshold,
+                 lo_sample_size=est.lo_sample_size)
     if not res.success:
         raise EstimationError(f"ransac_homography ({method}): {res.reason}")
     cov = fit_covariance(problem, res.model, np.flatnonzero(res.inliers), est.weighting)
