@@ -353,3 +353,47 @@ def test_rhe_on_model_house_wall():
     assert np.median(err) < 10.0 and err.min() < 2.0
     rms = [np.sqrt(np.mean(transfer_error(r.H, x1[best], x2[best]) ** 2)) for r in res]
     assert min(rms) < 2.0
+
+
+# --- the pick among candidate planes: photo-consistency over the plane ------------
+
+def test_plane_consistency_prefers_the_true_plane_over_its_pencil(rendered):
+    """A wrong plane of an edge's pencil passes through both end points, so
+    patches near them still correlate; over the whole plane it misaligns."""
+    from hafpipe.solvers.rhe.consistency import plane_consistency
+
+    for scene, im1, im2, pairs in rendered:
+        i, j = pairs[0]
+        a = true_alpha(scene, i, j)
+        Hs = np.stack([homography_of_angle(*calib(scene), scene.x1[[i, j]], scene.x2[[i, j]],
+                                           a + d)[0] for d in (0.0, 0.3, -0.5)])
+        centres = scene.x1[np.random.default_rng(0).choice(len(scene.x1), 24, replace=False)]
+        s = plane_consistency(im1, im2, Hs, centres, patch_size=31)
+        assert s[0] > 0.99                      # rendered exactly: only resampling
+        assert np.all(s[1:] < s[0] - 0.05)
+
+
+def test_plane_consistency_invalid_and_bad_input(rendered):
+    from hafpipe.solvers.rhe import INVALID_SCORE
+    from hafpipe.solvers.rhe.consistency import plane_consistency
+
+    scene, im1, im2, _ = rendered[0]
+    away = np.array([[1, 0, 1e5], [0, 1, 0], [0, 0, 1.0]])   # maps every patch off image 2
+    assert plane_consistency(im1, im2, away[None], scene.x1[:5])[0] == INVALID_SCORE
+    with pytest.raises(InputError, match="Hs"):
+        plane_consistency(im1, im2, np.eye(3), scene.x1[:5])
+    with pytest.raises(InputError, match="points"):
+        plane_consistency(im1, im2, np.eye(3)[None], np.zeros((0, 2)))
+    with pytest.raises(InputError, match="patch_size"):
+        plane_consistency(im1, im2, np.eye(3)[None], scene.x1[:5], patch_size=2)
+
+
+def test_rhe_picks_by_the_plane_not_the_edge(rendered):
+    from hafpipe.methods import RHECandidates
+
+    scene, im1, im2, _ = rendered[0]
+    res = [type("R", (), {"score": s, "H": np.eye(3)})() for s in (0.9, 0.5, 0.7)]
+    c = RHECandidates(res, np.array([3.0, 1.0, 2.0]), 3, np.array([0.2, 0.4, 0.95]))
+    assert (c.pick("ncc"), c.pick("edge"), c.pick("rms")) == (2, 0, 1)
+    with pytest.raises(InputError, match="pick"):
+        c.pick("best")

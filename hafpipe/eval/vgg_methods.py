@@ -46,13 +46,15 @@ SIMULATED = {"sim1": 0.01, "sim3": 0.03}
 #: RHE's figures: spec → how the candidate is chosen ("avg": the mean error
 #: over all candidates, the paper's RHE AVG; "rms": the lowest RMS on the
 #: plane's correspondences, registry ``rhe-min``; "ncc": the best
-#: photo-consistency, registry ``rhe``, alias ``rhe-ncc``).
-RHE_PICKS = {"rhe-avg": "avg", "rhe-min": "rms", "rhe": "ncc"}
+#: photo-consistency over the plane, registry ``rhe``, alias ``rhe-ncc``;
+#: "edge": the best NCC of a candidate's own edge, the pick ``rhe`` made
+#: before, kept as a figure). :meth:`hafpipe.methods.RHECandidates.pick`.
+RHE_PICKS = {"rhe-avg": "avg", "rhe-min": "rms", "rhe": "ncc", "rhe-edge": "edge"}
 #: Registered methods the dense protocol leaves out (see the module docstring).
 DENSE_EXCLUDED = ("dlt",)
 
 _LABELS = {"opencv": "OpenCV RSC", "magsac": "OpenCV USAC_MAGSAC", "rhe-avg": "RHE AVG",
-           "rhe-min": "RHE MIN", "rhe": "RHE NCC"}
+           "rhe-min": "RHE MIN", "rhe": "RHE NCC", "rhe-edge": "RHE edge NCC"}
 
 
 def _is_rhe_method(m) -> bool:
@@ -326,9 +328,8 @@ def rhe_errors(specs, corr, fit, all_idx, truth, plane, grey, section):
                      images=grey, select_x1=corr.x1[all_idx], select_x2=corr.x2[all_idx])
     c = rhe_candidates(inp, section)
     gt = np.array([rms_transfer_error(r.H, plane.x1, plane.x2) for r in c.results])
-    score = np.array([r.score for r in c.results])
-    out = {"avg": float(np.mean(gt)), "rms": float(gt[np.argmin(c.rms)]),
-           "ncc": float(gt[np.nanargmax(score)])}
+    out = {"avg": float(np.mean(gt))}
+    out.update({by: float(gt[c.pick(by)]) for by in ("rms", "ncc", "edge")})
     return {s: out[RHE_PICKS[s]] for s in specs}, len(c.results), c.n_edges
 
 

@@ -60,7 +60,7 @@ once: pass the same dict to both).
 :class:`PlaneResult` (frozen): ``H`` (3, 3) image 1 → 2 with H[2, 2] = 1,
 ``inliers`` (N,) bool, ``extra`` (JSON-able statistics, written into
 ``estimates.json`` by the stage: RHE's n_edges, n_edges_ok, rhe_avg_rms_px,
-edge_ncc, selected_by; empty for the others) and ``details`` (the
+edge_ncc, plane_ncc, selected_by; empty for the others) and ``details`` (the
 estimator's own object, never written: the
 :class:`~hafpipe.robust.ransac.RansacResult` with iterations/score for
 dlt/3pt/ha/haf, the :class:`RHECandidates` for RHE, None for OpenCV).

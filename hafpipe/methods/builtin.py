@@ -26,7 +26,8 @@ BUILTIN = (
     Method("haf", "hafpipe RANSAC with HAF (1 AC + F)",
            ransac_estimator("haf", True, True), frozenset({"points", "acs", "F"}),
            sample_size=1, sources=AC_SOURCES, solver="haf"),
-    Method("rhe", "RHE on the plane's Delaunay edges (calibrated): the edge with the best NCC",
+    Method("rhe", "RHE on the plane's Delaunay edges (calibrated): the candidate plane with "
+           "the best NCC over the whole plane",
            rhe_estimator("ncc"), frozenset({"points", "calibration", "images"}),
            aliases=("rhe-ncc",)),
     Method("rhe-min", "RHE: the edge with the lowest RMS on the plane's points (RHE MIN)",

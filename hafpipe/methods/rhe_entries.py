@@ -3,9 +3,12 @@
 :func:`rhe_candidates` runs :func:`hafpipe.solvers.rhe.rhe_many` on the
 plane's edges (:func:`rhe_edges`, or the input's own ``edges``) and keeps the
 edges that gave a plane, with each one's RMS transfer error on the selection
-points. ``rhe`` picks the candidate with the best photo-consistency (NCC),
-``rhe-min`` the one with the lowest RMS (the paper's "RHE MIN"); both report
-``rhe_avg_rms_px``, the mean of the candidates' RMS (the paper's "RHE AVG").
+points. ``rhe`` picks the candidate with the best photo-consistency over the
+whole plane (:func:`hafpipe.solvers.rhe.consistency.plane_consistency` on
+:data:`CONSISTENCY_PATCHES` patches spread over the plane's points; the
+paper's pick, the edge's own NCC, is ``edge_ncc``), ``rhe-min`` the one with
+the lowest RMS (the paper's "RHE MIN"); both report ``rhe_avg_rms_px``, the
+mean of the candidates' RMS (the paper's "RHE AVG").
 """
 from __future__ import annotations
 
@@ -18,6 +21,10 @@ from ..errors import HafpipeError, InputError
 from ..geometry import normalize_homography, transfer_error
 from ..metrics import rms_transfer_error
 from .registry import Calibration, PlaneInput, PlaneResult
+
+#: Patches of the whole-plane photo-consistency of an RHE candidate, spread
+#: over the plane's points by a grid (at most one per cell).
+CONSISTENCY_PATCHES = 24
 
 
 def rhe_edges(x1, idx, max_edges: int, min_edge_px: float, seed=0) -> np.ndarray:
@@ -74,11 +81,14 @@ class RHECandidates:
     rms : (len(results),) RMS transfer error (px) of each on the selection
         points (``PlaneInput.select_x1/2``, default the input's points).
     n_edges : edges tried.
+    consistency : (len(results),) each candidate's photo-consistency over
+        the plane (median patch NCC, :func:`plane_spread_consistency`).
     """
 
     results: list
     rms: np.ndarray
     n_edges: int
+    consistency: np.ndarray
 
     @property
     def avg_rms(self) -> float:
@@ -91,18 +101,17 @@ class RHECandidates:
         return np.array([r.score for r in self.results], dtype=np.float64)
 
     def pick(self, by: str) -> int:
-        """Index of the candidate chosen ``by`` "ncc" (best photo-consistency)
-        or "rms" (lowest RMS on the selection points).
-
-        "ncc" is ``np.argmax`` of the scores, as the estimate stage has always
-        picked (a NaN score, which RHE does not produce for an ``ok`` edge in
-        practice, would win); ``np.nanargmax(self.scores)`` ignores NaN.
-        """
+        """Index of the candidate chosen ``by`` "ncc" (best photo-consistency
+        over the plane, :attr:`consistency`), "edge" (best NCC of its own
+        edge's two patches, the paper's pick) or "rms" (lowest RMS on the
+        selection points)."""
         if by == "ncc":
+            return int(np.argmax(self.consistency))
+        if by == "edge":
             return int(np.argmax(self.scores))
         if by == "rms":
             return int(np.argmin(self.rms))
-        raise InputError(f"RHE pick: 'ncc' or 'rms', got {by!r}")
+        raise InputError(f"RHE pick: 'ncc', 'edge' or 'rms', got {by!r}")
 
 
 def rhe_candidates(inp: PlaneInput, section: Mapping) -> RHECandidates:
@@ -144,15 +153,38 @@ def rhe_candidates(inp: PlaneInput, section: Mapping) -> RHECandidates:
     sx1 = inp.x1 if inp.select_x1 is None else inp.select_x1
     sx2 = inp.x2 if inp.select_x2 is None else inp.select_x2
     rms = np.array([rms_transfer_error(r.H, sx1, sx2) for r in ok])
-    cands = RHECandidates(ok, rms, len(e))
+    consistency = plane_spread_consistency(inp.images, np.stack([r.H for r in ok]), inp.x1,
+                                           section["rhe_patch_size"])
+    cands = RHECandidates(ok, rms, len(e), consistency)
     inp.shared["rhe"] = cands
     return cands
 
 
+def plane_spread_consistency(images, Hs, x1, patch_size: int) -> np.ndarray:
+    """:func:`~hafpipe.solvers.rhe.consistency.plane_consistency` of the
+    candidates ``Hs`` on :data:`CONSISTENCY_PATCHES` of the plane's points
+    ``x1``, thinned on a grid over their bounding box (the first point of
+    each cell, so the choice is a function of the points alone)."""
+    from ..features.delaunay import grid_thin
+    from ..solvers.rhe.consistency import plane_consistency
+
+    lo, hi = x1.min(axis=0), x1.max(axis=0)
+    cell = max(float(np.sqrt(np.prod(np.maximum(hi - lo, 1.0)) / CONSISTENCY_PATCHES)), 1.0)
+    centres = x1[grid_thin(x1, cell)]
+    return plane_consistency(images[0], images[1], Hs, centres, patch_size)
+
+
+#: ``selected_by`` of an RHE estimate, per pick.
+SELECTED_BY = {"ncc": "ncc over the plane", "edge": "ncc of the edge",
+               "rms": "rms on the plane's points"}
+
+
 def rhe_estimator(by: str):
     """``estimate()`` of an RHE pick (``by``: "ncc" for ``rhe``, "rms" for
-    ``rhe-min``). Inliers: transfer error below the section's threshold.
-    ``extra``: ``n_edges``, ``n_edges_ok``, ``rhe_avg_rms_px``, ``edge_ncc``,
+    ``rhe-min``, see :meth:`RHECandidates.pick`). Inliers: transfer error
+    below the section's threshold. ``extra``: ``n_edges``, ``n_edges_ok``,
+    ``rhe_avg_rms_px``, ``edge_ncc`` (the chosen candidate's NCC on its own
+    edge), ``plane_ncc`` (its photo-consistency over the plane),
     ``selected_by``."""
 
     def estimate(inp: PlaneInput, section: Mapping) -> PlaneResult:
@@ -162,7 +194,8 @@ def rhe_estimator(by: str):
         inl = transfer_error(H, inp.x1, inp.x2) < section["threshold"]
         extra = {"n_edges": c.n_edges, "n_edges_ok": len(c.results),
                  "rhe_avg_rms_px": c.avg_rms, "edge_ncc": float(c.results[best].score),
-                 "selected_by": "ncc" if by == "ncc" else "rms on the plane's points"}
+                 "plane_ncc": float(c.consistency[best]),
+                 "selected_by": SELECTED_BY[by]}
         return PlaneResult(H, inl, extra, details=c)
 
     return estimate
