@@ -406,7 +406,7 @@ def test_rhe_edges():
 
 def test_expand_methods():
     dense, sparse = vgg.expand_methods(["ha@refined", "rhe", "dlt"])
-    assert dense == ["ha@refined", "rhe-avg", "rhe-min", "rhe"]
+    assert dense == ["ha@refined", "rhe-avg", "rhe-min", "rhe", "rhe-edge"]
     assert sparse == ["dlt", "dlt@refined", "ha@refined"]
     # The registry's alias of the NCC pick selects that figure alone.
     assert vgg.expand_methods(["rhe-ncc", "rhe-min"]) == (["rhe-min", "rhe"], [])
@@ -421,10 +421,11 @@ def test_builtin_specs_are_the_tables():
     assert dense == {
         "opencv": "OpenCV RSC", "magsac": "OpenCV USAC_MAGSAC", "3pt": "3PT RSC",
         **{f"{m}@{s}": f"{m.upper()} RSC ({s})" for m in ("ha", "haf") for s in vgg.SOURCES},
-        "rhe-avg": "RHE AVG", "rhe-min": "RHE MIN", "rhe": "RHE NCC"}
+        "rhe-avg": "RHE AVG", "rhe-min": "RHE MIN", "rhe": "RHE NCC",
+        "rhe-edge": "RHE edge NCC"}
     assert list(dense) == ["opencv", "magsac", "3pt", "ha@delaunay", "ha@delaunay-grid",
                            "ha@asift", "ha@refined", "haf@delaunay", "haf@delaunay-grid",
-                           "haf@asift", "haf@refined", "rhe-avg", "rhe-min", "rhe"]
+                           "haf@asift", "haf@refined", "rhe-avg", "rhe-min", "rhe", "rhe-edge"]
     sparse = {s: (vgg_methods.sparse_label(s), vgg_methods.min_k(s))
               for s in vgg_methods.sparse_specs()}
     assert sparse == {
