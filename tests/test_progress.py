@@ -97,7 +97,7 @@ def test_detection_view_by_view_is_bit_for_bit_one_call(monkeypatch, at_once):
     xy = np.array([k.pt for k in kps]) - asift.view_offsets(f.tilts, f.rolls)[f.view]
     assert np.array_equal(f.xy, xy) and np.array_equal(f.descriptors, desc)
     assert_task(rec.of("detect1"), n_views)
-    assert len(rec.of("detect1")) == 1 + -(-n_views // at_once)
+    assert len(rec.of("detect1")) == 1 + n_views  # a step per view, in order
     assert {u for *_, u in rec.steps} == {"view"}
 
 

@@ -38,9 +38,14 @@ COMMANDS = {
               show_default=True, envvar="HAFPIPE_PROGRESS", show_envvar=True,
               help="How long steps show on stderr: bar = a bar with rate and time left, "
                    "plain = one line per step, auto = bar on a terminal, plain otherwise.")
+@click.option("-j", "--threads", type=click.IntRange(min=1), default=None, metavar="N",
+              envvar="HAFPIPE_THREADS", show_envvar=True,
+              help="Threads of OpenCV, the BLAS, numba and hafpipe's own pools "
+                   "(ASIFT views, FLANN queries) [default: every core]. Results do not "
+                   "depend on it.")
 @click.version_option(package_name="hafpipe")
 @click.pass_context
-def cli(ctx, verbose, quiet, progress):
+def cli(ctx, verbose, quiet, progress, threads):
     """hafpipe — planes of a scene from two images via local affine correspondences.
 
     \b
@@ -68,7 +73,10 @@ def cli(ctx, verbose, quiet, progress):
         import cv2
 
         cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    from ..threads import set_threads
+
     ctx.ensure_object(dict)
+    ctx.obj["threads"] = set_threads(threads)
     ctx.obj["quiet"] = quiet
     ctx.obj["progress"] = progress
 

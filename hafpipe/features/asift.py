@@ -68,7 +68,9 @@ test, de-duplication); this one detects and re-exports the public API::
 from __future__ import annotations
 
 import math
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Callable
 
@@ -77,6 +79,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..progress import step
+from ..threads import threads
 from .match_config import (MAX_TILT, METHODS, MIN_IMAGE_SIDE, WORKING_SIZE, MatchConfig,
                            _as_config)
 from .matching import MatchTable, dedup_matches, match_features
@@ -241,72 +244,90 @@ def detect(image, method: str = "asift", max_tilt: float = 4.0,
 
 
 def _views_at_once() -> int:
-    """Simulated views one ``cv2.AffineFeature`` call detects: OpenCV runs a
-    call's views in parallel, so as many as it has threads (≥ 1)."""
-    return max(1, cv2.getNumThreads())
+    """Simulated views detected at the same time: one per thread of
+    :func:`hafpipe.threads.threads` (``-j``), at least 1."""
+    return max(1, threads())
 
 
-def _detect_views(image: np.ndarray, sift, cfg: MatchConfig, tilts, rolls, progress, label):
-    """ASIFT keypoints and descriptors, a few simulated views per
-    ``cv2.AffineFeature`` call, reporting each call's views as steps.
+def _detect_views(image: np.ndarray, cfg: MatchConfig, tilts, rolls, progress, label):
+    """ASIFT keypoints and descriptors, one ``cv2.AffineFeature`` call per
+    simulated view, :func:`_views_at_once` views at a time on a thread pool
+    (OpenCV releases the GIL), reporting each view as a step.
 
     The same keypoints and descriptors, in the same order, as one call over
-    all the views (each view is detected on its own either way; tested),
-    with ``class_id`` the index of the view in ``tilts``/``rolls``.
+    all the views (each view is detected on its own either way; tested, for
+    any thread count). Returns (keypoints per view, descriptors per view)
+    in view order.
     """
-    detector = cv2.AffineFeature.create(sift, maxTilt=cfg.n_tilts, minTilt=0,
-                                        tiltStep=float(cfg.tilt_step),
-                                        rotateStepBase=float(cfg.roll_step))
     t32, r32 = tilts.astype(np.float32).tolist(), rolls.astype(np.float32).tolist()
-    n_views, chunk = len(t32), _views_at_once()
-    kps, descs = [], []
+    n_views = len(t32)
+    local = threading.local()
+
+    def one(v):
+        det = getattr(local, "detector", None)
+        if det is None:  # one detector per thread: OpenCV's objects are not shared
+            sift = cv2.SIFT.create(nfeatures=int(cfg.n_features),
+                                   contrastThreshold=float(cfg.contrast_threshold))
+            det = local.detector = cv2.AffineFeature.create(
+                sift, maxTilt=cfg.n_tilts, minTilt=0, tiltStep=float(cfg.tilt_step),
+                rotateStepBase=float(cfg.roll_step))
+        det.setViewParams(t32[v:v + 1], r32[v:v + 1])
+        return det.detectAndCompute(image, None)
+
     step(progress, 0, n_views, label, "view")
-    for lo in range(0, n_views, chunk):
-        hi = min(n_views, lo + chunk)
-        detector.setViewParams(t32[lo:hi], r32[lo:hi])
-        k, d = detector.detectAndCompute(image, None)
-        for kp in k:
-            kp.class_id += lo
-        kps.extend(k)
-        if d is not None and len(k):
-            descs.append(d)
-        step(progress, hi, n_views, label, "view")
-    return kps, (np.concatenate(descs) if descs else None)
+    workers = min(_views_at_once(), n_views)
+    if workers == 1:
+        results = []
+        for v in range(n_views):
+            results.append(one(v))
+            step(progress, v + 1, n_views, label, "view")
+        return results
+    with ThreadPoolExecutor(workers, thread_name_prefix="hafpipe-asift") as pool:
+        futures = [pool.submit(one, v) for v in range(n_views)]  # view 0, the largest, first
+        results = []
+        for v, fut in enumerate(futures):
+            results.append(fut.result())
+            step(progress, v + 1, n_views, label, "view")
+    return results
+
+
+def _keypoint_arrays(kps) -> np.ndarray:
+    """(N, 5) float64 of x, y, size, angle, response of OpenCV keypoints."""
+    if not len(kps):
+        return np.zeros((0, 5))
+    return np.array([(*kp.pt, kp.size, kp.angle, kp.response) for kp in kps],
+                    dtype=np.float64)
 
 
 def _detect(image: np.ndarray, cfg: MatchConfig, progress=None, label: str = "detect",
             skip_views: int = 0) -> Features:
     # skip_views (ASIFT): detect only the views from this index on (matching on
     # demand has the first ones already); ``view`` still indexes the full list.
-    sift = cv2.SIFT.create(nfeatures=int(cfg.n_features),
-                           contrastThreshold=float(cfg.contrast_threshold))
+    first = 0
     if cfg.method == "asift" and cfg.n_tilts > 0:
         tilts, rolls = view_params(cfg.n_tilts, cfg.tilt_step, cfg.roll_step)
-        kps, desc = _detect_views(image, sift, cfg, tilts[skip_views:], rolls[skip_views:],
-                                  progress, label)
-        for kp in kps:
-            kp.class_id += skip_views
-        per_view = True
+        first = int(skip_views)
+        per_view = _detect_views(image, cfg, tilts[first:], rolls[first:], progress, label)
     else:  # plain SIFT is the single view t = 1, φ = 0
         tilts, rolls = np.ones(1), np.zeros(1)
+        sift = cv2.SIFT.create(nfeatures=int(cfg.n_features),
+                               contrastThreshold=float(cfg.contrast_threshold))
         step(progress, 0, 1, label, "view")
-        kps, desc = sift.detectAndCompute(image, None)
+        per_view = [sift.detectAndCompute(image, None)]
         step(progress, 1, 1, label, "view")
-        per_view = False
-    n = len(kps)
-    if n == 0 or desc is None:
+    per_view = [(v, k, d) for v, (k, d) in enumerate(per_view, start=first)
+                if len(k) and d is not None]
+    n = sum(len(k) for _, k, _ in per_view)
+    if n == 0:
         return Features(np.zeros((0, 2)), np.zeros((0, 2, 2)),
                         np.zeros((0, 128), np.float32), np.zeros(0, np.int32),
                         np.zeros(0), np.zeros(0), np.zeros(0), tilts, rolls,
                         tuple(image.shape))
-    xy = np.array([kp.pt for kp in kps], dtype=np.float64)
-    size = np.array([kp.size for kp in kps], dtype=np.float64)
-    angle = np.array([kp.angle for kp in kps], dtype=np.float64)
-    response = np.array([kp.response for kp in kps], dtype=np.float64)
-    view = (np.array([kp.class_id for kp in kps], dtype=np.int32)
-            if per_view else np.zeros(n, np.int32))
-    if view.min() < 0 or view.max() >= tilts.shape[0]:  # pragma: no cover
-        raise RuntimeError("AffineFeature returned a view index outside its view list")
+    kp = np.concatenate([_keypoint_arrays(k) for _, k, _ in per_view])
+    desc = np.concatenate([d for _, _, d in per_view])
+    xy, size, angle, response = kp[:, :2].copy(), kp[:, 2], kp[:, 3], kp[:, 4]
+    # One view per call: its class_id is 0 and its view is its index.
+    view = np.concatenate([np.full(len(k), v, np.int32) for v, k, _ in per_view])
     xy -= view_offsets(tilts, rolls)[view]
     frames = keypoint_frames(size, angle, tilts[view], rolls[view])
     return Features(xy, frames, np.ascontiguousarray(desc, dtype=np.float32), view,

@@ -8,6 +8,7 @@ keypoints' frames.
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
@@ -16,6 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
+from ..threads import threads
 from ..types import AffineCorrespondences
 from .match_config import MatchConfig, _as_config
 
@@ -116,7 +118,7 @@ def _flann_knn(train: np.ndarray, query: np.ndarray, k: int, cfg: MatchConfig):
     k = min(k, train.shape[0])
     cv2.setRNGSeed(int(cfg.seed))  # the forest's random split dimensions
     index = cv2.flann_Index(train, dict(algorithm=_FLANN_KDTREE, trees=int(cfg.flann_trees)))
-    idx, d2 = index.knnSearch(query, k, params=dict(checks=int(cfg.flann_checks)))
+    idx, d2 = _knn_search(index, query, k, int(cfg.flann_checks))
     idx = idx.astype(np.int64)
     d = np.sqrt(np.maximum(d2.astype(np.float64), 0.0))  # FLANN's L2 is squared
     # FLANN marks missing neighbours with −1 (tiny train sets): treat as infinitely far.
@@ -126,6 +128,31 @@ def _flann_knn(train: np.ndarray, query: np.ndarray, k: int, cfg: MatchConfig):
         d[bad] = np.inf
     order = np.argsort(d, axis=1, kind="stable")
     return np.take_along_axis(idx, order, 1), np.take_along_axis(d, order, 1)
+
+
+#: Fewest queries of one FLANN search task (smaller sets are searched in one call).
+_QUERIES_PER_TASK = 4096
+
+
+def _knn_search(index, query: np.ndarray, k: int, checks: int):
+    """``index.knnSearch`` of the query rows, in blocks on a thread pool.
+
+    OpenCV's FLANN searches on one thread and releases the GIL, and each
+    query's search is independent of the others: the blocks, searched on
+    :func:`hafpipe.threads.threads` threads and joined in order, give the
+    same neighbours and distances as one call (tested).
+    """
+    workers = min(threads(), -(-query.shape[0] // _QUERIES_PER_TASK))
+    if workers <= 1:
+        return index.knnSearch(query, k, params=dict(checks=checks))
+    blocks = np.array_split(np.arange(query.shape[0]), 4 * workers)
+
+    def search(rows):
+        return index.knnSearch(query[rows[0]:rows[-1] + 1], k, params=dict(checks=checks))
+
+    with ThreadPoolExecutor(workers, thread_name_prefix="hafpipe-flann") as pool:
+        parts = list(pool.map(search, blocks))
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
 def _ratio_test(idx: np.ndarray, d: np.ndarray, xy_train: np.ndarray,

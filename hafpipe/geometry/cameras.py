@@ -383,6 +383,26 @@ def corrected_matches(F, x1, x2) -> tuple[np.ndarray, np.ndarray]:
     -------
     x1c, x2c : (N, 2) float64.
     """
+    from ..threads import threads
+
+    n = len(x1)
+    workers = min(threads(), n // _CORRECT_PER_TASK)
+    if workers > 1:  # each point's correction is its own: blocks on threads, joined in order
+        from concurrent.futures import ThreadPoolExecutor
+
+        blocks = np.array_split(np.arange(n), 4 * workers)
+        with ThreadPoolExecutor(workers, thread_name_prefix="hafpipe-correct") as pool:
+            parts = list(pool.map(lambda b: _corrected_block(F, x1[b[0]:b[-1] + 1],
+                                                             x2[b[0]:b[-1] + 1]), blocks))
+        return np.concatenate([a for a, _ in parts]), np.concatenate([b for _, b in parts])
+    return _corrected_block(F, x1, x2)
+
+
+#: Fewest points of one ``cv2.correctMatches`` task on a thread (OpenCV releases the GIL).
+_CORRECT_PER_TASK = 2048
+
+
+def _corrected_block(F, x1, x2) -> tuple[np.ndarray, np.ndarray]:
     import cv2
 
     try:

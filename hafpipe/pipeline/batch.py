@@ -134,7 +134,9 @@ def pair_row(pair: PairEntry, status: str, error: str | None, seconds: float | N
 def _set_threads(threads: int) -> None:
     import cv2
 
-    cv2.setNumThreads(int(threads))
+    from ..threads import set_threads
+
+    set_threads(int(threads))
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
 
 
@@ -158,7 +160,8 @@ def run_pair(pair: PairEntry, out_dir, cfg: dict, wait: float = 0.0,
     wait : float
         Seconds to wait for a run folder another hafpipe holds.
     threads : int, optional
-        OpenCV threads of this process (``cv2.setNumThreads``), set when
+        Threads of this process (:func:`hafpipe.threads.set_threads`: OpenCV,
+        the BLAS, numba, hafpipe's pools), set when
         several pairs share a machine; None leaves them.
     progress : Progress, optional
         Passed to the pipeline (its steps; serial batches).
