@@ -108,7 +108,10 @@ DEFAULTS: dict[str, dict] = {
     "render": {
         "overlays": True,
         "export_3d": True,
-        "render_3d": True,
+        # Off by default: the off-screen VTK picture (scene.png) costs 3–5 s a run
+        # (pyvista's import, the EGL context, the first render; docs/bench/speed.md),
+        # the report has an interactive 3D view; --set render.render_3d=true asks for it.
+        "render_3d": False,
         "image_size": [1024, 768],
         "overlay_max_side": 2000,  # px: overlays drawn with each image's longer side ≤ this (0: full)
     },

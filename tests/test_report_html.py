@@ -339,3 +339,25 @@ def test_batch_page_opens_in_chromium(run_dir, tmp_path):
     page = write_batch_report(out)
     dom = chromium("--dump-dom", page.resolve().as_uri()).stdout
     assert 'id="pair-001-002"' in dom and "<svg" in dom
+
+
+def test_default_render_leaves_the_3d_picture_to_a_request(tmp_path, matches_file):
+    """render.render_3d is off by default (docs/bench/speed.md: it costs 3–5 s): the
+    page still gets its four pictures, the 3D files and the interactive view."""
+    from hafpipe.config import DEFAULTS, load_config
+
+    assert DEFAULTS["render"]["render_3d"] is False
+    assert load_config(None, [])["render"]["render_3d"] is False  # configs/default.toml too
+    out = tmp_path / "r"
+    run(out, matches_file, cfg=load_config("fast", ['affine.sources=["delaunay", "asift"]',
+                                                    "render.overlays=true",
+                                                    "render.export_3d=true",
+                                                    "render.render_3d=false"]))
+    files = json.loads((out / "render" / "render.json").read_text())["files"]
+    assert "scene.png" not in files and not (out / "render" / "scene.png").exists()
+    for name in ("planes.png", "normals.png", "matches.png", "uncertainty.png", "scene.ply"):
+        assert name in files
+    parsed = Page((out / "report.html").read_text())
+    assert sum(r.startswith("data:image/jpeg;base64,") for r in parsed.refs) == 4
+    assert 'id="scene3d"' in (out / "report.html").read_text()
+    assert local_refs_exist(out / "report.html") == []

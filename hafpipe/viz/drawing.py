@@ -120,6 +120,11 @@ def _fix(p) -> tuple[int, int]:
     return (int(round(float(p[0]) * _ONE)), int(round(float(p[1]) * _ONE)))
 
 
+def _fixed_points(x) -> list[tuple[int, int]]:
+    """:func:`_fix` of every row of ``x`` (the same rounding, half to even), at once."""
+    return [tuple(p) for p in np.round(np.asarray(x, np.float64) * _ONE).astype(np.int64).tolist()]
+
+
 def _text_style(shape) -> tuple[float, int]:
     """Font scale and thickness readable at this image size (small, not shouting)."""
     short = min(shape[0], shape[1])

@@ -15,7 +15,7 @@ from ..errors import InputError
 from ..features.delaunay import delaunay_triangles
 from .captions import draw_legend
 from .colors import darker, plane_color_bgr
-from .drawing import _ONE, _OUTLIER_BGR, _SHIFT, _dot_radius, _fix, _image_points_labels
+from .drawing import _ONE, _OUTLIER_BGR, _SHIFT, _dot_radius, _fixed_points, _image_points_labels
 
 
 def draw_plane_meshes(img, x, labels, triangles_per_plane: Mapping[int, np.ndarray] | None = None,
@@ -71,27 +71,28 @@ def draw_plane_meshes(img, x, labels, triangles_per_plane: Mapping[int, np.ndarr
             meshes[k] = idx[delaunay_triangles(x[idx], max_edge_factor, exclude=others,
                                                    drop_degenerate=True)]
     fill = out.copy()
-    for k, t in meshes.items():
-        if len(t):
-            polys = [np.round(x[tri] * _ONE).astype(np.int32) for tri in t]
-            cv2.fillPoly(fill, polys, plane_color_bgr(k), cv2.LINE_AA, _SHIFT)
+    # Triangles as fixed-point int32 vertices, (T, 3, 2) per plane, once.
+    polys = {k: list(np.round(x[t] * _ONE).astype(np.int32)) for k, t in meshes.items()
+             if len(t)}
+    for k, pk in polys.items():
+        cv2.fillPoly(fill, pk, plane_color_bgr(k), cv2.LINE_AA, _SHIFT)
     # blend only where something was filled, so the rest of the photo is untouched
     mask = np.any(fill != out, axis=2)
     out[mask] = (fill[mask] * alpha + out[mask] * (1.0 - alpha) + 0.5).astype(np.uint8)
     thick = max(1, round(min(out.shape[:2]) / 800))
-    for k, t in meshes.items():
-        if len(t):
-            polys = [np.round(x[tri] * _ONE).astype(np.int32) for tri in t]
-            cv2.polylines(out, polys, True, plane_color_bgr(k), thick, cv2.LINE_AA, _SHIFT)
+    for k, pk in polys.items():
+        cv2.polylines(out, pk, True, plane_color_bgr(k), thick, cv2.LINE_AA, _SHIFT)
     if draw_points:
         r = max(1, _dot_radius(out.shape) - 1)
+        fixed = _fixed_points(x)
         for i in np.flatnonzero(lab < 0):
-            cv2.circle(out, _fix(x[i]), max(1, r - 1) * _ONE, _OUTLIER_BGR, -1, cv2.LINE_AA,
+            cv2.circle(out, fixed[i], max(1, r - 1) * _ONE, _OUTLIER_BGR, -1, cv2.LINE_AA,
                        _SHIFT)
+        colours = {k: (plane_color_bgr(k), darker(plane_color_bgr(k), 0.35)) for k in ids}
         for i in np.flatnonzero(lab >= 0):
-            c = plane_color_bgr(lab[i])
-            cv2.circle(out, _fix(x[i]), (r + 1) * _ONE, darker(c, 0.35), -1, cv2.LINE_AA, _SHIFT)
-            cv2.circle(out, _fix(x[i]), r * _ONE, c, -1, cv2.LINE_AA, _SHIFT)
+            c, edge = colours[int(lab[i])]
+            cv2.circle(out, fixed[i], (r + 1) * _ONE, edge, -1, cv2.LINE_AA, _SHIFT)
+            cv2.circle(out, fixed[i], r * _ONE, c, -1, cv2.LINE_AA, _SHIFT)
     if legend:
         entries = [(plane_color_bgr(k), f"plane {k}: {int(np.sum(lab == k))} pts, "
                     f"{len(meshes[k])} triangles") for k in ids]
