@@ -32,6 +32,10 @@ uncertainty    ``run_synthetic(scenes, draws, sigmas, …)``       ``run(out_dir
                (Model House planes)
 sample_noise   ``evaluate(levels, runs_dir, …)``                 ``run(out_dir, levels, …)
                ``-> NoiseResult`` (runs the pipeline)            -> dict``
+speed_         ``measure(old_ref, runs, match_rounds)``          ``run(out_dir, old_ref, …)
+pipeline       ``-> SpeedResult`` (child ``hafpipe run``)        -> dict``
+stage_         ``measure(work_dir, sizes) -> list[ScalingRow]``  ``run(out_dir, work_dir,
+scaling        (runs the pipeline on synthetic matches)          …) -> dict``
 =============  ===============================================  ==========================
 
 * :mod:`.synthetic` — planes of random cameras, three affine regimes
@@ -55,4 +59,10 @@ sample_noise   ``evaluate(levels, runs_dir, …)``                 ``run(out_dir
   (:mod:`.uncertainty_real`).
 * :mod:`.sample_noise` — the main job on the rendered sample with image
   noise added: planes found, normal and H errors against the exact truth.
+* :mod:`.speed_pipeline` — ``hafpipe run`` on the demo, an older commit
+  against this tree, interleaved (min, median), and the match stage against
+  OpenCV's own ASIFT + FLANN (``hafpipe bench speed``).
+* :mod:`.stage_scaling` — the segment, affine, estimate and normals stages'
+  time against the number of matches, 1 000–100 000, on synthetic sets
+  (``hafpipe bench stage-scaling``, a log–log plot).
 """

@@ -21,6 +21,8 @@ BENCHES = {
     "working-size": "hafpipe.cli.bench.scale:working_size_command",
     "uncertainty": "hafpipe.cli.bench.uncertainty:uncertainty_command",
     "sample-noise": "hafpipe.cli.bench.sample_noise:sample_noise_command",
+    "speed": "hafpipe.cli.bench.speed_pipeline:speed_command",
+    "stage-scaling": "hafpipe.cli.bench.speed_pipeline:stage_scaling_command",
 }
 
 
