@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 HAFPIPE := $(BIN)/hafpipe
 export VTK_DEFAULT_OPENGL_WINDOW ?= vtkEGLRenderWindow
 
-.PHONY: install demo test test-fast bench bench-scale eval batch data-samples clean
+.PHONY: install demo test test-fast bench bench-scale bench-speed eval batch data-samples clean
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
@@ -46,6 +46,11 @@ bench-scale: $(STAMP)
 	$(HAFPIPE) bench scale --by-stage --out docs/bench
 	$(HAFPIPE) bench working-size --out docs/bench
 
+## bench-speed: old commit vs this tree on the demo (interleaved, min/median), matching vs OpenCV ASIFT, stage scaling 1k–100k matches
+bench-speed: $(STAMP)
+	$(HAFPIPE) bench speed --old 6b5b578 --out docs/bench
+	$(HAFPIPE) bench stage-scaling --out docs/bench
+
 ## eval: the public benchmarks in ../shared/data → docs/results/ (eval planes keeps its
 ##   run folders in docs/results/cache/planes-model_house/: a rerun skips what is done)
 DATA ?= ../shared/data
@@ -57,6 +62,8 @@ eval: $(STAMP)
 	$(HAFPIPE) eval crossval --option estimate.magsac_cutoff --values 2,3,5,8 --homogr $(DATA)/homogr --oxford $(DATA)/oxford_affine/graf --methods dlt,dlt@refined,ha@asift,ha@refined --seeds 3 --out docs/results
 	$(HAFPIPE) eval crossval --option estimate.scoring --values magsac,msac --homogr $(DATA)/homogr --oxford $(DATA)/oxford_affine/graf --methods dlt,dlt@refined,ha@asift,ha@refined --seeds 3 --out docs/results
 	$(HAFPIPE) eval crossval --option estimate.lo_fit --values joint,points --homogr $(DATA)/homogr --oxford $(DATA)/oxford_affine/graf --methods dlt,dlt@refined,ha@asift,ha@refined --seeds 3 --out docs/results
+	$(HAFPIPE) eval crossval --option segment.spatial_weight --values 0.06,0,0.03,0.2 --adelaide $(DATA)/adelaidermf_h --planes $(DATA)/vgg/model_house --seeds 3 --out docs/results
+	$(HAFPIPE) eval crossval --option segment.min_coherence --values 0.5,0,0.3 --adelaide $(DATA)/adelaidermf_h --planes $(DATA)/vgg/model_house --seeds 3 --out docs/results
 	$(HAFPIPE) eval evd $(DATA)/evd --out docs/results --json docs/results/evd.json
 	$(HAFPIPE) eval wadham $(DATA)/vgg/wadham_college --out docs/results --json docs/results/wadham.json
 	$(HAFPIPE) eval planes $(DATA)/vgg/model_house --out docs/results --json docs/results/planes.json
