@@ -128,6 +128,26 @@ def test_the_escalated_views_are_the_full_detection():
     np.testing.assert_array_equal(got.tilts, full.tilts)
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_an_escalation_that_adds_no_tilt_level(threads):
+    """max_tilt 4 → 5 gives the same tilt levels (step √2): level 2 detects no
+    further view, and the features are level 1's."""
+    from hafpipe.features.match_config import MatchConfig
+    from hafpipe.features.on_demand import _extend
+    from hafpipe.threads import set_threads
+
+    rng = np.random.default_rng(6)
+    img = (rng.uniform(0, 255, (24, 24)).repeat(6, 0).repeat(6, 1)).astype(np.uint8)
+    c1, c2 = MatchConfig(max_tilt=4.0), MatchConfig(max_tilt=5.0)
+    assert c1.n_tilts == c2.n_tilts
+    set_threads(threads)
+    first = asift._detect_working(img, c1, None, 0)
+    more = asift._detect_working(img, c2, None, 0, skip_views=len(first[0].tilts))
+    assert len(more[0]) == 0
+    got = _extend(first, more)[0]
+    assert len(got) == len(first[0].xy) > 0
+
+
 def test_dominant_inliers_counts_the_plane():
     rng = np.random.default_rng(3)
     t = table(rng, 120, 200)

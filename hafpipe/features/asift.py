@@ -276,7 +276,7 @@ def _detect_views(image: np.ndarray, cfg: MatchConfig, tilts, rolls, progress, l
 
     step(progress, 0, n_views, label, "view")
     workers = min(_views_at_once(), n_views)
-    if workers == 1:
+    if workers <= 1:   # also no view at all: an escalation that adds no tilt level
         results = []
         for v in range(n_views):
             results.append(one(v))

@@ -32,6 +32,8 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..geometry import transfer_error
+
 __all__ = ["VERIFY_PX", "DISTINCT_PX", "SUBSET_SIZES", "Verified", "transfer_errors",
            "distinct_count", "local_optimisation", "verify_homography"]
 
@@ -68,10 +70,10 @@ class Verified:
 
 
 def transfer_errors(H, x1, x2) -> np.ndarray:
-    """Forward transfer errors ‖H x1 − x2‖ (px), inf where a point maps to infinity."""
-    y = np.c_[x1, np.ones(len(x1))] @ np.asarray(H, np.float64).T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        e = np.linalg.norm(y[:, :2] / y[:, 2:] - x2, axis=1)
+    """Forward transfer errors ‖H x1 − x2‖ (px), inf where a point maps to
+    infinity (:func:`hafpipe.geometry.transfer_error` with NaN made inf, so
+    that every comparison with a threshold is False)."""
+    e = transfer_error(np.asarray(H, np.float64), x1, x2)
     return np.where(np.isfinite(e), e, np.inf)
 
 

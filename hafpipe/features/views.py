@@ -25,9 +25,9 @@ def view_params(n_tilts: int = 5, tilt_step: float = math.sqrt(2.0),
     view 0 is the image itself (t = 1, φ = 0); then for k = 1 … ``n_tilts``,
     ``t = tilt_step**k`` and φ = 0, Δ, 2Δ, … < 180° with Δ = ``roll_step``/t.
     Computed in float32 as OpenCV does, so that the list is the same one the
-    constructor builds; :func:`detect` also sets it explicitly with
-    ``setViewParams`` (``getViewParams`` returns nothing from Python), so the
-    keypoints' ``class_id`` indexes exactly these arrays.
+    constructor builds; the detection sets one view of these arrays per call
+    with ``setViewParams`` (``getViewParams`` returns nothing from Python), so
+    each keypoint's view is the index of the call that found it.
 
     Parameters
     ----------

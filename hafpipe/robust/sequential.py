@@ -280,7 +280,8 @@ def _coherent(est, model, inliers, remaining, graph, t2, min_coherence, min_supp
         if not parts:
             return None, None
         if len(parts[0]) >= min_coherence * inliers.sum():
-            return model, inliers
+            # coherent; a refit of an earlier round may have lost support
+            return (model, inliers) if inliers.sum() >= min_support else (None, None)
         seed = np.isin(remaining, parts[0])
         if seed.sum() < min_support:
             return None, None

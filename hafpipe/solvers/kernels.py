@@ -44,9 +44,11 @@ would cost more than they save at these sizes), so they use one thread
 whatever ``numba.set_num_threads`` says and never compete with the
 caller's threads.
 
-Switch. :data:`ENABLED` is True when numba imports and the environment
-variable ``HAFPIPE_KERNELS`` is not ``numpy``; the callers fall back to the
-numpy reference otherwise (and the tests compare the two).
+Switch. :data:`ENABLED` is True when numba is installed (found, not yet
+imported: it is imported at the first kernel call, so a broken install shows
+there) and the environment variable ``HAFPIPE_KERNELS`` is not ``numpy``;
+the callers use the numpy reference otherwise (and the tests compare the
+two).
 """
 from __future__ import annotations
 

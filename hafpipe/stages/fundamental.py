@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 
 from ..errors import InputError, NoPlaneError
+from ..features.verify import transfer_errors
 from ..geometry import fundamental_from_pose, sampson_error
 from ..io.runfiles import Fundamental
 from . import match as match_stage
@@ -248,7 +249,7 @@ def dominant_homography(x1, x2, affines, threshold: float, section) -> np.ndarra
         except HafpipeError:
             pass
     # A many-to-one set (one point matched from everywhere) fits a rank-1 H: no plane.
-    inlying = [_transfer(H, x1, x2) < threshold for H in candidates]
+    inlying = [transfer_errors(H, x1, x2) < threshold for H in candidates]
     kept = [(H, e) for H, e in zip(candidates, inlying)
             if not coincident(x1[e], x2[e], threshold)]
     if not kept:
@@ -257,14 +258,6 @@ def dominant_homography(x1, x2, affines, threshold: float, section) -> np.ndarra
     support = [int(np.sum(e)) for _, e in kept]
     best = int(np.argmax(support))
     return candidates[best] if support[best] >= 8 else None
-
-
-def _transfer(H, x1, x2) -> np.ndarray:
-    """Forward transfer errors (px), inf where a point maps to infinity."""
-    y = np.c_[x1, np.ones(len(x1))] @ H.T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        e = np.linalg.norm(y[:, :2] / y[:, 2:] - x2, axis=1)
-    return np.where(np.isfinite(e), e, np.inf)
 
 
 def kept_by_homography(on_demand) -> bool:
@@ -332,7 +325,7 @@ def scene_model(x1, x2, F, f_inliers, section, affines=None, kept_by_h: bool = F
     in_h = np.zeros(n, bool)
     e_h = np.full(n, np.inf)
     if H is not None:
-        e_h = _transfer(H, x1, x2)
+        e_h = transfer_errors(H, x1, x2)
         in_h = e_h < t_h
     f_in = np.asarray(f_inliers, bool)
     n_f, n_h, n_hf = int(f_in.sum()), int(in_h.sum()), int((in_h & f_in).sum())
