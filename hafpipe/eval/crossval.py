@@ -138,14 +138,8 @@ def evaluate(option: str, values, datasets: dict, methods, *, seeds: int = 1, pr
     -------
     CrossvalResult
     """
-    from ..config import load_config
-
     section, key, default = _parse_option(option)
-    values = list(values)
-    if len(values) < 2 or len(set(map(_key, values))) != len(values):
-        raise InputError(f"give at least two different values for {option}, got {values}")
-    for v in values:
-        load_config(preset, [f"{option}={_toml_value(v)}"])      # checked before any work
+    values = _check_values(option, values, preset)
     if not datasets:
         raise InputError("give at least one data set (--homogr DIR, --oxford DIR)")
     for name, (kind, _) in datasets.items():
@@ -180,6 +174,19 @@ def evaluate(option: str, values, datasets: dict, methods, *, seeds: int = 1, pr
                     for m in methods))
     result.seconds = time.perf_counter() - t0
     return result
+
+
+def _check_values(option: str, values, preset) -> list:
+    """The candidate values as a list, each checked by loading the config
+    with it (before any work); InputError unless at least two distinct ones."""
+    from ..config import load_config
+
+    values = list(values)
+    if len(values) < 2 or len(set(map(_key, values))) != len(values):
+        raise InputError(f"give at least two different values for {option}, got {values}")
+    for v in values:
+        load_config(preset, [f"{option}={_toml_value(v)}"])
+    return values
 
 
 def _mean(errs) -> float:

@@ -43,6 +43,7 @@ import numpy as np
 
 from ..errors import InputError
 from .. import report
+from .crossval import _key, _mean
 
 __all__ = ["SEGMENT_KINDS", "SegmentCrossvalResult", "evaluate", "summary", "markdown",
            "csv_rows", "json_summary", "run"]
@@ -63,10 +64,6 @@ class SegmentCrossvalResult:
     seeds: int
     errors: dict = field(default_factory=dict)
     seconds: float = 0.0
-
-
-def _key(v) -> str:
-    return str(v)
 
 
 def _adelaide_errors(option_key, values, folder, seeds, progress):
@@ -139,18 +136,13 @@ def evaluate(option: str, values, datasets: dict, *, seeds: int = 3, preset=None
         (those of ``eval planes``).
     command, progress : for the report; ``progress(message)``.
     """
-    from ..config import load_config
-    from .crossval import _parse_option, _toml_value
+    from .crossval import _check_values, _parse_option
 
     section, key, default = _parse_option(option)
     if section != "segment":
         raise InputError(f"the segmentation data sets cross-validate [segment] options, "
                          f"not {option}")
-    values = list(values)
-    if len(values) < 2 or len(set(map(_key, values))) != len(values):
-        raise InputError(f"give at least two different values for {option}, got {values}")
-    for v in values:
-        load_config(preset, [f"{option}={_toml_value(v)}"])
+    values = _check_values(option, values, preset)
     if not datasets:
         raise InputError("give at least one data set (--adelaide DIR, --planes DIR)")
     for name, (kind, _) in datasets.items():
@@ -168,25 +160,20 @@ def evaluate(option: str, values, datasets: dict, *, seeds: int = 3, preset=None
     for name, (kind, folder) in datasets.items():
         if kind == "adelaide":
             errs = _adelaide_errors(key, values, folder, int(seeds), progress)
-        elif kind == "planes":
+        else:                               # "planes" (kinds checked above)
             errs = _planes_errors(option, values, folder, preset,
                                   Path(out_dir) / "cache" / f"planes-{Path(folder).name}",
                                   progress)
-        else:
-            raise InputError(f"data set {name!r}: unknown kind {kind!r} "
-                             f"(one of {', '.join(SEGMENT_KINDS)})")
         for v in values:
             result.errors[_key(v)][name] = errs[_key(v)]
     result.seconds = time.perf_counter() - t0
     return result
 
 
-def _mean(x) -> float:
-    x = list(x)
-    return float(np.mean(x)) if x else math.nan
-
-
 def _choose(values, score):
+    """As :func:`hafpipe.eval.crossval._choose`, but a value must beat the best
+    by more than 1e-12: means of the same integers summed in another order
+    differ in the last bits, and such a tie keeps the earlier value."""
     best, best_s = values[0], math.inf
     for v in values:
         s = score(v)
