@@ -273,11 +273,11 @@ def test_model_house_cameras():
                                atol=1e-12)
 
 
-def test_triangulate_optimal_survives_points_opencv_cannot_correct():
+def test_triangulate_optimal_corrects_points_opencv_cannot():
     """cv2.correctMatches asserts (solvePoly) for the whole batch on some
     points; measured on the EVD pair 'face' (EXIF focal, near-planar pose).
-    The other points are still corrected, the failing one keeps its
-    coordinates, and nothing raises."""
+    hafpipe's own correction (Lindstrom's iteration) corrects that point as
+    well as the others, onto F exactly, at no higher cost than OpenCV's."""
     import cv2
 
     from hafpipe.geometry.cameras import triangulate_optimal
@@ -293,19 +293,14 @@ def test_triangulate_optimal_survives_points_opencv_cannot_correct():
     F = fundamental_from_pose(K, K, R, t)
     bad1, bad2 = np.array([[596.125618174052, 583.4710301288429]]), \
         np.array([[663.1412730997372, 264.6856994628906]])
-    try:
-        cv2.correctMatches(F, bad1[None], bad2[None])
-        pytest.skip("this OpenCV corrects the point (no assertion to survive)")
-    except cv2.error:
-        pass
     good1, good2 = np.array([[500.0, 380.0]]), np.array([[510.0, 371.0]])
     x1, x2 = np.vstack([good1, bad1]), np.vstack([good2, bad2])
     X, x1c, x2c = triangulate_optimal(K, K, R, t, x1, x2)
-    assert X.shape == (2, 3)
-    np.testing.assert_allclose(x1c[1], bad1[0])        # kept as measured
-    np.testing.assert_allclose(x2c[1], bad2[0])
-    # the good point is corrected onto F exactly
-    r = np.append(x2c[0], 1) @ F @ np.append(x1c[0], 1)
-    assert abs(r) < 1e-9 * np.linalg.norm(F) * 1e6
+    assert X.shape == (2, 3) and np.all(np.isfinite(X))
+    Fn = F / np.linalg.norm(F)
+    for i in range(2):                  # both pairs onto F exactly
+        assert abs(np.append(x2c[i], 1) @ Fn @ np.append(x1c[i], 1)) < 1e-12
     a, b = cv2.correctMatches(F, good1[None], good2[None])
-    np.testing.assert_allclose(x1c[0], a.reshape(2), atol=1e-9)
+    ours = np.sum((x1c[0] - good1[0]) ** 2) + np.sum((x2c[0] - good2[0]) ** 2)
+    theirs = np.sum((a.reshape(2) - good1[0]) ** 2) + np.sum((b.reshape(2) - good2[0]) ** 2)
+    assert ours <= theirs + 1e-9        # (here far lower: OpenCV's root is off by ≈ 50 px)

@@ -11,7 +11,6 @@ from hafpipe import threads as threads_mod
 from hafpipe.errors import InputError
 from hafpipe.features import asift, matching
 from hafpipe.features.match_config import MatchConfig
-from hafpipe.geometry.cameras import corrected_matches
 
 from test_asift import CFG, similarity_perspective, warp_pair
 
@@ -87,21 +86,3 @@ def test_flann_search_in_blocks_equals_one_call(restore_threads, monkeypatch):
     assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
 
 
-def test_corrected_matches_in_blocks_equal_one_call(restore_threads, monkeypatch):
-    from hafpipe.geometry.cameras import fundamental_from_pose
-
-    rng = np.random.default_rng(4)
-    K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
-    a = 0.1
-    R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-    F = fundamental_from_pose(K, K, R, np.array([1.0, 0.1, 0.0]))
-    x1 = rng.uniform(0, 640, (5000, 2))
-    x2 = x1 + rng.normal(0, 3, x1.shape)
-    threads_mod.set_threads(1)
-    ref = corrected_matches(F, x1, x2)
-    from hafpipe.geometry import cameras
-
-    monkeypatch.setattr(cameras, "_CORRECT_PER_TASK", 500)
-    threads_mod.set_threads(2)
-    got = corrected_matches(F, x1, x2)
-    assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])

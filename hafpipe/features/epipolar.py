@@ -17,18 +17,17 @@ the epipolar line in image 2; the components along the line stay free
 (an AC has 4 DOF, 2 of which are determined by F and the point pair).
 
 :func:`correct_affines` first moves the point pair onto the epipolar
-geometry (optimal triangulation of Hartley & Sturm, ``cv2.correctMatches``),
+geometry (the optimal correction of Hartley & Sturm's triangulation),
 then projects A onto the affine subspace (1) of R⁴ — in the Frobenius norm
 (closed form ``A' = A − n rᵀ``, ``r = Aᵀ n + l1[:2]/‖l2[:2]‖``) or in the
 Mahalanobis norm of a given covariance of vec(A).
 """
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from ..errors import InputError
-from ..geometry import homogeneous
+from ..geometry import homogeneous, optimal_correction
 from ..types import as_affines, as_matrix3, as_points
 
 __all__ = ["epipolar_lines", "affine_epipolar_residual", "correct_points", "correct_affines"]
@@ -83,10 +82,11 @@ def affine_epipolar_residual(F, x1, x2, A) -> np.ndarray:
 
 
 def correct_points(F, x1, x2):
-    """Optimal point correction (Hartley & Sturm) with ``cv2.correctMatches``.
+    """Optimal point correction (Hartley & Sturm's cost).
 
     Returns the pair closest to (x1, x2) in the sum of squared distances that
-    satisfies ``x2ᵀ F x1 = 0`` exactly.
+    satisfies ``x2ᵀ F x1 = 0`` exactly
+    (:func:`hafpipe.geometry.twoview.optimal_correction`).
 
     Parameters
     ----------
@@ -94,17 +94,11 @@ def correct_points(F, x1, x2):
 
     Returns
     -------
-    x1c, x2c : (N, 2) float64.
+    x1c, x2c : (N, 2) float64; a pair that cannot be corrected keeps its
+    measured coordinates.
     """
     F, x1, x2 = _inputs(F, x1, x2)
-    if x1.shape[0] == 0:
-        return x1.copy(), x2.copy()
-    y1, y2 = cv2.correctMatches(F, x1[None], x2[None])
-    y1, y2 = y1.reshape(-1, 2).astype(np.float64), y2.reshape(-1, 2).astype(np.float64)
-    # correctMatches returns NaN for degenerate configurations: keep the input there.
-    bad = ~(np.all(np.isfinite(y1), axis=1) & np.all(np.isfinite(y2), axis=1))
-    y1[bad], y2[bad] = x1[bad], x2[bad]
-    return y1, y2
+    return optimal_correction(F, x1, x2)
 
 
 def correct_affines(F, x1, x2, A, *, points: bool = True, cov=None):

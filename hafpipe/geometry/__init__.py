@@ -12,12 +12,12 @@
 """
 from .twoview import (Normalization, affine_from_homography, apply_homography, epipole2,
                       fundamental_from_pose, homogeneous, homography_from_plane,
-                      normalize_homography, plane_compatible_basis, rank2, sampson_error,
-                      similarity_normalization, skew, transfer_error, triangulate)
+                      normalize_homography, optimal_correction, plane_compatible_basis, rank2,
+                      sampson_error, similarity_normalization, skew, transfer_error, triangulate)
 
 __all__ = [
     "Normalization", "affine_from_homography", "apply_homography", "epipole2",
     "fundamental_from_pose", "homogeneous", "homography_from_plane", "normalize_homography",
-    "plane_compatible_basis", "rank2", "sampson_error", "similarity_normalization", "skew",
-    "transfer_error", "triangulate",
+    "optimal_correction", "plane_compatible_basis", "rank2", "sampson_error",
+    "similarity_normalization", "skew", "transfer_error", "triangulate",
 ]

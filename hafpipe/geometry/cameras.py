@@ -26,12 +26,13 @@ import numpy as np
 
 from ..errors import DegenerateConfigurationError, InputError
 from ..types import as_array, as_points
-from .twoview import fundamental_from_pose, homogeneous, sampson_error, skew, triangulate
+from .twoview import (fundamental_from_pose, homogeneous, optimal_correction, sampson_error, skew,
+                      triangulate)
 
 __all__ = [
     "Camera", "camera_from_P", "relative_pose", "fundamental_from_cameras",
     "fundamental_from_pose", "PoseEstimate", "pose_from_essential",
-    "pair_projections", "triangulate_optimal", "corrected_matches", "depths",
+    "pair_projections", "triangulate_optimal", "depths",
     "centred_intrinsics",
 ]
 
@@ -333,10 +334,11 @@ def depths(R, t, X) -> tuple[np.ndarray, np.ndarray]:
 def triangulate_optimal(K1, K2, R, t, x1, x2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Optimal two-view triangulation in the camera-1 frame.
 
-    Hartley & Sturm (1997): ``cv2.correctMatches`` moves each pair to the
-    nearest pair (in squared pixels) that satisfies ``x2ᵀ F x1 = 0`` exactly;
-    the corrected rays then intersect, and :func:`hafpipe.geometry.triangulate`
-    (linear, ``cv2.triangulatePoints``) returns their intersection.
+    Hartley & Sturm (1997): each pair moves to the nearest pair (in squared
+    pixels) that satisfies ``x2ᵀ F x1 = 0`` exactly
+    (:func:`hafpipe.geometry.twoview.optimal_correction`); the corrected rays
+    then intersect, and :func:`hafpipe.geometry.triangulate` (linear,
+    ``cv2.triangulatePoints``) returns their intersection.
 
     Parameters
     ----------
@@ -348,8 +350,7 @@ def triangulate_optimal(K1, K2, R, t, x1, x2) -> tuple[np.ndarray, np.ndarray, n
     X : (N, 3) points in camera-1 coordinates (NaN rows for points at
         infinity).
     x1c, x2c : (N, 2) corrected pixel coordinates (the projections of ``X``);
-        a point ``cv2.correctMatches`` cannot correct keeps its measured
-        coordinates (:func:`corrected_matches`).
+        a pair that cannot be corrected keeps its measured coordinates.
     """
     x1 = as_points(x1, "x1")
     x2 = as_points(x2, "x2", n=len(x1))
@@ -357,67 +358,11 @@ def triangulate_optimal(K1, K2, R, t, x1, x2) -> tuple[np.ndarray, np.ndarray, n
     if len(x1) == 0:
         return np.zeros((0, 3)), x1.copy(), x2.copy()
     F = fundamental_from_pose(K1, K2, R, t)
-    x1c, x2c = corrected_matches(F, x1, x2)
+    x1c, x2c = optimal_correction(F, x1, x2)
     with np.errstate(divide="ignore", invalid="ignore"):
         X = triangulate(P1, P2, x1c, x2c)
     X[~np.all(np.isfinite(X), axis=1)] = np.nan
     return X, x1c, x2c
-
-
-def corrected_matches(F, x1, x2) -> tuple[np.ndarray, np.ndarray]:
-    """``cv2.correctMatches`` that survives the points it cannot correct.
-
-    OpenCV's Hartley–Sturm polynomial has a vanishing leading coefficient for
-    some (F, point) configurations and then asserts in ``solvePoly`` for the
-    whole batch (measured on an EVD pair with an EXIF-calibrated near-planar
-    pose). Those points are corrected one by one, and a point OpenCV cannot
-    correct keeps its measured coordinates (its triangulation is then the
-    linear one of the uncorrected rays).
-
-    Parameters
-    ----------
-    F : (3, 3) float64, ``x2ᵀ F x1 = 0``.
-    x1, x2 : (N, 2) float64 pixel coordinates, N ≥ 1.
-
-    Returns
-    -------
-    x1c, x2c : (N, 2) float64.
-    """
-    from ..threads import threads
-
-    n = len(x1)
-    workers = min(threads(), n // _CORRECT_PER_TASK)
-    if workers > 1:  # each point's correction is its own: blocks on threads, joined in order
-        from concurrent.futures import ThreadPoolExecutor
-
-        blocks = np.array_split(np.arange(n), 4 * workers)
-        with ThreadPoolExecutor(workers, thread_name_prefix="hafpipe-correct") as pool:
-            parts = list(pool.map(lambda b: _corrected_block(F, x1[b[0]:b[-1] + 1],
-                                                             x2[b[0]:b[-1] + 1]), blocks))
-        return np.concatenate([a for a, _ in parts]), np.concatenate([b for _, b in parts])
-    return _corrected_block(F, x1, x2)
-
-
-#: Fewest points of one ``cv2.correctMatches`` task on a thread (OpenCV releases the GIL).
-_CORRECT_PER_TASK = 2048
-
-
-def _corrected_block(F, x1, x2) -> tuple[np.ndarray, np.ndarray]:
-    import cv2
-
-    try:
-        x1c, x2c = cv2.correctMatches(F, x1[None], x2[None])
-        return x1c.reshape(-1, 2), x2c.reshape(-1, 2)
-    except cv2.error:
-        pass
-    x1c, x2c = x1.astype(np.float64, copy=True), x2.astype(np.float64, copy=True)
-    for i in range(len(x1)):
-        try:
-            a, b = cv2.correctMatches(F, x1[None, i:i + 1], x2[None, i:i + 1])
-        except cv2.error:
-            continue
-        x1c[i], x2c[i] = a.reshape(2), b.reshape(2)
-    return x1c, x2c
 
 
 class PoseEstimate(NamedTuple):

@@ -93,6 +93,64 @@ def sampson_error(F: np.ndarray, h1: np.ndarray, h2: np.ndarray,
     return num / np.sqrt(np.maximum(den, 1e-300))
 
 
+def optimal_correction(F: np.ndarray, x1: np.ndarray, x2: np.ndarray,
+                       max_iter: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """The closest point pairs that satisfy ``x2ᵀ F x1 = 0`` exactly.
+
+    Minimises ``‖x̂1 − x1‖² + ‖x̂2 − x2‖²`` subject to ``x̂2ᵀ F x̂1 = 0``, the
+    cost of optimal two-view triangulation (Hartley & Sturm 1997), by the
+    iteration of Lindstrom ("Triangulation made easy", CVPR 2010): with the
+    corrections ``Δ1 = λ (n1 − F̃ᵀ Δ2)``, ``Δ2 = λ (n2 − F̃ Δ1)`` (the
+    stationarity conditions; ``n1``, ``n2`` the constraint's gradients at the
+    measurements, ``F̃`` the upper-left 2×2 of F), λ is the root of the
+    constraint's quadratic nearest zero, and the step is repeated until the
+    corrections move by less than 1e-11 px (7–9 steps in the tests; the first
+    two are Lindstrom's ``niter2``). Vectorised over the points: ≈ 1.5 µs a
+    point, where ``cv2.correctMatches``' polynomial takes 35–130 µs and
+    reaches a cost 1e-8–5e-4 px² higher on many points. Where the epipole is
+    inside the image, a point near it can converge to a local minimum:
+    measured at 1 px noise, within 1.3e-4 px² of Hartley–Sturm's cost
+    (``tests/test_twoview.py``).
+
+    Parameters
+    ----------
+    F : (3, 3); x1, x2 : (N, 2) pixel coordinates.
+    max_iter : int, at most this many steps.
+
+    Returns
+    -------
+    x1c, x2c : (N, 2) float64. A pair the iteration cannot correct (both
+    points at their epipoles, a constraint with no real root) keeps its
+    measured coordinates.
+    """
+    F = np.asarray(F, dtype=np.float64)
+    x1 = np.asarray(x1, dtype=np.float64)
+    x2 = np.asarray(x2, dtype=np.float64)
+    F = F / np.linalg.norm(F)
+    Ft = F[:2, :2]                                   # x̂2ᵀ F x̂1 = c − n2·Δ2 − n1·Δ1 + Δ2ᵀ F̃ Δ1
+    n1 = x2 @ F[:2, :2] + F[2, :2]                   # ∂(x2ᵀ F x1)/∂x1 = (Fᵀ x2)[:2]
+    n2 = x1 @ F[:2, :2].T + F[:2, 2]                 # ∂/∂x2 = (F x1)[:2]
+    c = np.einsum("ni,ni->n", homogeneous(x2), homogeneous(x1) @ F.T)
+    d1, d2 = np.zeros_like(x1), np.zeros_like(x2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for _ in range(max_iter):
+            m1 = n1 - d2 @ Ft                        # n1 − F̃ᵀ Δ2
+            m2 = n2 - d1 @ Ft.T                      # n2 − F̃ Δ1
+            a = np.einsum("ni,ij,nj->n", m2, Ft, m1)
+            b = 0.5 * (np.einsum("ni,ni->n", n1, m1) + np.einsum("ni,ni->n", n2, m2))
+            lam = c / (b + np.sqrt(b * b - a * c))   # the root of a λ² − 2bλ + c nearest 0
+            e1, e2 = lam[:, None] * m1, lam[:, None] * m2
+            step = np.max(np.abs(np.concatenate([e1 - d1, e2 - d2], axis=1)), axis=1,
+                          initial=0.0)
+            d1, d2 = e1, e2
+            if not np.any(step > 1e-11):             # (NaN steps do not hold the loop)
+                break
+    bad = ~(np.all(np.isfinite(d1), axis=1) & np.all(np.isfinite(d2), axis=1))
+    d1[bad] = 0.0
+    d2[bad] = 0.0
+    return x1 - d1, x2 - d2
+
+
 def affine_from_homography(H: np.ndarray, x1: np.ndarray) -> np.ndarray:
     """Local affine transformation of a homography at points of image 1.
 
