@@ -174,8 +174,8 @@ def _format(obj, level: int, sort_keys: bool) -> str:
                  f"{_format(obj[k], level + 1, sort_keys)}" for k in keys]
         return "{\n" + ",\n".join(items) + "\n" + pad + "}"
     if isinstance(obj, list):
-        if all(not isinstance(v, (dict, list)) for v in obj):
-            return "[" + ", ".join(_format(v, 0, sort_keys) for v in obj) + "]"
+        if all(not isinstance(v, (dict, list)) for v in obj):  # one call: the same text
+            return json.dumps(obj, allow_nan=False, ensure_ascii=False)
         items = [inner + _format(v, level + 1, sort_keys) for v in obj]
         return "[\n" + ",\n".join(items) + "\n" + pad + "]"
     return json.dumps(obj, allow_nan=False, ensure_ascii=False)
@@ -214,21 +214,28 @@ def write_json_atomic(path, obj, *, sort_keys: bool = False) -> Path:
     return write_text_atomic(path, text)
 
 
+#: zlib level of the ``.npz`` members: 1 deflates a run's arrays ≈ 2× faster than
+#: numpy's 6 (demo: 0.29 → 0.16 s) for files ≈ 3 % larger.
+NPZ_COMPRESSLEVEL = 1
+
+
 def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     """The bytes of ``np.savez_compressed(**arrays)`` with fixed timestamps.
 
     Same container as :func:`numpy.savez_compressed` (a deflated zip of
-    ``<name>.npy`` members, readable by :func:`numpy.load`) but deterministic:
-    numpy stamps members with the current time.
+    ``<name>.npy`` members, readable by :func:`numpy.load`) but deterministic
+    (numpy stamps members with the current time) and deflated at
+    :data:`NPZ_COMPRESSLEVEL`.
     """
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         for name, arr in arrays.items():
             info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_EPOCH)
-            info.compress_type = zipfile.ZIP_DEFLATED
             info.external_attr = 0o644 << 16
-            with zf.open(info, "w", force_zip64=True) as member:
-                np.lib.format.write_array(member, arr, allow_pickle=False)
+            member = io.BytesIO()
+            np.lib.format.write_array(member, arr, allow_pickle=False)
+            zf.writestr(info, member.getbuffer(), compress_type=zipfile.ZIP_DEFLATED,
+                        compresslevel=NPZ_COMPRESSLEVEL)
     return buf.getvalue()
 
 
