@@ -14,7 +14,6 @@ AC error: :func:`relative_affine_error`. Segmentation: :func:`misclassification`
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from .errors import InputError
 from .geometry import apply_homography, transfer_error
@@ -57,6 +56,8 @@ def misclassification(true_labels, found_labels) -> float:
     np.add.at(C, (ti[both], fi[both]), 1)
     correct = int(np.sum(t_out & f_out))
     if C.size:
+        from scipy.optimize import linear_sum_assignment  # here: a 0.5 s import
+
         r, c = linear_sum_assignment(-C)
         correct += int(C[r, c].sum())
     return 1.0 - correct / t.size

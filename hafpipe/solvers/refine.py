@@ -22,7 +22,6 @@ RANSAC's final fit; tests pin the two to each other).
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..geometry import affine_from_homography, apply_homography
 from ..scratch import scratch
@@ -80,6 +79,8 @@ def refine_homography(H0, x1, x2, A=None, basis=None, point_weight=1.0,
 
     def fun(p):
         return _residuals(model(p), x1, x2, A, pw, aw)
+
+    from scipy.optimize import least_squares  # here: scipy.optimize costs ≈ 0.5 s to import
 
     r0 = fun(p0)
     m = r0.size
