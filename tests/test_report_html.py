@@ -361,3 +361,29 @@ def test_default_render_leaves_the_3d_picture_to_a_request(tmp_path, matches_fil
     assert sum(r.startswith("data:image/jpeg;base64,") for r in parsed.refs) == 4
     assert 'id="scene3d"' in (out / "report.html").read_text()
     assert local_refs_exist(out / "report.html") == []
+
+
+def test_render_on_threads_writes_the_same_files_as_on_one(run_dir, tmp_path):
+    """The render stage's pictures and scene run as tasks on a pool of
+    ``-j`` threads: the files, their bytes and render.json's order are those
+    of one thread."""
+    from hafpipe import threads as threads_mod
+
+    folders = {}
+    try:
+        for n in (1, 2):
+            out = tmp_path / f"j{n}"
+            shutil.copytree(run_dir, out)
+            threads_mod.set_threads(n)
+            run_command("render", config("render.overlays=true", "render.render_3d=true",
+                                         "render.export_3d=true"), out, overwrite=True)
+            folders[n] = out / "render"
+    finally:
+        threads_mod.set_threads(None)
+    files = [json.loads((folders[n] / "render.json").read_text())["files"] for n in (1, 2)]
+    assert files[0] == files[1]
+    assert files[0] == ["matches.png", "planes.png", "uncertainty.png", "normals.png",
+                        "scene.ply", "scene.glb", "scene.png"]
+    for name in files[0]:
+        if name != "scene.png":     # (VTK's picture is not bit-stable between runs)
+            assert (folders[1] / name).read_bytes() == (folders[2] / name).read_bytes(), name

@@ -53,18 +53,22 @@ def run(job) -> RenderFiles:
         For ``render/render.json``: the names of the files written.
     """
     from .. import viz
+    from ..threads import threads
 
     ws, section = job.ws, job.cfg["render"]
     folder = ws.path("render").parent
     inputs = match_stage.load_inputs(ws)
     max_side = section["overlay_max_side"]
     shapes = [display_shape(s, max_side) for s in match_stage.image_shapes(inputs)]
+    workers = max(1, min(threads(), len(PICTURES)))
     if section["overlays"]:
         from ..memory import check_memory, overlay_bytes
 
-        check_memory("render", match_stage.decode_need(inputs) + overlay_bytes(shapes),
+        check_memory("render", match_stage.decode_need(inputs)
+                     + workers * overlay_bytes(shapes),
                      job.cfg, "drawing the overlays at " + " and ".join(
-                         f"{w}×{h}" for h, w in shapes) + " px",
+                         f"{w}×{h}" for h, w in shapes) + " px"
+                     + (f", {workers} at a time" if workers > 1 else ""),
                      "render.overlay_max_side (or set render.overlays = false)")
     c1, T1 = _display_image(inputs.image_path(1), max_side)
     c2, T2 = _display_image(inputs.image_path(2), max_side)
@@ -73,24 +77,33 @@ def run(job) -> RenderFiles:
     labels = segment_stage.load(ws).labels
     aff = affine_stage.load(ws)
     x1, x2 = _map_points(T1, m.x1), _map_points(T2, m.x2)
-    files = []
+    normals = _plane_normals(job)
+    tasks = {}   # name → a function that writes it and returns the names written
+    built_scene = []   # the 3D scene, once built
 
-    def save(name, image):
-        write_image_atomic(folder / name, image, png_compression=PNG_COMPRESSION)
-        files.append(name)
+    def picture(name, draw):
+        def task():
+            image = draw()
+            if image is None:
+                return []
+            write_image_atomic(folder / name, image, png_compression=PNG_COMPRESSION)
+            return [name]
+        tasks[name] = task
 
     if section["overlays"]:
-        save("matches.png", viz.draw_matches(c1, c2, x1, x2, labels))
-        save("planes.png", viz.draw_plane_meshes(c1, x1, labels, aff.plane_triangles()))
-    if section["overlays"]:
-        ellipses = transfer_ellipses(job, m.x1, labels)
-        if ellipses is not None:
+        picture("matches.png", lambda: viz.draw_matches(c1, c2, x1, x2, labels))
+        picture("planes.png", lambda: viz.draw_plane_meshes(c1, x1, labels,
+                                                             aff.plane_triangles()))
+
+        def uncertainty():
+            ellipses = transfer_ellipses(job, m.x1, labels)
+            if ellipses is None:
+                return None
             pts, covs, lab = ellipses
             # display coordinates: x' = s·x + c, Σ' = s² Σ
-            image, _ = viz.draw_transfer_ellipses(c2, _map_points(T2, pts),
-                                                  covs * T2[0, 0] ** 2, lab)
-            save("uncertainty.png", image)
-    normals = _plane_normals(job)
+            return viz.draw_transfer_ellipses(c2, _map_points(T2, pts),
+                                              covs * T2[0, 0] ** 2, lab)[0]
+        picture("uncertainty.png", uncertainty)
     if f.calibrated and normals:
         from ..geometry.cameras import triangulate_optimal
 
@@ -100,30 +113,55 @@ def run(job) -> RenderFiles:
         X[on] = triangulate_optimal(K1, K2, R, t, m.x1[on], m.x2[on])[0]
         good = on & np.all(np.isfinite(X), axis=1)
         if section["overlays"]:
-            save("normals.png", viz.normals_overlay_pair(
+            picture("normals.png", lambda: viz.normals_overlay_pair(
                 c1, c2, x1[good], x2[good], normals, T1 @ K1, R, t=t, X=X[good],
                 labels=labels[good], K2=T2 @ K2))
         if section["export_3d"] or section["render_3d"]:
-            from . import normals as normals_stage
+            def scene():
+                from . import normals as normals_stage
 
-            pn = normals_stage.load_points(ws).normals[good].copy()
-            # Points without their own AC normal show their plane's.
-            for k, nk in normals.items():
-                missing = (labels[good] == k) & ~np.all(np.isfinite(pn), axis=1)
-                pn[missing] = nk
-            pn[~np.all(np.isfinite(pn), axis=1)] = 0.0
-            scene = viz.build_scene(X[good], labels[good], normals, point_normals=pn,
-                                    cameras=[(K1, np.eye(3), np.zeros(3)), (K2, R, t)])
-            if section["export_3d"]:
-                for name in ("scene.ply", "scene.glb"):
-                    viz.export_scene(scene, folder / name)
-                    files.append(name)
-            if section["render_3d"]:
-                viz.render_scene_png(scene, folder / "scene.png",
-                                     size=tuple(section["image_size"]))
-                files.append("scene.png")
+                pn = normals_stage.load_points(ws).normals[good].copy()
+                # Points without their own AC normal show their plane's.
+                for k, nk in normals.items():
+                    missing = (labels[good] == k) & ~np.all(np.isfinite(pn), axis=1)
+                    pn[missing] = nk
+                pn[~np.all(np.isfinite(pn), axis=1)] = 0.0
+                built = viz.build_scene(X[good], labels[good], normals, point_normals=pn,
+                                        cameras=[(K1, np.eye(3), np.zeros(3)), (K2, R, t)])
+                built_scene.append(built)
+                written = []
+                if section["export_3d"]:
+                    for name in ("scene.ply", "scene.glb"):
+                        viz.export_scene(built, folder / name)
+                        written.append(name)
+                return written
+            tasks["scene"] = scene
+    order = [name for name in PICTURES if name in tasks]
+    if workers == 1:
+        results = [tasks[name]() for name in order]
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        # OpenCV's drawing and PNG encoding release the GIL: the pictures
+        # and the scene's build overlap (demo on 2 cores: docs/bench/speed.md).
+        with ThreadPoolExecutor(workers, thread_name_prefix="hafpipe-render") as pool:
+            results = [future.result() for future in [pool.submit(tasks[name])
+                                                      for name in order]]
+    files = [name for names in results for name in names]
+    if section["render_3d"] and built_scene:  # VTK's off-screen render: on this thread
+        viz.render_scene_png(built_scene[0], folder / "scene.png",
+                             size=tuple(section["image_size"]))
+        files.append("scene.png")
+    files.sort(key=_FILE_ORDER.index)
     log.info("render: %s", ", ".join(files))
     return RenderFiles(files=files)
+
+
+#: The render tasks, longest first ("scene": the 3D scene's build and exports).
+PICTURES = ("scene", "normals.png", "matches.png", "planes.png", "uncertainty.png")
+#: The order of ``render.json``'s files (the order of the one-thread code).
+_FILE_ORDER = ("matches.png", "planes.png", "uncertainty.png", "normals.png",
+               "scene.ply", "scene.glb", "scene.png")
 
 
 def display_shape(shape: tuple[int, int], max_side: int) -> tuple[int, int]:

@@ -133,9 +133,8 @@ def scene_points(m, f, labels, limit: int = MAX_SCENE_POINTS) -> dict | None:
     if not len(idx):
         return None
     idx = idx[:: int(np.ceil(len(idx) / limit))]
-    # Linear triangulation: a picture, not a measurement (the optimal one,
-    # cv2.correctMatches, costs 0.17 s for 3000 points; the render stage's
-    # scene files use it).
+    # Linear triangulation: a picture, not a measurement (the render stage's
+    # scene files use the optimal one).
     with np.errstate(divide="ignore", invalid="ignore"):
         X = triangulate(*pair_projections(*f.calibration), m.x1[idx], m.x2[idx])
     good = np.all(np.isfinite(X), axis=1) & (X[:, 2] > 0)
