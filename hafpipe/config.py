@@ -145,6 +145,7 @@ OPTIONS: dict[str, dict] = {
         "roll_step": _POSITIVE,
         "n_features": Integer(0),
         "contrast_threshold": _NON_NEGATIVE,
+        "tilted_scale": Number(0.0, 1.0, low_open=True),
         "ratio": Number(0.0, 1.0, low_open=True),
         "ratio_neighbours": Integer(2),
         "same_point_radius": _NON_NEGATIVE,

@@ -348,6 +348,8 @@ def test_bad_images_raise_input_error(bad, message):
     (dict(ratio_neighbours=1), "ratio_neighbours"),
     (dict(max_image_side=8), "max_image_side"),
     (dict(tilt_step=1.0), "tilt_step"),
+    (dict(tilted_scale=0.0), "tilted_scale"),
+    (dict(tilted_scale=1.5), "tilted_scale"),
     (dict(dedup_radius=float("nan")), "dedup_radius"),
     (dict(threshold=3), "unknown"),
 ])
@@ -416,3 +418,84 @@ def test_downscaling_below_the_minimum_side_is_an_input_error():
     img = np.zeros((20, 400), np.uint8)
     with pytest.raises(InputError, match="after downscaling"):
         match(img, img, dict(max_image_side=100))
+
+
+# ---------------------------------------------------------------------------
+# Tilted views simulated from a resampled image (match.tilted_scale)
+# ---------------------------------------------------------------------------
+
+def test_tilted_scale_keeps_view_0_and_resamples_the_tilted_views(rotated):
+    """View 0 is the default's, bit for bit; the tilted views are the default
+    detection of the half image, mapped back (x = (x' + ½)/s − ½, F = F'/s)."""
+    img = rotated["img1"]
+    f = detect(img, max_tilt=2.0, tilted_scale=0.5)
+    ref = rotated["f1"]
+    v0, r0 = f.view == 0, ref.view == 0
+    np.testing.assert_array_equal(f.xy[v0], ref.xy[r0])
+    np.testing.assert_array_equal(f.descriptors[v0], ref.descriptors[r0])
+    h, w = img.shape
+    small = cv2.resize(img, (round(w / 2), round(h / 2)), interpolation=cv2.INTER_AREA)
+    g = detect(small, max_tilt=2.0)
+    t, gt = ~v0, g.view > 0
+    sx, sy = small.shape[1] / w, small.shape[0] / h
+    np.testing.assert_array_equal(f.view[t], g.view[gt])
+    np.testing.assert_array_equal(f.descriptors[t], g.descriptors[gt])
+    np.testing.assert_allclose(f.xy[t], (g.xy[gt] + 0.5) / [sx, sy] - 0.5, atol=1e-12)
+    np.testing.assert_allclose(f.frames[t], g.frames[gt] / np.array([sx, sy])[None, :, None],
+                               atol=1e-12)
+    assert f.image_shape == img.shape
+    assert np.array_equal(np.unique(f.view), np.arange(len(f.tilts)))
+    assert 0.2 * len(ref) < len(f) < 0.7 * len(ref)  # seen: 0.41
+
+
+def test_tilted_scale_positions_are_unbiased_in_every_view():
+    """Blobs at known centres, tilted views from the half image: each view's
+    keypoints centred on the blobs (the offsets taken in the half image).
+
+    Blobs twice the size of the full-scale test's: a blob of σ 3 px is one of
+    σ 0.4 px across the half image's t = 4 views, where SIFT itself locates
+    it to ±0.15 view px (measured on the half image detected directly)."""
+    rng = np.random.default_rng(0)
+    h, w = 480, 560
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    img = np.full((h, w), 60.0)
+    centres = []
+    for y in np.arange(48, h - 47, 64.0):
+        for x in np.arange(48, w - 47, 64.0):
+            c = (x + rng.uniform(-0.5, 0.5), y + rng.uniform(-0.5, 0.5))
+            centres.append(c)
+            img += 150 * np.exp(-((xx - c[0]) ** 2 + (yy - c[1]) ** 2) / (2 * 6.0 ** 2))
+    centres = np.array(centres)
+    f = detect(np.clip(img, 0, 255).astype(np.uint8), max_tilt=4.0, tilted_scale=0.5)
+    d = np.linalg.norm(f.xy[:, None] - centres[None], axis=-1)
+    near, dist = d.argmin(axis=1), d.min(axis=1)
+    for v in range(len(f.tilts)):
+        sel = (f.view == v) & (dist < 3)
+        assert sel.sum() >= 10, f"view {v}: too few blobs found"
+        offset = np.median(f.xy[sel] - centres[near[sel]], axis=0)
+        assert np.all(np.abs(offset) < 0.15), (v, f.tilts[v], f.rolls[v], offset)  # seen: 0.11
+
+
+def test_tilted_scale_matches_are_correct_with_their_jacobian(rotated):
+    cfg = MatchConfig(max_tilt=2.0, tilted_scale=0.5)
+    m = match(rotated["img1"], rotated["img2"], cfg)
+    err, rel, J = ac_errors(m, rotated["H"])
+    ok = err < 3
+    assert len(m) > 300 and ok.mean() > 0.85
+    assert np.median(err[ok]) < 0.5
+    assert np.median(rel[ok]) < AC_MEDIAN_BOUND
+    assert abs(np.median(np.linalg.det(m.A[ok]) / np.linalg.det(J[ok])) - 1) < 0.05
+
+
+def test_tilted_scale_skipping_views_gives_the_later_views(rotated):
+    """Matching on demand detects only the views after the first level's: the
+    same keypoints as those views of one detection."""
+    from hafpipe.features.asift import _detect
+
+    cfg = MatchConfig(max_tilt=2.0, tilted_scale=0.5)
+    full = _detect(rotated["img1"], cfg)
+    later = _detect(rotated["img1"], cfg, skip_views=3)
+    sel = full.view >= 3
+    np.testing.assert_array_equal(later.view, full.view[sel])
+    np.testing.assert_array_equal(later.xy, full.xy[sel])
+    np.testing.assert_array_equal(later.frames, full.frames[sel])

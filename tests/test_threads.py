@@ -86,3 +86,13 @@ def test_flann_search_in_blocks_equals_one_call(restore_threads, monkeypatch):
     assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
 
 
+def test_tilted_scale_matching_on_one_thread_equals_two(pair, restore_threads):
+    cfg = MatchConfig(max_tilt=2.0, tilted_scale=0.5)
+    threads_mod.set_threads(1)
+    ref = asift.match(*pair, cfg)
+    assert len(ref) > 100
+    threads_mod.set_threads(2)
+    m = asift.match(*pair, cfg)
+    for name in ("x1", "x2", "A", "ratio", "distance", "view1", "view2", "idx1", "idx2",
+                 "repeats"):
+        assert np.array_equal(getattr(m, name), getattr(ref, name)), name

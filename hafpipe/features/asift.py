@@ -114,7 +114,8 @@ class Features:
     view : (N,) int32 — simulated view of each keypoint (index into ``tilts``,
         ``rolls``; 0 is the image itself).
     size, angle, response : (N,) float64 — SIFT's ``kp.size``, ``kp.angle``
-        (both in the simulated view) and ``kp.response``.
+        (both in the simulated view, in the pixels of the image it was
+        simulated from: see ``tilted_scale``) and ``kp.response``.
     tilts, rolls : (V,) float64 — the simulated views (rolls in degrees).
     image_shape : (height, width) of the image the pixels refer to.
     """
@@ -214,7 +215,8 @@ def _downscale(image: np.ndarray, max_side: int) -> tuple[np.ndarray, float, flo
 
 def detect(image, method: str = "asift", max_tilt: float = 4.0,
            tilt_step: float = math.sqrt(2.0), roll_step: float = 72.0,
-           n_features: int = 0, contrast_threshold: float = 0.04) -> Features:
+           n_features: int = 0, contrast_threshold: float = 0.04,
+           tilted_scale: float = 1.0) -> Features:
     """Detect SIFT/ASIFT keypoints with descriptors and local affine frames.
 
     Parameters
@@ -225,6 +227,8 @@ def detect(image, method: str = "asift", max_tilt: float = 4.0,
     max_tilt, tilt_step, roll_step : ASIFT's views (see :class:`MatchConfig`).
     n_features : SIFT's ``nfeatures`` per simulated view (0 = all).
     contrast_threshold : SIFT's ``contrastThreshold``.
+    tilted_scale : the tilted views simulated from the image resampled by
+        this factor (see :class:`MatchConfig`).
 
     Returns
     -------
@@ -238,7 +242,7 @@ def detect(image, method: str = "asift", max_tilt: float = 4.0,
     """
     cfg = MatchConfig(method=method, max_tilt=max_tilt, tilt_step=tilt_step,
                       roll_step=roll_step, n_features=n_features,
-                      contrast_threshold=contrast_threshold)
+                      contrast_threshold=contrast_threshold, tilted_scale=tilted_scale)
     image = _as_grey(image, "image")
     return _detect(image, cfg)
 
@@ -249,18 +253,21 @@ def _views_at_once() -> int:
     return max(1, threads())
 
 
-def _detect_views(image: np.ndarray, cfg: MatchConfig, tilts, rolls, progress, label):
+def _detect_views(images, cfg: MatchConfig, tilts, rolls, progress, label):
     """ASIFT keypoints and descriptors, one ``cv2.AffineFeature`` call per
     simulated view, :func:`_views_at_once` views at a time on a thread pool
     (OpenCV releases the GIL), reporting each view as a step.
 
-    The same keypoints and descriptors, in the same order, as one call over
-    all the views (each view is detected on its own either way; tested, for
-    any thread count). Returns (keypoints per view, descriptors per view)
-    in view order.
+    ``images``: the image each view is simulated from (one per view, or one
+    for all). The same keypoints and descriptors, in the same order, as one
+    call over all the views (each view is detected on its own either way;
+    tested, for any thread count). Returns (keypoints per view, descriptors
+    per view) in view order.
     """
     t32, r32 = tilts.astype(np.float32).tolist(), rolls.astype(np.float32).tolist()
     n_views = len(t32)
+    if isinstance(images, np.ndarray):
+        images = [images] * n_views
     local = threading.local()
 
     def one(v):
@@ -272,7 +279,7 @@ def _detect_views(image: np.ndarray, cfg: MatchConfig, tilts, rolls, progress, l
                 sift, maxTilt=cfg.n_tilts, minTilt=0, tiltStep=float(cfg.tilt_step),
                 rotateStepBase=float(cfg.roll_step))
         det.setViewParams(t32[v:v + 1], r32[v:v + 1])
-        return det.detectAndCompute(image, None)
+        return det.detectAndCompute(images[v], None)
 
     step(progress, 0, n_views, label, "view")
     workers = min(_views_at_once(), n_views)
@@ -307,6 +314,8 @@ def _detect(image: np.ndarray, cfg: MatchConfig, progress=None, label: str = "de
     if cfg.method == "asift" and cfg.n_tilts > 0:
         tilts, rolls = view_params(cfg.n_tilts, cfg.tilt_step, cfg.roll_step)
         first = int(skip_views)
+        if cfg.tilted_scale != 1.0 and np.any(tilts[first:] != 1.0):
+            return _detect_tilted_scaled(image, cfg, tilts, rolls, first, progress, label)
         per_view = _detect_views(image, cfg, tilts[first:], rolls[first:], progress, label)
     else:  # plain SIFT is the single view t = 1, φ = 0
         tilts, rolls = np.ones(1), np.zeros(1)
@@ -315,6 +324,41 @@ def _detect(image: np.ndarray, cfg: MatchConfig, progress=None, label: str = "de
         step(progress, 0, 1, label, "view")
         per_view = [sift.detectAndCompute(image, None)]
         step(progress, 1, 1, label, "view")
+    return _features(per_view, first, tilts, rolls, image.shape)
+
+
+def _detect_tilted_scaled(image, cfg, tilts, rolls, first, progress, label) -> Features:
+    """ASIFT with ``cfg.tilted_scale`` < 1: the view t = 1 on the image, the
+    tilted views (views 1… of :func:`view_params`) simulated from the image
+    resampled by that factor (:func:`working_scale`'s rule, area averaging);
+    their keypoints (each view's offsets taken in the resampled image) then
+    mapped back by :meth:`Features.to_original`. One pool for all views."""
+    h, w = image.shape
+    size = (max(MIN_IMAGE_SIDE, round(w * cfg.tilted_scale)),
+            max(MIN_IMAGE_SIDE, round(h * cfg.tilted_scale)))
+    small = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    sx, sy = size[0] / w, size[1] / h
+    images = [image if t == 1.0 else small for t in tilts[first:]]
+    per_view = _detect_views(images, cfg, tilts[first:], rolls[first:], progress, label)
+    views = np.arange(first, len(tilts))
+    full = [pv for v, pv in zip(views, per_view) if tilts[v] == 1.0]
+    scaled = [pv for v, pv in zip(views, per_view) if tilts[v] != 1.0]
+    n_full = len(full)  # view 0 (when not skipped) comes first in view order
+    parts = []
+    if n_full:
+        parts.append(_features(full, first, tilts, rolls, image.shape))
+    if scaled:
+        parts.append(_features(scaled, first + n_full, tilts, rolls, small.shape)
+                     .to_original(sx, sy, image.shape))
+    if len(parts) == 1:
+        return parts[0]
+    from .on_demand import concat_features
+    return concat_features(parts[0], parts[1])
+
+
+def _features(per_view, first: int, tilts, rolls, shape) -> Features:
+    """Features of the keypoints and descriptors of consecutive views from
+    ``first`` on, in the pixels of the image they were detected in."""
     per_view = [(v, k, d) for v, (k, d) in enumerate(per_view, start=first)
                 if len(k) and d is not None]
     n = sum(len(k) for _, k, _ in per_view)
@@ -322,7 +366,7 @@ def _detect(image: np.ndarray, cfg: MatchConfig, progress=None, label: str = "de
         return Features(np.zeros((0, 2)), np.zeros((0, 2, 2)),
                         np.zeros((0, 128), np.float32), np.zeros(0, np.int32),
                         np.zeros(0), np.zeros(0), np.zeros(0), tilts, rolls,
-                        tuple(image.shape))
+                        tuple(shape))
     kp = np.concatenate([_keypoint_arrays(k) for _, k, _ in per_view])
     desc = np.concatenate([d for _, _, d in per_view])
     xy, size, angle, response = kp[:, :2].copy(), kp[:, 2], kp[:, 3], kp[:, 4]
@@ -331,7 +375,7 @@ def _detect(image: np.ndarray, cfg: MatchConfig, progress=None, label: str = "de
     xy -= view_offsets(tilts, rolls)[view]
     frames = keypoint_frames(size, angle, tilts[view], rolls[view])
     return Features(xy, frames, np.ascontiguousarray(desc, dtype=np.float32), view,
-                    size, angle, response, tilts, rolls, tuple(image.shape))
+                    size, angle, response, tilts, rolls, tuple(shape))
 
 
 def match(image1, image2, config=None,

@@ -52,6 +52,15 @@ class MatchConfig:
         view* (for plain SIFT: in total); 0 keeps all.
     contrast_threshold : float
         SIFT's ``contrastThreshold``.
+    tilted_scale : float
+        ASIFT: the tilted views (t > 1) are simulated from the image resampled
+        by this factor (area averaging, as the working size), their keypoints
+        mapped back to the image (``x = (x' + ½)/s − ½``, frames
+        ``diag(1/sx, 1/sy) · F'``); the view t = 1 is always the image itself.
+        1 = every view from the image. 0.5 leaves out, on the tilted views,
+        the finest octave SIFT makes by doubling its input (SIFT doubles the
+        half image back to the image's own resolution): about a quarter of
+        their pixels and half of their keypoints.
     ratio : float
         Lowe's ratio test: keep a match when d1 < ratio · d2.
     ratio_neighbours : int
@@ -123,6 +132,7 @@ class MatchConfig:
     roll_step: float = 72.0
     n_features: int = 0
     contrast_threshold: float = 0.04
+    tilted_scale: float = 1.0
     ratio: float = 0.8
     ratio_neighbours: int = 4
     same_point_radius: float = 4.0
@@ -151,6 +161,9 @@ class MatchConfig:
         _check_number("roll_step", self.roll_step, low=0.0, strict=True)
         _check_int("n_features", self.n_features, low=0)
         _check_number("contrast_threshold", self.contrast_threshold, low=0.0)
+        _check_number("tilted_scale", self.tilted_scale, low=0.0, strict=True)
+        if self.tilted_scale > 1.0:
+            raise InputError(f"match tilted_scale must be in (0, 1], got {self.tilted_scale}")
         _check_number("ratio", self.ratio, low=0.0, strict=True)
         if self.ratio > 1.0:
             raise InputError(f"match ratio must be in (0, 1], got {self.ratio}")
