@@ -5,8 +5,9 @@ Each variant is a source tree and a set of ``[match]`` options. The script
 times what the match stage runs (``features.on_demand.match_on_demand`` of
 ``data_samples/corner_1.png``, ``corner_2.png``) in one child process per
 variant and round, the variants interleaved in every round, and records the
-wall and the CPU time (``time.process_time``: every thread of the child).
-Then, unless ``--no-accuracy``, it runs ``hafpipe run`` of the demo once per
+wall and the CPU time (``time.process_time``: every thread of the child);
+``--images A B`` times another pair instead. Then (the demo only, unless
+``--no-accuracy``) it runs ``hafpipe run`` of the demo once per
 variant and scores each plane found against ``data_samples/truth.json``: the
 mean transfer error of each method's H against the true H over the pixels of
 the true plane (``labels_1.png``), and the normal's angle to the true one.
@@ -68,10 +69,9 @@ def env_for(tree: str) -> dict:
     return env
 
 
-def time_once(tree: str, cfg: dict) -> dict:
-    p = subprocess.run([sys.executable, "-c", CHILD, str(SAMPLES / "corner_1.png"),
-                        str(SAMPLES / "corner_2.png"), json.dumps(cfg)], cwd=tree,
-                       env=env_for(tree), capture_output=True, text=True)
+def time_once(tree: str, cfg: dict, images) -> dict:
+    p = subprocess.run([sys.executable, "-c", CHILD, *map(str, images), json.dumps(cfg)],
+                       cwd=tree, env=env_for(tree), capture_output=True, text=True)
     if p.returncode:
         raise SystemExit(f"{tree}: {p.stderr.strip()[-400:]}")
     return json.loads(p.stdout.strip().splitlines()[-1])
@@ -120,12 +120,15 @@ def main(argv=None):
                     help="LABEL=TREE[:KEY=VALUE,…] (repeatable)")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--no-accuracy", action="store_true")
+    ap.add_argument("--images", nargs=2, metavar=("IMAGE1", "IMAGE2"),
+                    help="time these instead of the demo (no accuracy then)")
     args = ap.parse_args(argv)
     variants = [parse_variant(v) for v in args.variant]
     res = {label: [] for label, _, _ in variants}
     for r in range(args.rounds):
         for label, tree, cfg in variants:
-            d = time_once(tree, cfg)
+            d = time_once(tree, cfg, args.images or (SAMPLES / "corner_1.png",
+                                                     SAMPLES / "corner_2.png"))
             res[label].append(d)
             print(f"round {r + 1} {label}: wall {d['wall']:.2f} s, CPU {d['cpu']:.2f} s, "
                   f"{d['n']} matches, load {os.getloadavg()[0]:.1f}", flush=True)
@@ -138,7 +141,7 @@ def main(argv=None):
         c = [d["cpu"] for d in res[label]]
         print(f"| {label} | {res[label][0]['n']} | {min(w):.2f} | {statistics.median(w):.2f} "
               f"| {min(c):.2f} | {statistics.median(c):.2f} | {statistics.median(c) / base:.2f} |")
-    if args.no_accuracy:
+    if args.no_accuracy or args.images:
         return
     work = Path(tempfile.mkdtemp(prefix="hafpipe-match-options-"))
     for label, tree, cfg in variants:
