@@ -125,10 +125,11 @@ def main(argv=None):
     args = ap.parse_args(argv)
     variants = [parse_variant(v) for v in args.variant]
     res = {label: [] for label, _, _ in variants}
+    images = ([Path(p).resolve() for p in args.images] if args.images
+              else [SAMPLES / "corner_1.png", SAMPLES / "corner_2.png"])
     for r in range(args.rounds):
         for label, tree, cfg in variants:
-            d = time_once(tree, cfg, args.images or (SAMPLES / "corner_1.png",
-                                                     SAMPLES / "corner_2.png"))
+            d = time_once(tree, cfg, images)
             res[label].append(d)
             print(f"round {r + 1} {label}: wall {d['wall']:.2f} s, CPU {d['cpu']:.2f} s, "
                   f"{d['n']} matches, load {os.getloadavg()[0]:.1f}", flush=True)
