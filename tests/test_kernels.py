@@ -237,3 +237,81 @@ def test_bench_robustness_keeps_the_other_sections_of_speed_md(tmp_path):
     second = update_speed_file(p, "## A\n\ny\n")
     assert "## Matching\n\nm\n" in second and "## Render\n\nr\n" in second
     assert "y" in second and "\nx\n" not in second
+
+
+def _same_up_to_sign(H, Href):
+    """Largest relative difference of homographies (B, 3, 3) defined up to sign."""
+    s = np.where(np.sum(H * Href, axis=(-2, -1)) < 0, -1.0, 1.0)[..., None, None]
+    return _rel(H * s, Href)
+
+
+@pytest.mark.parametrize("method", ["dlt", "3pt", "ha", "haf"])
+@pytest.mark.parametrize("noise", [0.0, 1.0])
+def test_linear_solve_compiled_equals_reference(method, noise, reference):
+    # Problem.solve: minimal samples in a batch, LO-sized and tall (QR-first) sets,
+    # weighted by a per-member scale; and the points-only reference fit.
+    sc, x1, x2, A = _data(12, n=150, noise=noise)
+    pb = prepare(x1, x2, A, sc.F, method, point_sigma=1.0)
+    rng = np.random.default_rng(4)
+    k = pb.solver.sample_size
+    cases = [(np.array([rng.choice(150, k, replace=False) for _ in range(40)]), None),
+             (rng.choice(150, 14, replace=False), rng.uniform(0.1, 1.0, 14)),
+             (np.arange(150), rng.uniform(0.1, 1.0, 150)),
+             (np.arange(150), None)]
+    for idx, scale in cases:
+        out = {}
+        for ref in (False, True):
+            reference(ref)
+            out[ref] = pb.solve(idx, scale)
+        (H, ok), (Hr, okr) = out[False], out[True]
+        assert np.array_equal(ok, okr)
+        assert _same_up_to_sign(H, Hr) < TOL
+        if noise == 0.0:
+            Hp = pb.to_pixels(H)
+            assert _rel(Hp[np.asarray(ok)] if Hp.ndim == 3 else Hp, sc.H / sc.H[2, 2]) < 1e-7
+    out = {}
+    for ref in (False, True):
+        reference(ref)
+        out[ref] = pb.reference_fit(np.arange(150))
+    assert _same_up_to_sign(out[False], out[True]) < TOL
+
+
+def test_linear_solve_flags_a_degenerate_sample_as_the_reference_does(reference):
+    sc, x1, x2, A = _data(13, n=20)
+    x1 = x1.copy()
+    x2 = x2.copy()
+    x1[1], x2[1] = x1[0], x2[0]                # two copies of one point
+    x1[2] = 0.5 * (x1[0] + x1[3])              # three collinear points
+    x1[4], x1[5] = 0.5 * (x1[0] + x1[3]) + 0.1 * (x1[3] - x1[0]), x1[3] + (x1[3] - x1[0])
+    for method, idx in (("dlt", [[0, 1, 3, 6]]), ("dlt", [[0, 2, 3, 4]]),
+                        ("3pt", [[0, 2, 3], [0, 1, 7]])):
+        pb = prepare(x1, x2, A, sc.F, method, point_sigma=1.0)
+        out = {}
+        for ref in (False, True):
+            reference(ref)
+            out[ref] = pb.solve(np.array(idx))
+        assert np.array_equal(out[False][1], out[True][1])
+        assert not np.any(out[False][1])
+
+
+@pytest.mark.parametrize("scoring", ["msac", "magsac"])
+def test_evaluate_kernel_equals_residuals_loss_and_weights(scoring):
+    from hafpipe.robust.homography import HomographyEstimator
+    from hafpipe.robust.loss import make_loss
+
+    sc, x1, x2, A = _data(14, n=80, noise=1.0)
+    x2 = x2.copy()
+    x2[:30] += np.random.default_rng(1).uniform(-30, 30, (30, 2))
+    est = HomographyEstimator(prepare(x1, x2, A, None, "ha"))
+    loss = make_loss(scoring, 2.0)
+    H, ok = est.solve(np.arange(30, 80)[None])
+    raw, row, w, total, n_in = est.evaluate(H[0], loss)
+    ref = est.residuals(H)[0]
+    assert _rel(raw, ref) < TOL
+    assert _rel(row, loss.cost_(ref.copy())) < TOL
+    assert _rel(w, loss.weights(ref)) < TOL
+    assert total == pytest.approx(float(loss.cost_(ref.copy()).sum()), rel=TOL)
+    assert n_in == int(np.count_nonzero(ref < loss.inlier_t2))
+    assert 25 <= n_in <= 52                  # the 50 clean points, σ = 1 px, t = 2 px
+    raw, row, w, total, n_in = est.evaluate(np.zeros((3, 3)), loss)   # NaN everywhere
+    assert np.all(row == loss.t2) and np.all(w == 0.0) and n_in == 0

@@ -165,6 +165,20 @@ class HomographyEstimator:
                                       self._X1, self._u2, self._v2, float(self._inv_k2),
                                       kind, float(t2), table, out)
 
+    def evaluate(self, model, loss):
+        """(r² (N,), loss row (N,), IRLS weights (N,), Σ loss, inliers) of one
+        normalized model (3, 3) by the compiled kernel
+        (:func:`hafpipe.solvers.kernels.evaluate_transfer`): what
+        ``residuals``, ``loss.cost_`` and ``loss.weights`` give; None when the
+        kernels are off or the loss has no kernel form."""
+        spec = loss.kernel_tables() if kernels.use_kernels() else None
+        if spec is None:
+            return None
+        kind, t2, rho, wtab = spec
+        return kernels.evaluate_transfer(np.ascontiguousarray(model, dtype=np.float64),
+                                         self._X1, self._u2, self._v2, float(self._inv_k2),
+                                         kind, float(t2), rho, wtab, float(loss.inlier_t2))
+
     def sample_ok(self, idx):
         """Reject samples that no plane seen from the front of both cameras can give.
 

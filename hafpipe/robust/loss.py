@@ -98,6 +98,13 @@ class Loss:
         """IRLS weights in [0, 1] of squared residuals; 0 at and beyond τ_max."""
         return (r2 < self.t2).astype(np.float64)
 
+    def kernel_tables(self):
+        """(kind, τ_max², loss table, weight table) of this loss for the compiled
+        evaluation of one model (:func:`hafpipe.solvers.kernels.evaluate_transfer`),
+        or None when it has none."""
+        spec = self.kernel_spec()
+        return None if spec is None else spec + (_NO_TABLE,)
+
 
 class MsacLoss(Loss):
     """``ρ(r) = min(r², τ²)`` (``max_threshold`` is ignored: τ_max = τ)."""
@@ -137,6 +144,10 @@ class MagsacLoss(Loss):
     def kernel_spec(self):
         from ..solvers.kernels import LOSS_TABLE
         return LOSS_TABLE, self.t2, self._rho
+
+    def kernel_tables(self):
+        from ..solvers.kernels import LOSS_TABLE
+        return LOSS_TABLE, self.t2, self._rho, self._w
 
     def cost_(self, r2):
         # Tables are over s = r²/τ_max² ∈ [0, 1]; beyond 1 (and NaN) the loss is τ_max².

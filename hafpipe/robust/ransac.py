@@ -427,7 +427,10 @@ def _local_optimisation(estimator, model, cost_row, cost, loss: Loss, rng, itera
     t2 = loss.t2
     nref = 0
     mask = cost_row < t2
-    raw = estimator.residuals(np.asarray(model)[None])[0] if loss.weighted else None
+    wts = None
+    if loss.weighted:
+        ev = _evaluate(estimator, model, loss)
+        wts = ev[2] if ev[2] is not None else loss.weights(ev[0])
     for _ in range(iterations):
         members = np.flatnonzero(mask)
         if members.size <= k:
@@ -437,21 +440,19 @@ def _local_optimisation(estimator, model, cost_row, cost, loss: Loss, rng, itera
             fit = np.zeros_like(mask)
             fit[rng.choice(members, cap, replace=False)] = True
         if loss.weighted:
-            m2 = estimator.refine(fit, model, final=False,
-                                  weights=np.where(fit, loss.weights(raw), 0.0))
+            m2 = estimator.refine(fit, model, final=False, weights=np.where(fit, wts, 0.0))
         else:
             m2 = estimator.refine(fit, model, final=False)
         nref += 1
         if m2 is None:
             break
-        r2n = estimator.residuals(np.asarray(m2)[None])[0]
-        raw_n = r2n.copy() if loss.weighted else None
-        loss.cost_(r2n)
-        c2 = float(r2n.sum())
+        raw_n, r2n, w_n, c2, _ = _evaluate(estimator, m2, loss)
         if not c2 < cost:
             break
         new_mask = r2n < t2
-        model, cost_row, cost, raw = m2, r2n, c2, raw_n
+        model, cost_row, cost = m2, r2n, c2
+        if loss.weighted:
+            wts = w_n if w_n is not None else loss.weights(raw_n)
         if not loss.weighted and members.size <= cap and np.array_equal(new_mask, mask):
             break  # an exact re-fit of an unchanged set: converged
         mask = new_mask
@@ -467,10 +468,11 @@ def _final_irls(estimator, model, loss: Loss, min_support):
     ``refine(final=True, weights=w(r))`` (``repeat=True`` after the first),
     stopping when a round loses the minimum support (inliers below
     ``loss.threshold``) or fails. Returns (model, inliers, raw r², n_refits)."""
-    raw = estimator.residuals(np.asarray(model)[None])[0]
+    raw, _, w, _, _ = _evaluate(estimator, model, loss)
+    if w is None:
+        w = loss.weights(raw)
     nref = 0
     for round_ in range(FINAL_IRLS):
-        w = loss.weights(raw)
         fit = w > 0
         if np.count_nonzero(fit) < min_support:
             break
@@ -481,9 +483,24 @@ def _final_irls(estimator, model, loss: Loss, min_support):
         nref += 1
         if m2 is None:
             break
-        r2 = estimator.residuals(np.asarray(m2)[None])[0]
-        if np.count_nonzero(r2 < loss.inlier_t2) < min_support:
+        r2, _, w2, _, n_in = _evaluate(estimator, m2, loss)
+        if n_in < min_support:
             break
         model, raw = m2, r2
+        w = w2 if w2 is not None else loss.weights(raw)
     return model, raw < loss.inlier_t2, raw, nref
+
+
+def _evaluate(estimator, model, loss: Loss):
+    """(r² (N,), loss row (N,), IRLS weights (N,) or None, Σ loss, inliers) of
+    one model: the estimator's compiled ``evaluate`` when it has one (and it
+    does not decline), else ``residuals`` and the loss in numpy (weights None:
+    computed by the caller only where needed)."""
+    ev = getattr(estimator, "evaluate", None)
+    out = None if ev is None else ev(model, loss)
+    if out is not None:
+        return out
+    raw = estimator.residuals(np.asarray(model)[None])[0]
+    row = loss.cost_(raw.copy())
+    return raw, row, None, float(row.sum()), int(np.count_nonzero(raw < loss.inlier_t2))
 

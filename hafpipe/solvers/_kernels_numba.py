@@ -463,3 +463,258 @@ def affine_residuals2(H, x1, A, scale):
                 acc += d * d
         out[t] = acc
     return out
+
+
+# --------------------------------------------------------------------------
+# the linear solves of the solvers (dlt, 3pt, ha, haf) on index sets
+# --------------------------------------------------------------------------
+#: Solver kinds of :func:`linear_solve` (see :data:`hafpipe.solvers.kernels.SOLVE_KINDS`).
+SOLVE_DLT, SOLVE_3PT, SOLVE_HA, SOLVE_HAF = 0, 1, 2, 3
+_RANK_TOL = 1e-10      # _linear.RANK_TOL
+_QR_FIRST_ROWS = 64    # _linear.QR_FIRST_ROWS
+
+
+@njit(**_JIT)
+def _rows(kind, x1, x2, A, pw, aw, ids, scale, has_scale, B):
+    """The weighted design matrix of one index set into B (m, 9), in the row
+    order of ``_linear.flatten_rows(point rows, affine rows)``; returns m."""
+    k = ids.shape[0]
+    use_A = kind == SOLVE_HA or kind == SOLVE_HAF
+    for i in range(k):
+        t = ids[i]
+        u1, v1 = x1[t, 0], x1[t, 1]
+        u2, v2 = x2[t, 0], x2[t, 1]
+        w = pw[t] * scale[i] if has_scale else pw[t]
+        r = 2 * i
+        B[r, 0] = u1 * w
+        B[r, 1] = v1 * w
+        B[r, 2] = w
+        B[r, 3] = 0.0
+        B[r, 4] = 0.0
+        B[r, 5] = 0.0
+        B[r, 6] = -u1 * u2 * w
+        B[r, 7] = -v1 * u2 * w
+        B[r, 8] = -u2 * w
+        r += 1
+        B[r, 0] = 0.0
+        B[r, 1] = 0.0
+        B[r, 2] = 0.0
+        B[r, 3] = u1 * w
+        B[r, 4] = v1 * w
+        B[r, 5] = w
+        B[r, 6] = -u1 * v2 * w
+        B[r, 7] = -v1 * v2 * w
+        B[r, 8] = -v2 * w
+    m = 2 * k
+    if not use_A:
+        return m
+    for i in range(k):
+        t = ids[i]
+        u1, v1 = x1[t, 0], x1[t, 1]
+        w = aw[t] * scale[i] if has_scale else aw[t]
+        for q in range(4):
+            rr = q // 2
+            c = q % 2
+            a = A[t, rr, c]
+            row = m + 4 * i + q
+            for j in range(9):
+                B[row, j] = 0.0
+            B[row, 3 * rr + c] = 1.0
+            B[row, 6] = -a * u1
+            B[row, 7] = -a * v1
+            B[row, 8] = -a
+            B[row, 6 + c] -= x2[t, rr]
+            for j in range(9):
+                B[row, j] *= w
+    return m + 4 * k
+
+
+@njit(**_JIT)
+def _det3(H):
+    return (H[0, 0] * (H[1, 1] * H[2, 2] - H[1, 2] * H[2, 1])
+            - H[0, 1] * (H[1, 0] * H[2, 2] - H[1, 2] * H[2, 0])
+            + H[0, 2] * (H[1, 0] * H[2, 1] - H[1, 1] * H[2, 0]))
+
+
+@njit(**_JIT)
+def _nonsingular_k(H, x1, ids):
+    """``_linear._nonsingular(H, x1[ids])``."""
+    k = ids.shape[0]
+    cx = 0.0
+    cy = 0.0
+    for i in range(k):
+        cx += x1[ids[i], 0]
+        cy += x1[ids[i], 1]
+    cx /= k
+    cy /= k
+    y0 = H[0, 0] * cx + H[0, 1] * cy + H[0, 2]
+    y1 = H[1, 0] * cx + H[1, 1] * cy + H[1, 2]
+    s = H[2, 0] * cx + H[2, 1] * cy + H[2, 2]
+    n2 = 0.0
+    for r in range(2):
+        yr = y0 if r == 0 else y1
+        for c in range(2):
+            v = s * H[r, c] - yr * H[2, c]
+            n2 += v * v
+    q = abs(_det3(H)) * abs(s) / n2
+    return np.isfinite(q) and q > 1e-12
+
+
+@njit(**_JIT)
+def _qr_r(B, m):
+    """The R factor (p × p) of the Householder QR of B[:m] (m ≥ p columns),
+    LAPACK's unblocked ``dgeqr2`` (``dlarfg`` + ``dlarf``) in serial code:
+    the threaded LAPACK of tall QRs stalls on a loaded machine. B is overwritten."""
+    p = B.shape[1]
+    w = np.empty(p)
+    for j in range(p):
+        alpha = B[j, j]
+        xn = 0.0
+        for i in range(j + 1, m):
+            xn += B[i, j] * B[i, j]
+        if xn == 0.0:
+            continue                      # tau = 0: H_j = I
+        xn = np.sqrt(xn)
+        beta = -np.copysign(np.hypot(alpha, xn), alpha)
+        tau = (beta - alpha) / beta
+        f = 1.0 / (alpha - beta)
+        for i in range(j + 1, m):
+            B[i, j] *= f
+        B[j, j] = beta
+        # B[j:, j+1:] -= tau v (vᵀ B[j:, j+1:]), v = (1, B[j+1:, j])
+        for c in range(j + 1, p):
+            w[c] = B[j, c]
+        for i in range(j + 1, m):
+            vi = B[i, j]
+            for c in range(j + 1, p):
+                w[c] += vi * B[i, c]
+        for c in range(j + 1, p):
+            w[c] *= tau
+            B[j, c] -= w[c]
+        for i in range(j + 1, m):
+            vi = B[i, j]
+            for c in range(j + 1, p):
+                B[i, c] -= vi * w[c]
+    R = np.zeros((p, p))
+    for i in range(p):
+        for c in range(i, p):
+            R[i, c] = B[i, c]
+    return R
+
+
+@njit(**_JIT)
+def _solve_one(kind, x1, x2, A, pw, aw, ids, scale, has_scale, Mb, e, B, Hout):
+    """One weighted linear solve of ``kind`` on x[ids] into Hout (3, 3); ok."""
+    m = _rows(kind, x1, x2, A, pw, aw, ids, scale, has_scale, B)
+    if kind == SOLVE_DLT or kind == SOLVE_HA:
+        if m < 9:
+            for r in range(m, 9):
+                for j in range(9):
+                    B[r, j] = 0.0
+            m = 9
+        if m > _QR_FIRST_ROWS:
+            # tall: the 9 × 9 R of B = QR has B's singular values and vectors
+            _, sv, vt = np.linalg.svd(_qr_r(B, m), full_matrices=False)
+        else:
+            _, sv, vt = np.linalg.svd(B[:m], full_matrices=False)
+        ok = sv[sv.shape[0] - 2] > _RANK_TOL * sv[0]
+        last = vt.shape[0] - 1
+        for j in range(9):
+            Hout[j // 3, j % 3] = vt[last, j]
+    else:
+        C = np.empty((m, 3))
+        d = np.empty(m)
+        for r in range(m):
+            for j in range(3):
+                C[r, j] = B[r, j] * e[0] + B[r, 3 + j] * e[1] + B[r, 6 + j] * e[2]
+            s = 0.0
+            for j in range(9):
+                s += B[r, j] * Mb[j // 3, j % 3]
+            d[r] = -s
+        U, sv, vt = np.linalg.svd(C, full_matrices=False)
+        ok = sv[2] > _RANK_TOL * sv[0]
+        coef = np.zeros(3)
+        if ok:
+            for i in range(3):
+                s = 0.0
+                for r in range(m):
+                    s += U[r, i] * d[r]
+                coef[i] = s / (sv[i] if sv[i] > 0 else 1.0)
+        for j in range(3):
+            v = 0.0
+            for i in range(3):
+                v += vt[i, j] * coef[i]
+            for i in range(3):
+                Hout[i, j] = Mb[i, j] + e[i] * v
+    if ok:
+        ok = _nonsingular_k(Hout, x1, ids)
+    return ok
+
+
+@njit(**_JIT)
+def linear_solve(kind, x1, x2, A, pw, aw, idx, scale, has_scale, Mb, e):
+    """The solver ``kind``'s weighted linear solve of each index set (B, k).
+
+    ``x1``, ``x2`` (n, 2), ``A`` (n, 2, 2) (any for the point solvers),
+    ``pw``, ``aw`` (n,) row weights (aw any for the point solvers), ``idx``
+    (B, k) indices, ``scale`` (k,) per-member factors of both row weights
+    (with ``has_scale``), ``Mb``, ``e`` the F-compatible basis (3PT, HAF).
+    Returns (H (B, 3, 3), ok (B,)) as ``Problem.solve``.
+    """
+    nb, k = idx.shape
+    rows = 6 * k if (kind == SOLVE_HA or kind == SOLVE_HAF) else 2 * k
+    B = np.empty((max(rows, 9), 9))
+    H = np.empty((nb, 3, 3))
+    ok = np.empty(nb, np.bool_)
+    for b in range(nb):
+        ok[b] = _solve_one(kind, x1, x2, A, pw, aw, idx[b], scale, has_scale, Mb, e, B, H[b])
+    return H, ok
+
+
+@njit(**_JIT)
+def evaluate_transfer(h, X1, u2, v2, inv_k2, kind, t2, rho, wtab, inlier_t2):
+    """One model's squared transfer errors, loss row, IRLS weights and their sums.
+
+    ``h`` (3, 3) normalized homography, the rest as :func:`score_transfer`;
+    ``rho``, ``wtab`` the loss and weight tables (LOSS_TABLE; unused for
+    LOSS_MSAC, whose weight is 1 below the cut-off). Returns (r2 (N,),
+    loss (N,), weights (N,), Σ loss, inliers r2 < inlier_t2) — what
+    ``residuals``, ``loss.cost_`` and ``loss.weights`` give.
+    """
+    n = X1.shape[1]
+    m = rho.shape[0] - 1
+    inv_t2 = 1.0 / t2
+    raw = np.empty(n)
+    cost = np.empty(n)
+    wts = np.empty(n)
+    acc = 0.0
+    n_in = 0
+    for t in range(n):
+        x, y, z = X1[0, t], X1[1, t], X1[2, t]
+        w = inv_k2 / (h[2, 0] * x + h[2, 1] * y + h[2, 2] * z)
+        du = (h[0, 0] * x + h[0, 1] * y + h[0, 2] * z) * w - u2[t]
+        dv = (h[1, 0] * x + h[1, 1] * y + h[1, 2] * z) * w - v2[t]
+        r2 = du * du + dv * dv
+        raw[t] = r2
+        if r2 < inlier_t2:
+            n_in += 1
+        if kind == LOSS_MSAC:
+            c = r2 if r2 < t2 else t2
+            wt = 1.0 if r2 < t2 else 0.0
+        elif r2 < t2:
+            sx = r2 * inv_t2 * m
+            i = int(sx)
+            if i > m - 1:
+                i = m - 1
+            sx -= i
+            lo = rho[i]
+            c = (lo + sx * (rho[i + 1] - lo)) * t2
+            lo = wtab[i]
+            wt = lo + sx * (wtab[i + 1] - lo)
+        else:
+            c = t2
+            wt = 0.0
+        cost[t] = c
+        wts[t] = wt
+        acc += c
+    return raw, cost, wts, acc, n_in

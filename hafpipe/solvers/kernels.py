@@ -23,7 +23,16 @@ code:
   t weights and the outlier gate;
 * :func:`score_transfer` — RANSAC's scoring of a batch of models: the
   squared transfer errors and their robust loss (MSAC or the MAGSAC++
-  table) in one pass, without the (3B, N) intermediate arrays.
+  table) in one pass, without the (3B, N) intermediate arrays;
+* :func:`evaluate_transfer` — one model's squared transfer errors, loss row,
+  IRLS weights and their sums (the local optimisation and the final fits);
+* :func:`linear_solve` — the weighted linear solves of DLT, 3PT, HA and HAF
+  (:meth:`hafpipe.solvers.problem.Problem.solve`: a batch of minimal
+  samples, or one set) on index sets of the problem's arrays, with the
+  same rows, the same LAPACK SVD and the same singularity tests as
+  :mod:`hafpipe.solvers._linear`; a tall system is reduced by a serial
+  Householder QR first (LAPACK's ``dgeqr2`` steps: the threaded LAPACK QR
+  stalled for milliseconds on a loaded machine).
 
 Same arithmetic as the numpy reference up to the order of summation: the
 tests (``tests/test_kernels.py``) pin both to each other to 1e-9.
@@ -59,8 +68,8 @@ import os
 import numpy as np
 
 __all__ = ["ENABLED", "AVAILABLE", "normal_equations", "lm_loop", "affine_residuals2",
-           "score_transfer", "vce_loop", "warm_up", "use_kernels", "disabled",
-           "LOSS_MSAC", "LOSS_TABLE"]
+           "score_transfer", "vce_loop", "linear_solve", "evaluate_transfer", "warm_up", "use_kernels", "disabled",
+           "LOSS_MSAC", "LOSS_TABLE", "SOLVE_KINDS"]
 
 #: numba is installed (it is imported only when a kernel is first used, so
 #: that commands which never estimate do not pay its import).
@@ -73,7 +82,11 @@ ENABLED = AVAILABLE and os.environ.get("HAFPIPE_KERNELS", "numba").lower() != "n
 #: Loss kinds of :func:`score_transfer` (see :meth:`hafpipe.robust.loss.Loss.kernel_spec`).
 LOSS_MSAC, LOSS_TABLE = 0, 1
 
-_KERNELS = ("normal_equations", "lm_loop", "affine_residuals2", "score_transfer", "vce_loop")
+_KERNELS = ("normal_equations", "lm_loop", "affine_residuals2", "score_transfer", "vce_loop",
+            "linear_solve", "evaluate_transfer")
+
+#: Solver names → kinds of :func:`linear_solve`.
+SOLVE_KINDS = {"dlt": 0, "3pt": 1, "ha": 2, "haf": 3}
 
 
 def __getattr__(name):
@@ -136,4 +149,19 @@ def warm_up() -> float:
     for kind in (LOSS_MSAC, LOSS_TABLE):
         k.score_transfer(H[None].copy(), X.T.copy(), x2[:, 0].copy(), x2[:, 1].copy(), 1.0,
                          kind, 4.0, np.linspace(0.0, 1.0, 5), out)
+    for kind in (LOSS_MSAC, LOSS_TABLE):
+        tab = np.linspace(0.0, 1.0, 5)
+        k.evaluate_transfer(H, X.T.copy(), x2[:, 0].copy(), x2[:, 1].copy(), 1.0, kind, 4.0,
+                            tab, tab, 1.0)
+    # The solves with the argument types of a Problem's (read-only arrays).
+    from .problem import prepare
+
+    F = np.array([[0.0, -1.0, 0.2], [1.0, 0.0, -0.3], [-0.2, 0.3, 0.0]])
+    xa = np.array([[0.0, 0.0], [100.0, 0.0], [0.0, 100.0], [100.0, 100.0], [50.0, 20.0]])
+    for name in SOLVE_KINDS:
+        pb = prepare(xa, xa * 1.1, np.tile(np.eye(2) * 1.1, (5, 1, 1)), F, name)
+        pb.solve(np.array([[0, 1, 2, 3]]))
+        pb.solve(np.tile(np.arange(5), 15))
+        pb.solve(np.arange(4), np.ones(4))
+        pb.reference_fit(np.arange(5))
     return time.perf_counter() - t0

@@ -185,8 +185,27 @@ class Problem:
         :meth:`take`. Returns H in normalized coordinates (..., 3, 3) and
         ok (...,).
         """
+        if kernels.use_kernels():
+            return self._solve_compiled(self.solver.name, idx, scale,
+                                        (weighting or self.initial).row_w)
         x1, x2, A, pw, aw = self.take(idx, scale, weighting)
         return self.solver.solve(x1, x2, A, self.basis, pw, aw)
+
+    def _solve_compiled(self, name, idx, scale, row_w):
+        """:meth:`solve` (or the point solver ``name`` on this problem's
+        points) by the compiled kernel :func:`hafpipe.solvers.kernels.linear_solve`."""
+        idx = np.arange(self.n) if idx is None else np.asarray(idx, dtype=np.intp)
+        single = idx.ndim == 1
+        ids = idx[None] if single else idx
+        use_A = name in ("ha", "haf")
+        A = self.A if use_A else _NO_AFFINES
+        aw = row_w if use_A else _NO_WEIGHTS
+        has_scale = scale is not None
+        sc = np.asarray(scale, dtype=np.float64) if has_scale else _NO_WEIGHTS
+        M, e = self.basis if self.basis is not None else (_NO_M, _NO_E)
+        H, ok = kernels.linear_solve(kernels.SOLVE_KINDS[name], self.x1, self.x2, A,
+                                     self.point_w, aw, ids, sc, has_scale, M, e)
+        return (H[0], ok[0]) if single else (H, ok)
 
     def fit(self, idx=None, refine=True, weighting: AffineWeighting | None = None):
         """Linear solve, the automatic σ estimate, optional LM; normalized H or None.
@@ -383,6 +402,13 @@ class Problem:
         their residuals then measure their own error, not how far a fit
         dominated by them could bend towards them.
         """
+        if kernels.use_kernels():
+            m = self.n if idx is None else len(idx)
+            if m < (4 if self.basis is not None else 6):
+                return None
+            H, ok = self._solve_compiled("3pt" if self.basis is not None else "dlt", idx,
+                                         scale, None)
+            return H if ok else None
         x1, x2, _, pw, _ = self.take(idx, scale)
         if self.basis is not None:
             if x1.shape[0] < 4:
@@ -397,6 +423,12 @@ class Problem:
     def to_pixels(self, Hn):
         """Denormalize (..., 3, 3) and scale to H[2, 2] = 1."""
         return normalize_homography(self.norm.denormalize_homography(Hn))
+
+
+# Placeholder arguments of the compiled solve for what a solver does not read.
+_NO_AFFINES = np.zeros((1, 2, 2))
+_NO_WEIGHTS = np.zeros(1)
+_NO_M, _NO_E = np.zeros((3, 3)), np.zeros(3)
 
 
 def _frozen(a):
