@@ -603,6 +603,85 @@ def _qr_r(B, m):
 
 
 @njit(**_JIT)
+def _jacobi_svd(A, m, sv, V):
+    """Singular values (descending, into sv (n,)) and right singular vectors
+    (the columns of V (n, n), in the same order) of A[:m] (m × n), by one-sided
+    Jacobi rotations (Hestenes 1958; serial, a few µs at these sizes, where
+    LAPACK's call overhead is tens). A is overwritten by A V."""
+    n = A.shape[1]
+    for i in range(n):
+        for j in range(n):
+            V[i, j] = 0.0
+        V[i, i] = 1.0
+    # a pair is orthogonal at the rounding of its dot products (LAPACK's
+    # dgesvj uses √m·ε; m·ε is reached in fewer sweeps at these sizes)
+    tol = max(m, 1) * _EPS
+    # Columns below ε of the matrix's size are null to rounding: a rotation
+    # with one moves the other by less than ε (and it would never converge).
+    total = 0.0
+    for i in range(m):
+        for j in range(n):
+            total += A[i, j] * A[i, j]
+    tiny = (_EPS * _EPS) * total
+    for _sweep in range(30):
+        rotated = False
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                alpha = 0.0
+                beta = 0.0
+                gamma = 0.0
+                for i in range(m):
+                    ap = A[i, p]
+                    aq = A[i, q]
+                    alpha += ap * ap
+                    beta += aq * aq
+                    gamma += ap * aq
+                if (gamma == 0.0 or alpha <= tiny or beta <= tiny
+                        or abs(gamma) <= tol * np.sqrt(alpha * beta)):
+                    continue
+                rotated = True
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = np.copysign(1.0, zeta) / (abs(zeta) + np.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / np.sqrt(1.0 + t * t)
+                s = c * t
+                for i in range(m):
+                    ap = A[i, p]
+                    aq = A[i, q]
+                    A[i, p] = c * ap - s * aq
+                    A[i, q] = s * ap + c * aq
+                for i in range(n):
+                    vp = V[i, p]
+                    vq = V[i, q]
+                    V[i, p] = c * vp - s * vq
+                    V[i, q] = s * vp + c * vq
+        if not rotated:
+            break
+    for j in range(n):
+        acc = 0.0
+        for i in range(m):
+            acc += A[i, j] * A[i, j]
+        sv[j] = np.sqrt(acc)
+    # selection sort, descending, with V's columns (and A's)
+    for j in range(n - 1):
+        best = j
+        for l in range(j + 1, n):
+            if sv[l] > sv[best]:
+                best = l
+        if best != j:
+            tmp = sv[j]
+            sv[j] = sv[best]
+            sv[best] = tmp
+            for i in range(n):
+                tmp = V[i, j]
+                V[i, j] = V[i, best]
+                V[i, best] = tmp
+            for i in range(m):
+                tmp = A[i, j]
+                A[i, j] = A[i, best]
+                A[i, best] = tmp
+
+
+@njit(**_JIT)
 def _solve_one(kind, x1, x2, A, pw, aw, ids, scale, has_scale, Mb, e, B, Hout):
     """One weighted linear solve of ``kind`` on x[ids] into Hout (3, 3); ok."""
     m = _rows(kind, x1, x2, A, pw, aw, ids, scale, has_scale, B)
@@ -612,15 +691,16 @@ def _solve_one(kind, x1, x2, A, pw, aw, ids, scale, has_scale, Mb, e, B, Hout):
                 for j in range(9):
                     B[r, j] = 0.0
             m = 9
+        sv = np.empty(9)
+        V = np.empty((9, 9))
         if m > _QR_FIRST_ROWS:
             # tall: the 9 × 9 R of B = QR has B's singular values and vectors
-            _, sv, vt = np.linalg.svd(_qr_r(B, m), full_matrices=False)
+            _jacobi_svd(_qr_r(B, m), 9, sv, V)
         else:
-            _, sv, vt = np.linalg.svd(B[:m], full_matrices=False)
-        ok = sv[sv.shape[0] - 2] > _RANK_TOL * sv[0]
-        last = vt.shape[0] - 1
+            _jacobi_svd(B, m, sv, V)
+        ok = sv[7] > _RANK_TOL * sv[0]
         for j in range(9):
-            Hout[j // 3, j % 3] = vt[last, j]
+            Hout[j // 3, j % 3] = V[j, 8]
     else:
         C = np.empty((m, 3))
         d = np.empty(m)
@@ -631,19 +711,21 @@ def _solve_one(kind, x1, x2, A, pw, aw, ids, scale, has_scale, Mb, e, B, Hout):
             for j in range(9):
                 s += B[r, j] * Mb[j // 3, j % 3]
             d[r] = -s
-        U, sv, vt = np.linalg.svd(C, full_matrices=False)
+        sv = np.empty(3)
+        V = np.empty((3, 3))
+        _jacobi_svd(C, m, sv, V)           # C ← C V = U Σ
         ok = sv[2] > _RANK_TOL * sv[0]
         coef = np.zeros(3)
         if ok:
             for i in range(3):
                 s = 0.0
                 for r in range(m):
-                    s += U[r, i] * d[r]
-                coef[i] = s / (sv[i] if sv[i] > 0 else 1.0)
+                    s += C[r, i] * d[r]     # (U Σ)ᵀ d / σ² = Uᵀ d / σ
+                coef[i] = s / (sv[i] * sv[i])
         for j in range(3):
             v = 0.0
             for i in range(3):
-                v += vt[i, j] * coef[i]
+                v += V[j, i] * coef[i]
             for i in range(3):
                 Hout[i, j] = Mb[i, j] + e[i] * v
     if ok:
