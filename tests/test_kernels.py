@@ -315,3 +315,21 @@ def test_evaluate_kernel_equals_residuals_loss_and_weights(scoring):
     assert 25 <= n_in <= 52                  # the 50 clean points, σ = 1 px, t = 2 px
     raw, row, w, total, n_in = est.evaluate(np.zeros((3, 3)), loss)   # NaN everywhere
     assert np.all(row == loss.t2) and np.all(w == 0.0) and n_in == 0
+
+
+@pytest.mark.parametrize("method", ["dlt", "3pt", "ha", "haf"])
+@pytest.mark.parametrize("noise", [0.0, 1.0])
+def test_lm_fit_on_a_subset_compiled_equals_reference(method, noise, reference):
+    pb, x1, x2, A, pw, aw, Ht = _normalized(method, 15, noise, n=60)
+    rng = np.random.default_rng(5)
+    H0 = Ht + rng.normal(0, 1e-3, (3, 3))
+    idx = np.sort(rng.choice(60, 45, replace=False))
+    for scale in (None, rng.uniform(0.2, 1.0, 45)):
+        out = {}
+        for ref in (False, True):
+            reference(ref)
+            out[ref] = pb.lm_fit(H0, idx, scale, pb.initial)
+        assert _rel(out[False], out[True]) < TOL
+        if noise == 0.0:
+            H = out[False] / out[False][2, 2]
+            assert _rel(H, Ht / Ht[2, 2]) < 1e-8

@@ -16,7 +16,6 @@ from ..scratch import scratch
 from ..solvers import kernels
 from ..solvers.covariance import fit_covariance
 from ..solvers.problem import AffineWeighting, Problem, prepare
-from ..solvers.refine import lm_refine
 from ..types import check_count
 from .ransac import RansacResult, check_parameters, ransac
 
@@ -251,8 +250,7 @@ class HomographyEstimator:
         # LM (from the current model, close to the optimum already) or the
         # linear solve with the new weights.
         if repeat and model is not None and self.lm:   # σ kept from the first final fit
-            _, _, A, pw, aw = pb.take(idx, scale, self.weighting)
-            return lm_refine(model, pb.x1[idx], pb.x2[idx], A, pb.basis, pw, aw)
+            return pb.lm_fit(model, idx, scale, self.weighting)
         est = pb.estimate_affine_sigma(idx, scale, model, self.weighting)
         self.weighting = est.weighting
         if est.estimated and self.lm and est.fit is not None:
@@ -263,8 +261,7 @@ class HomographyEstimator:
                 return None
         if not self.lm:
             return model
-        _, _, A, pw, aw = pb.take(idx, scale, self.weighting)
-        return lm_refine(model, pb.x1[idx], pb.x2[idx], A, pb.basis, pw, aw)
+        return pb.lm_fit(model, idx, scale, self.weighting)
 
     @property
     def lo_sample_size(self) -> int:

@@ -800,3 +800,89 @@ def evaluate_transfer(h, X1, u2, v2, inv_k2, kind, t2, rho, wtab, inlier_t2):
         wts[t] = wt
         acc += c
     return raw, cost, wts, acc, n_in
+
+
+@njit(**_JIT)
+def lm_refine_on(H0, has_basis, Mb, e, x1, x2, A, has_A, pw, aw, idx, scale, has_scale,
+                 max_iterations, rtol):
+    """``lm_refine(H0, x1[idx], x2[idx], A[idx], basis, pw[idx]·scale, aw[idx]·scale)``
+    (no factors): the chart at H0, the LM loop, and H0 back unless the cost
+    dropped. Returns H (3, 3)."""
+    n = idx.shape[0]
+    X = np.empty((n, 3))
+    y = np.empty((n, 2))
+    Ak = np.empty((n if has_A else 1, 2, 2))
+    pk = np.empty(n)
+    ak = np.empty(n if has_A else 1)
+    for i in range(n):
+        t = idx[i]
+        f = scale[i] if has_scale else 1.0
+        X[i, 0] = x1[t, 0]
+        X[i, 1] = x1[t, 1]
+        X[i, 2] = 1.0
+        y[i, 0] = x2[t, 0]
+        y[i, 1] = x2[t, 1]
+        pk[i] = pw[t] * f
+        if has_A:
+            ak[i] = aw[t] * f
+            for r in range(2):
+                for c in range(2):
+                    Ak[i, r, c] = A[t, r, c]
+    if not has_A:
+        Ak[0, 0, 0] = 0.0
+        ak[0] = 0.0
+    base, P = _chart_k(H0, has_basis, Mb, e)
+    x, cost0, cost, N, r2p, Np, status = lm_loop(base, P, X, y, Ak, has_A, pk,
+                                                 pk if not has_A else ak,
+                                                 max_iterations, rtol, False)
+    if status == 1:
+        return H0.copy()
+    h = base + P @ x
+    if not cost < cost0 or not np.all(np.isfinite(h)):
+        return H0.copy()
+    return h.reshape(3, 3)
+
+
+@njit(**_JIT)
+def covariance_core(Hn, has_basis, Mb, e, x1, x2, A, has_A, pw, aw, idx):
+    """The numerics of :func:`hafpipe.solvers.covariance.fit_covariance` on
+    x[idx] at the normalized ``Hn``: (status, base (9,), P (9, p), N⁻¹ (p, p),
+    r2_point, r2_all, f_point (NaN for None)); status 0 ok, 1 a point mapped
+    to infinity (max |r| ≥ 1e6), 2 a singular normal matrix."""
+    n = idx.shape[0]
+    X = np.empty((n, 3))
+    y = np.empty((n, 2))
+    Ak = np.empty((n if has_A else 1, 2, 2))
+    pk = np.empty(n)
+    ak = np.empty(n if has_A else 1)
+    for i in range(n):
+        t = idx[i]
+        X[i, 0] = x1[t, 0]
+        X[i, 1] = x1[t, 1]
+        X[i, 2] = 1.0
+        y[i, 0] = x2[t, 0]
+        y[i, 1] = x2[t, 1]
+        pk[i] = pw[t]
+        if has_A:
+            ak[i] = aw[t]
+            for r in range(2):
+                for c in range(2):
+                    Ak[i, r, c] = A[t, r, c]
+    if not has_A:
+        Ak[0, 0, 0] = 0.0
+        ak[0] = 0.0
+    H1 = Hn / np.sqrt(np.sum(Hn * Hn))
+    base, P = _chart_k(H1, has_basis, Mb, e)
+    p = P.shape[1]
+    Hb = base.copy().reshape(3, 3)
+    r2_all, N, _, r2_point, Np, rmax = normal_equations(Hb, X, y, Ak, has_A, pk,
+                                                        ak if has_A else pk, P, True)
+    empty = np.zeros((p, p))
+    if not rmax < 1e6:
+        return 1, base, P, empty, r2_point, r2_all, np.nan
+    w = np.linalg.eigvalsh(N)
+    if not w[0] > 1e-12 * max(w[p - 1], 1e-300):
+        return 2, base, P, empty, r2_point, r2_all, np.nan
+    N_inv = np.linalg.inv(N)
+    f_point, _ = _factors_k(r2_point, r2_all, Np, N, pk, ak if has_A else pk, has_A)
+    return 0, base, P, N_inv, r2_point, r2_all, f_point

@@ -53,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
-from .refine import _broadcast_weights, _c, _chart, _factors, _kernel_args, _terms
+from .refine import _broadcast_weights, _c, _chart, _factors, _terms
 
 __all__ = ["HomographyCovariance", "fit_covariance", "homography_covariance",
            "transfer_covariance", "transfer_jacobian", "unit_vector",
@@ -181,28 +181,22 @@ def fit_covariance(problem, Hn, idx=None, weighting=None) -> HomographyCovarianc
     HomographyCovariance, or None when the normal matrix is singular or
     the estimate maps a point to infinity.
     """
+    Hn = np.asarray(Hn, dtype=np.float64)
+    if kernels.use_kernels():
+        return _fit_covariance_compiled(problem, Hn, idx, weighting)
     x1, x2, A, pw, aw = problem.take(idx, weighting=weighting)
     n = x1.shape[0]
     pw, aw = _broadcast_weights(n, A, pw, aw)
-    Hn = np.asarray(Hn, dtype=np.float64)
     base, P = _chart(Hn / np.linalg.norm(Hn), problem.basis)
     Hb = base.reshape(3, 3)            # the point of the chart: a multiple of Hn
     X = np.column_stack([x1, np.ones(n)])
-    if kernels.use_kernels():
-        x2k, Ak, has_A, pwk, awk = _kernel_args(x2, A, pw, aw)
-        r2_all, N, _, r2_point, N_point, rmax = kernels.normal_equations(
-            _c(Hb), X, x2k, Ak, has_A, pwk, awk, _c(P), True)
-        if not rmax < 1e6:
-            return None
-    else:
-        r, J = _terms(Hb, X, x2, A, pw, aw)
-        if not np.all(np.isfinite(r)) or np.any(np.abs(r) >= 1e6):
-            return None
-        Jp = J[:, :2].reshape(-1, 9) @ P
-        Jall = J.reshape(-1, 9) @ P
-        N, N_point = Jall.T @ Jall, Jp.T @ Jp
-        r2_point, r2_all = float(np.sum(r[:, :2] ** 2)), float(np.sum(r ** 2))
-    dof = P.shape[1]
+    r, J = _terms(Hb, X, x2, A, pw, aw)
+    if not np.all(np.isfinite(r)) or np.any(np.abs(r) >= 1e6):
+        return None
+    Jp = J[:, :2].reshape(-1, 9) @ P
+    Jall = J.reshape(-1, 9) @ P
+    N, N_point = Jall.T @ Jall, Jp.T @ Jp
+    r2_point, r2_all = float(np.sum(r[:, :2] ** 2)), float(np.sum(r ** 2))
     try:
         w = np.linalg.eigvalsh(N)
         if not w[0] > 1e-12 * max(w[-1], 1e-300):
@@ -211,6 +205,33 @@ def fit_covariance(problem, Hn, idx=None, weighting=None) -> HomographyCovarianc
     except np.linalg.LinAlgError:
         return None
     f_point, _ = _factors(r2_point, r2_all, N_point, N, pw, aw)
+    return _covariance(problem, Hn, base, P, N_inv, r2_all, f_point, pw, aw)
+
+
+def _fit_covariance_compiled(problem, Hn, idx, weighting):
+    """:func:`fit_covariance`'s sums, tests and inverses in one kernel call
+    (:func:`hafpipe.solvers.kernels.covariance_core`)."""
+    from .problem import _NO_AFFINES, _NO_E, _NO_M, _NO_WEIGHTS
+
+    idx = np.arange(problem.n) if idx is None else np.asarray(idx, dtype=np.intp)
+    has_A = problem.A is not None
+    row_w = (weighting or problem.initial).row_w if has_A else None
+    M, e = problem.basis if problem.basis is not None else (_NO_M, _NO_E)
+    status, base, P, N_inv, _, r2_all, f_point = kernels.covariance_core(
+        _c(Hn), problem.basis is not None, M, e, problem.x1, problem.x2,
+        problem.A if has_A else _NO_AFFINES, has_A, problem.point_w,
+        row_w if has_A else _NO_WEIGHTS, idx)
+    if status:
+        return None
+    return _covariance(problem, Hn, base, P, N_inv, r2_all,
+                       None if np.isnan(f_point) else float(f_point), problem.point_w[idx],
+                       None if row_w is None else row_w[idx])
+
+
+def _covariance(problem, Hn, base, P, N_inv, r2_all, f_point, pw, aw):
+    """The :class:`HomographyCovariance` from the inverse normal matrix in the
+    chart (base, P) at Hn: the variance factor, then pixels and the unit norm."""
+    dof = P.shape[1]
     m_all = 2 * np.count_nonzero(pw > 0) + (0 if aw is None else 4 * np.count_nonzero(aw > 0))
     redundancy = float(m_all - dof)
     if f_point is not None:

@@ -26,6 +26,10 @@ code:
   table) in one pass, without the (3B, N) intermediate arrays;
 * :func:`evaluate_transfer` — one model's squared transfer errors, loss row,
   IRLS weights and their sums (the local optimisation and the final fits);
+* :func:`lm_refine_on` — ``lm_refine`` on an index set of a problem's
+  arrays (the gather, the chart and the loop in one call; the final fits);
+* :func:`covariance_core` — the sums, tests and inverses of
+  :func:`hafpipe.solvers.covariance.fit_covariance` in one call;
 * :func:`linear_solve` — the weighted linear solves of DLT, 3PT, HA and HAF
   (:meth:`hafpipe.solvers.problem.Problem.solve`: a batch of minimal
   samples, or one set) on index sets of the problem's arrays, with the
@@ -68,7 +72,8 @@ import os
 import numpy as np
 
 __all__ = ["ENABLED", "AVAILABLE", "normal_equations", "lm_loop", "affine_residuals2",
-           "score_transfer", "vce_loop", "linear_solve", "evaluate_transfer", "warm_up", "use_kernels", "disabled",
+           "score_transfer", "vce_loop", "linear_solve", "evaluate_transfer", "lm_refine_on",
+           "covariance_core", "warm_up", "use_kernels", "disabled",
            "LOSS_MSAC", "LOSS_TABLE", "SOLVE_KINDS"]
 
 #: numba is installed (it is imported only when a kernel is first used, so
@@ -83,7 +88,7 @@ ENABLED = AVAILABLE and os.environ.get("HAFPIPE_KERNELS", "numba").lower() != "n
 LOSS_MSAC, LOSS_TABLE = 0, 1
 
 _KERNELS = ("normal_equations", "lm_loop", "affine_residuals2", "score_transfer", "vce_loop",
-            "linear_solve", "evaluate_transfer")
+            "linear_solve", "evaluate_transfer", "lm_refine_on", "covariance_core")
 
 #: Solver names → kinds of :func:`linear_solve`.
 SOLVE_KINDS = {"dlt": 0, "3pt": 1, "ha": 2, "haf": 3}
@@ -154,6 +159,7 @@ def warm_up() -> float:
         k.evaluate_transfer(H, X.T.copy(), x2[:, 0].copy(), x2[:, 1].copy(), 1.0, kind, 4.0,
                             tab, tab, 1.0)
     # The solves with the argument types of a Problem's (read-only arrays).
+    from .covariance import fit_covariance
     from .problem import prepare
 
     F = np.array([[0.0, -1.0, 0.2], [1.0, 0.0, -0.3], [-0.2, 0.3, 0.0]])
@@ -164,4 +170,8 @@ def warm_up() -> float:
         pb.solve(np.tile(np.arange(5), 15))
         pb.solve(np.arange(4), np.ones(4))
         pb.reference_fit(np.arange(5))
+        H0 = pb.solve(np.arange(5))[0]
+        pb.lm_fit(H0, np.arange(5), np.ones(5), pb.initial)
+        pb.lm_fit(H0)
+        fit_covariance(pb, H0, np.arange(5))
     return time.perf_counter() - t0

@@ -207,6 +207,25 @@ class Problem:
                                      self.point_w, aw, ids, sc, has_scale, M, e)
         return (H[0], ok[0]) if single else (H, ok)
 
+    def lm_fit(self, H0, idx=None, scale=None, weighting: AffineWeighting | None = None):
+        """:func:`hafpipe.solvers.refine.lm_refine` from ``H0`` on a subset, with the
+        row weights of :meth:`take` (compiled in one call when the kernels are on)."""
+        from .refine import lm_refine
+
+        if not kernels.use_kernels():
+            x1, x2, A, pw, aw = self.take(idx, scale, weighting)
+            return lm_refine(H0, x1, x2, A, self.basis, pw, aw)
+        idx = np.arange(self.n) if idx is None else np.asarray(idx, dtype=np.intp)
+        has_A = self.A is not None
+        has_scale = scale is not None
+        M, e = self.basis if self.basis is not None else (_NO_M, _NO_E)
+        return kernels.lm_refine_on(
+            np.ascontiguousarray(H0, dtype=np.float64), self.basis is not None, M, e,
+            self.x1, self.x2, self.A if has_A else _NO_AFFINES, has_A, self.point_w,
+            (weighting or self.initial).row_w if has_A else _NO_WEIGHTS, idx,
+            np.asarray(scale, dtype=np.float64) if has_scale else _NO_WEIGHTS, has_scale,
+            30, 1e-10)
+
     def fit(self, idx=None, refine=True, weighting: AffineWeighting | None = None):
         """Linear solve, the automatic σ estimate, optional LM; normalized H or None.
 
