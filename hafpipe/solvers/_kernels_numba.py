@@ -727,13 +727,6 @@ def _jacobi_svd(A, m, sv, V):
     # a pair is orthogonal at the rounding of its dot products (LAPACK's
     # dgesvj uses √m·ε; m·ε is reached in fewer sweeps at these sizes)
     tol = max(m, 1) * _EPS
-    # Columns below ε of the matrix's size are null to rounding: a rotation
-    # with one moves the other by less than ε (and it would never converge).
-    total = 0.0
-    for i in range(m):
-        for j in range(n):
-            total += A[i, j] * A[i, j]
-    tiny = (_EPS * _EPS) * total
     for _sweep in range(30):
         rotated = False
         for p in range(n - 1):
@@ -747,12 +740,15 @@ def _jacobi_svd(A, m, sv, V):
                     alpha += ap * ap
                     beta += aq * aq
                     gamma += ap * aq
-                if (gamma == 0.0 or alpha <= tiny or beta <= tiny
-                        or abs(gamma) <= tol * np.sqrt(alpha * beta)):
+                if gamma == 0.0 or abs(gamma) <= tol * np.sqrt(alpha * beta):
                     continue
-                rotated = True
                 zeta = (beta - alpha) / (2.0 * gamma)
                 t = np.copysign(1.0, zeta) / (abs(zeta) + np.sqrt(1.0 + zeta * zeta))
+                # A rotation by less than ε (a null column against a live
+                # one: never "orthogonal" by the test above) is applied but
+                # does not keep the sweeps going.
+                if abs(t) > _EPS:
+                    rotated = True
                 c = 1.0 / np.sqrt(1.0 + t * t)
                 s = c * t
                 for i in range(m):
