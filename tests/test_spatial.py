@@ -4,6 +4,7 @@ import itertools
 import numpy as np
 import pytest
 
+from hafpipe.geometry import apply_homography
 from hafpipe.robust import spatial
 from hafpipe.robust.merge import spatial_reassign
 from hafpipe.robust.sequential import segment_planes
@@ -148,3 +149,74 @@ def test_a_start_label_beyond_the_threshold_is_replaced():
     got = spatial.spatial_labelling(R, 1.0, G, 0.1, labels=np.array([0, 0, 1]))
     assert got[0] == 1 and got[2] in (0, -1) and got[2] != 1
     assert np.isfinite(spatial.potts_energy(R, got, 1.0, G, 0.1))
+
+
+
+def _facade_and_strip(rng, step_px, sigma=0.0):
+    """A facade of 20 × 15 points (x2 = H x1) and a strip of 5 rows (100
+    points) above it on a second plane whose transfer differs from the
+    facade's by ``step_px`` at the strip (a recessed band, or a strip whose
+    homography tilted to take points of the roof above it).
+    Returns (x1, x2, H_facade, labels: 0 facade, 1 strip)."""
+    g = np.stack(np.meshgrid(np.arange(20.0), np.arange(20.0)), -1).reshape(-1, 2) * 10 + 100
+    x1 = g + rng.uniform(-2, 2, g.shape)
+    H = np.array([[1.02, 0.01, 15.0], [0.005, 0.99, -8.0], [1e-5, 2e-5, 1.0]])
+    x2 = apply_homography(H, x1)
+    strip = x1[:, 1] < 150                      # the top 5 rows
+    x2[strip, 0] += step_px
+    x2 = x2 + rng.normal(0, sigma, x2.shape) if sigma else x2
+    return x1, x2, H, strip.astype(int)
+
+
+@pytest.mark.parametrize("step_px, merged", [(1.5, True), (5.0, False)])
+def test_label_cost_merges_a_plane_worth_fewer_points_than_min_support(step_px, merged):
+    """Exact data: the strip's 100 points 1.5 px from the facade's
+    homography cost 100 × (1.5 / 3)² = 25 outliers when the facade's H takes
+    them, fewer than min_support (60): the strip is not worth a label, and
+    it and the facade become one plane. The labels alone keep the split
+    (the Potts term's few boundary edges cost less than 25). At 5 px, beyond
+    the threshold, even the union's compromise H (half the step on each
+    side) costs more than 60: the strip is a plane of its own."""
+    x1, x2, H, lab = _facade_and_strip(np.random.default_rng(1), step_px)
+    from hafpipe.robust.merge import _fit, merge_cost
+    Hs = [_fit(x1[lab == k], x2[lab == k]) for k in (0, 1)]
+    G = spatial.neighbourhood_graph(x1, x2, 16)
+    H_union = _fit(x1, x2)
+    cost = merge_cost(x1, x2, Hs[0], Hs[1], H_union, lab == 0, lab == 1, 3.0)
+    H_off, got0 = spatial_reassign(x1, x2, Hs, lab, 3.0, 60, G, 0.06)
+    H_lc, got = spatial_reassign(x1, x2, Hs, lab, 3.0, 60, G, 0.06, label_cost=1.0)
+    assert len(H_off) == 2 and np.array_equal(got0, lab)
+    if merged:
+        assert cost < 60
+        assert len(H_lc) == 1 and np.all(got == 0)
+    else:
+        assert cost > 60
+        assert len(H_lc) == 2 and np.array_equal(got, lab)
+
+
+def test_label_cost_merges_a_split_plane_under_noise():
+    """The same with noise (σ = 0.3 px) and the strip 1.5 px off: merged,
+    every point on the one plane, whose H maps every point within 1 px of
+    the facade's (a least-squares compromise between the two)."""
+    rng = np.random.default_rng(2)
+    x1, x2, H, lab = _facade_and_strip(rng, 1.5, sigma=0.3)
+    from hafpipe.robust.merge import _fit
+    Hs = [_fit(x1[lab == k], x2[lab == k]) for k in (0, 1)]
+    G = spatial.neighbourhood_graph(x1, x2, 16)
+    H_off, _ = spatial_reassign(x1, x2, Hs, lab, 3.0, 60, G, 0.06)
+    assert len(H_off) == 2
+    H_lc, got = spatial_reassign(x1, x2, Hs, lab, 3.0, 60, G, 0.06, label_cost=1.0)
+    assert len(H_lc) == 1 and np.mean(got == 0) > 0.99
+    assert np.max(np.linalg.norm(apply_homography(H_lc[0], x1) - apply_homography(H, x1),
+                                 axis=1)) < 1.5
+
+
+def test_label_cost_keeps_distinct_planes():
+    """Planes of random scenes (distinct by construction), one of only 40
+    points: a label cost of one min_support merges none of them."""
+    for seed in (3, 5):
+        x1, x2, _, _, lab, Hs = multi_plane_scene(seed, sizes=(150, 120, 40), n_outliers=30)
+        G = spatial.neighbourhood_graph(x1, x2, 16)
+        H2, got = spatial_reassign(x1, x2, list(Hs), lab, 3.0, 20, G, 0.05, label_cost=1.0)
+        assert len(H2) == len(Hs)
+        assert np.mean(got == lab) > 0.98

@@ -57,7 +57,11 @@ Segmentation (method ``ha``, the default)
    where two planes meet, which both map within the assignment threshold,
    goes with its neighbours. With ``min_coherence`` > 0, step 1 also rejects
    or regrows a hypothesis whose inliers are not one region
-   (:func:`hafpipe.robust.sequential.segment_planes`). Both settings are the
+   (:func:`hafpipe.robust.sequential.segment_planes`). With
+   ``merge_label_cost`` > 0, once the labels are stable, two planes that one
+   homography explains at a cost (:func:`hafpipe.robust.merge.merge_cost`,
+   at the search threshold) below ``merge_label_cost × min_support``
+   outliers become one, and the rounds start again. The settings are the
    pipeline's defaults (``[segment]``), chosen by ``hafpipe eval crossval
    --adelaide … --planes …`` (docs/results/crossval-segment.*.md).
 

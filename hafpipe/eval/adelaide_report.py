@@ -113,7 +113,8 @@ def markdown(result) -> str:
                  f"{100 * o.merge_max_lost:g} % of the union is lost and the mixing index is ≥ "
                  f"{o.merge_min_mixing:g} ({o.mixing_neighbours}-NN); spatial term "
                  f"λ = {o.spatial_weight:g} on the {o.spatial_neighbours}-NN graph, "
-                 f"coherence ≥ {o.min_coherence:g}; ACs refined "
+                 f"coherence ≥ {o.min_coherence:g}, label cost {o.merge_label_cost:g} × "
+                 f"min support; ACs refined "
                  f"(patch radius {o.refine_patch_radius:g} px, NCC ≥ {o.refine_min_ncc:g})"
                  + ("" if result.refined_acs else " — refinement unavailable: neighbour fits")
                  + f". {result.seeds} seed(s) per method; errors are means over seeds, "

@@ -34,6 +34,10 @@ class AdelaideOptions:
     merge_max_lost : float — share of the union a merged plane may leave
         beyond the assignment threshold.
     merge_min_mixing : float — smallest :func:`mixing_index` of a merge.
+    merge_label_cost : float — a pair also merges when one H explains it at
+        a cost below this × ``min_support`` outliers more
+        (:func:`hafpipe.robust.merge.merge_cost`; 0: off); the pipeline's
+        ``segment.merge_label_cost``.
     mixing_neighbours : int — k of the k-NN graph of the mixing index.
     neighbour_k : int — neighbours of the local affine fits.
     refine_patch_radius : float — px, patch half-size of the refinement.
@@ -55,6 +59,7 @@ class AdelaideOptions:
     reassign_iterations: int = 20
     merge_max_lost: float = 0.05
     merge_min_mixing: float = 0.5
+    merge_label_cost: float = 0.0
     mixing_neighbours: int = 6
     neighbour_k: int = 8
     refine_patch_radius: float = 15.0
@@ -79,6 +84,8 @@ class AdelaideOptions:
             raise InputError(f"merge_max_lost must be in [0, 1), got {self.merge_max_lost}")
         if not self.merge_min_mixing >= 0.0:
             raise InputError(f"merge_min_mixing must be ≥ 0, got {self.merge_min_mixing}")
+        if not (math.isfinite(self.merge_label_cost) and self.merge_label_cost >= 0.0):
+            raise InputError(f"merge_label_cost must be ≥ 0, got {self.merge_label_cost}")
         if not (math.isfinite(self.spatial_weight) and self.spatial_weight >= 0.0):
             raise InputError(f"spatial_weight must be ≥ 0, got {self.spatial_weight}")
         if not 0.0 <= self.min_coherence <= 1.0:
@@ -339,7 +346,8 @@ def segment(x1, x2, acs: SequenceACs | None, method: str = DEFAULT_METHOD,
             G = neighbourhood_graph(x1, x2, options.spatial_neighbours)
             Hs, labels = spatial_reassign(x1, x2, Hs, labels, options.assign_threshold,
                                           options.min_support, G, options.spatial_weight,
-                                          scale=options.find_threshold)
+                                          scale=options.find_threshold,
+                                          label_cost=options.merge_label_cost)
     seconds = time.perf_counter() - t0
     H = np.array(Hs, np.float64).reshape(-1, 3, 3)
     return Segmentation(labels=np.asarray(labels, np.int64), homographies=H,

@@ -8,9 +8,9 @@ the ``[segment]`` section, on the same data and seeds:
   of the default method (``ha``) per sequence, the mean over the seeds. The
   option must be one of :class:`~hafpipe.eval.adelaide_segment.AdelaideOptions`
   of the same name (``spatial_weight``, ``spatial_neighbours``,
-  ``min_coherence``, ``merge_min_mixing``): the evaluation keeps its own
-  thresholds (4 px search, 10 px assignment, the literature's), the
-  option's value is the only change.
+  ``min_coherence``, ``merge_min_mixing``, ``merge_label_cost``): the
+  evaluation keeps its own thresholds (4 px search, 10 px assignment, the
+  literature's), the option's value is the only change.
 * ``planes`` (``eval planes``, a calibrated VGG sequence): ``hafpipe run``
   on every consecutive pair with ``--set segment.KEY=VALUE`` (the run
   folders are shared, so only the segment stage and those after it run
@@ -95,8 +95,8 @@ def _check_adelaide_option(option_key):
 
     if option_key not in {f.name for f in dataclasses.fields(AdelaideOptions)}:
         raise InputError(f"segment.{option_key} is not a setting of eval adelaide "
-                         "(cross-validate spatial_weight, spatial_neighbours, min_coherence "
-                         "or merge_min_mixing on it)")
+                         "(cross-validate spatial_weight, spatial_neighbours, min_coherence, "
+                         "merge_min_mixing or merge_label_cost on it)")
 
 
 def _planes_errors(option, values, folder, preset, runs_dir, progress):

@@ -5,8 +5,10 @@ These steps make the final labelling cleaner: every point goes to its
 nearest plane (within an assignment threshold that may be looser than the
 search threshold), planes are refitted on their points until the labels are
 stable, and planes that one homography explains and whose points interleave
-(one plane split in two) are merged. Fits are DLT + LM on all points of a
-plane (they are inliers by construction).
+(one plane split in two) are merged; with a label cost, the spatial loop
+also merges two planes that one homography explains nearly as well as their
+own two (:func:`spatial_reassign`, :func:`merge_cost`). Fits are DLT + LM on
+all points of a plane (they are inliers by construction).
 """
 from __future__ import annotations
 
@@ -109,6 +111,33 @@ def _robust_fit(x1, x2, threshold, rounds=3):
     return H
 
 
+def merge_cost(x1, x2, H_a, H_b, H_union, in_a, in_b, threshold) -> float:
+    """How much worse one homography explains two planes' points than their own two do.
+
+    The truncated quadratic cost ``Σ min(r² / t², 1)`` (an outlier costs 1)
+    of the union's points under ``H_union``, minus that of plane a's points
+    under ``H_a`` and plane b's under ``H_b``.
+
+    Parameters
+    ----------
+    x1, x2 : (N, 2); H_a, H_b, H_union : (3, 3);
+    in_a, in_b : (N,) bool, the two planes' points; threshold : px (t).
+
+    Returns
+    -------
+    float, in units of one outlier (≥ 0 when the planes' own homographies
+    fit their points at least as well as the union's).
+    """
+    t2 = float(threshold) ** 2
+
+    def cost(H, sel):
+        r = transfer_error(H, x1[sel], x2[sel])
+        r2 = np.where(np.isfinite(r), r * r, np.inf)
+        return float(np.minimum(r2 / t2, 1.0).sum())
+
+    return cost(H_union, in_a | in_b) - cost(H_a, in_a) - cost(H_b, in_b)
+
+
 def merge_interleaved(x1, x2, homographies, labels, threshold, min_support,
                       max_lost=0.05, min_mixing=0.5, neighbours=6, reassign_rounds=20):
     """Merge pairs of planes that one homography explains and that interleave.
@@ -123,6 +152,10 @@ def merge_interleaved(x1, x2, homographies, labels, threshold, min_support,
     (:func:`reassign_and_refit`), and the search repeats until no pair
     qualifies. Distinct planes that meet along a line are not interleaved
     (mixing near 0) and stay apart.
+
+    Pairs that one homography explains nearly as well as their own two,
+    interleaved or not, are merged by the label cost of
+    :func:`spatial_reassign`.
 
     Returns
     -------
@@ -156,8 +189,34 @@ def merge_interleaved(x1, x2, homographies, labels, threshold, min_support,
     return Hs, labels
 
 
+def cheapest_merge(x1, x2, homographies, labels, threshold, max_cost):
+    """The pair of planes one homography explains most cheaply, if below ``max_cost``.
+
+    Every pair's union is fitted (:func:`_robust_fit`) and priced by
+    :func:`merge_cost`.
+
+    Returns
+    -------
+    ``(cost, a, b, H)`` of the cheapest pair with cost < ``max_cost``, or None.
+    """
+    best = None
+    labels = np.asarray(labels)
+    for a in range(len(homographies)):
+        for b in range(a + 1, len(homographies)):
+            in_a, in_b = labels == a, labels == b
+            if in_a.sum() + in_b.sum() < 4:
+                continue
+            H = _robust_fit(x1[in_a | in_b], x2[in_a | in_b], threshold)
+            if H is None:
+                continue
+            c = merge_cost(x1, x2, homographies[a], homographies[b], H, in_a, in_b, threshold)
+            if c < max_cost and (best is None or c < best[0]):
+                best = (c, a, b, H)
+    return best
+
+
 def spatial_reassign(x1, x2, homographies, labels, threshold, min_support, graph, weight,
-                     max_rounds=10, scale=None):
+                     max_rounds=10, scale=None, label_cost=0.0, max_merges=4):
     """Spatially coherent labels and refits, alternated (PEARL's loop).
 
     Each round labels the points by :func:`hafpipe.robust.spatial.
@@ -176,17 +235,46 @@ def spatial_reassign(x1, x2, homographies, labels, threshold, min_support, graph
     weight : λ (0: the labels of :func:`reassign_and_refit`);
     scale : px, the residual of unit cost (the search threshold; default
         ``threshold``).
+    label_cost : 0 (off) or the cost of a plane, in units of
+        ``min_support`` outliers: when the labels are stable, the pair that
+        one homography explains at a :func:`merge_cost` below it
+        (:func:`cheapest_merge`) becomes one plane and the rounds start
+        again, up to ``max_merges`` times (the label cost of PEARL and
+        Progressive-X, tried on pairs of planes).
 
     Returns
     -------
     homographies : list of (3, 3); labels : (N,) int (−1 outlier).
     """
-    from .spatial import spatial_labelling
-
     Hs = [np.asarray(H, np.float64) for H in homographies]
     labels = np.asarray(labels, np.int64)
     if weight <= 0 or len(Hs) < 2:
         return Hs, labels
+    for _ in range(max_merges + 1):
+        Hs, labels = _spatial_rounds(x1, x2, Hs, labels, threshold, min_support, graph,
+                                     weight, max_rounds, scale)
+        if label_cost <= 0 or len(Hs) < 2:
+            break
+        # priced at the inlier scale (the search threshold), not the assignment's
+        pair = cheapest_merge(x1, x2, Hs, labels, threshold if scale is None else scale,
+                              label_cost * min_support)
+        if pair is None:
+            break
+        c, a, b, H = pair
+        log.debug("spatial: merging planes %d and %d (cost %.1f)", a, b, c)
+        keep = [j for j in range(len(Hs)) if j not in (a, b)]
+        remap = np.full(len(Hs) + 1, -1)       # −1 stays −1 (last entry)
+        remap[keep] = np.arange(len(keep))
+        remap[[a, b]] = len(keep)
+        Hs, labels = [Hs[j] for j in keep] + [H], remap[labels]
+    return Hs, labels
+
+
+def _spatial_rounds(x1, x2, Hs, labels, threshold, min_support, graph, weight, max_rounds,
+                    scale):
+    """The relabel / drop / refit rounds of :func:`spatial_reassign`."""
+    from .spatial import spatial_labelling
+
     for _ in range(max_rounds):
         R = _residuals(Hs, x1, x2)
         new = spatial_labelling(R, threshold, graph, weight, labels, scale=scale)

@@ -13,8 +13,12 @@ coherent: a graph cut with a Potts term on the k-NN graph of the
 correspondences in both images (:mod:`hafpipe.robust.spatial`), alternated
 with refits, moves points near a plane boundary to the plane of their
 neighbours; ``segment.min_coherence`` > 0 has the search reject or regrow a
-hypothesis whose inliers are not one region. Planes are numbered by
-decreasing support.
+hypothesis whose inliers are not one region; ``segment.merge_label_cost`` > 0
+makes each plane pay a label cost: two planes that one homography explains
+at less than ``merge_label_cost × min_support`` outliers' worth of extra cost
+become one (:func:`hafpipe.robust.merge.spatial_reassign`; a strip of a
+facade whose own H tilted to take a few points of the roof above it is that
+facade). Planes are numbered by decreasing support.
 
 The candidates are F's inliers (``segment.use_fundamental_inliers``), except
 in a planar scene whose F came from the matches (``fundamental.npz``
@@ -148,7 +152,8 @@ def run(job) -> Planes:
         t_assign = section["assign_threshold"] or section["threshold"]
         G = neighbourhood_graph(xc1, xc2, section["spatial_neighbours"])
         Hs, lab = spatial_reassign(xc1, xc2, Hs, lab, t_assign, min_support, G,
-                                   section["spatial_weight"], scale=section["threshold"])
+                                   section["spatial_weight"], scale=section["threshold"],
+                                   label_cost=section["merge_label_cost"])
     if not len(Hs):  # the refit can drop every plane below min_support
         raise NoPlaneError("no plane found: no plane kept the minimum support "
                            f"of {min_support} matches after reassignment")
