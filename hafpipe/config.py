@@ -68,7 +68,7 @@ DEFAULTS: dict[str, dict] = {
         "merge": True,            # reassign to the nearest plane, merge planes split in two
         "assign_threshold": 0.0,  # px for the reassignment (0 = threshold)
         "merge_min_mixing": 0.5,  # merge two planes one H explains if this interleaved
-        "merge_label_cost": 0.0,  # …or if one H costs < this × min_support outliers more (0: off)
+        "merge_label_cost": 1.0,  # …or if one H costs < this × min_support outliers more (0: off)
         "spatial_weight": 0.06,   # Potts weight of disagreeing neighbours (0: nearest plane)
         "spatial_neighbours": 16,  # k of the joint (x1, x2) k-NN graph of both spatial rules
         "min_coherence": 0.5,     # share of a plane's inliers its largest connected part holds

@@ -59,7 +59,7 @@ class AdelaideOptions:
     reassign_iterations: int = 20
     merge_max_lost: float = 0.05
     merge_min_mixing: float = 0.5
-    merge_label_cost: float = 0.0
+    merge_label_cost: float = 1.0
     mixing_neighbours: int = 6
     neighbour_k: int = 8
     refine_patch_radius: float = 15.0
