@@ -20,15 +20,6 @@ def _accumulate(H, X, x2, A, has_A, pw, aw, M, b, Mp, want_point):
     Returns (cost, r2_point, max |r|) with non-finite residuals counted as
     ``_BIG`` and their Jacobian rows as zero (as :func:`refine._terms`);
     max |r| is inf when a residual was non-finite.
-
-    Every term of a correspondence has its Jacobian row in the span of
-    ``xs = x/s`` and the unit vectors ``e_c`` within the columns of its
-    image-2 row ``rr`` (3rr…3rr+2) and within the columns 6…8: a point term
-    ``(w xs, −p_rr w xs)``, an affine term ``(rr, c)``
-    ``(−h3c f xs + f e_c, g xs − p_rr f e_c)`` (see :func:`refine._terms`).
-    So the terms' sums are accumulated as the few coefficients of those
-    products per correspondence, then expanded into the 9 × 9 blocks once
-    (about a fifth of the updates of one outer product per term).
     """
     n = X.shape[0]
     for i in range(9):
@@ -39,24 +30,8 @@ def _accumulate(H, X, x2, A, has_A, pw, aw, M, b, Mp, want_point):
     cost = 0.0
     r2p = 0.0
     rmax = 0.0
-    xs = np.empty(3)
-    # per image-2 row rr: Σα², Σαγ, Σαr; per (rr, c): αβ, β², αδ, βγ, βδ, βr
-    Aa = np.empty(2)
-    Dg = np.empty(2)
-    Ar = np.empty(2)
-    Bc = np.empty((2, 2))
-    Cc = np.empty((2, 2))
-    Ec = np.empty((2, 2))
-    Gc = np.empty((2, 2))
-    Kc = np.empty((2, 2))
-    Brc = np.empty((2, 2))
-    # columns 6…8: Σγ², Σγr; per c: Σγδ, Σδ², Σδr
-    Rc = np.empty(2)
-    Sc = np.empty(2)
-    Drc = np.empty(2)
-    Pa = np.empty(2)    # the point terms' α², αγ, γ² (for Mp)
-    Pd = np.empty(2)
-    Pq = np.empty(2)
+    val = np.empty(6)
+    b_unused = np.zeros(9)
     for t in range(n):
         x0, x1_, x2_ = X[t, 0], X[t, 1], X[t, 2]
         q0 = H[0, 0] * x0 + H[0, 1] * x1_ + H[0, 2] * x2_
@@ -65,141 +40,55 @@ def _accumulate(H, X, x2, A, has_A, pw, aw, M, b, Mp, want_point):
         inv_s = 1.0 / q2
         p0 = q0 * inv_s
         p1 = q1 * inv_s
-        xs[0] = x0 * inv_s
-        xs[1] = x1_ * inv_s
-        xs[2] = x2_ * inv_s
+        xs0, xs1, xs2 = x0 * inv_s, x1_ * inv_s, x2_ * inv_s
         w = pw[t]
-        Q = 0.0
-        Gr = 0.0
-        live = False        # a finite term (else nothing to expand: xs may be inf)
-        for c in range(2):
-            Rc[c] = 0.0
-            Sc[c] = 0.0
-            Drc[c] = 0.0
-        for rr in range(2):
-            prr = p0 if rr == 0 else p1
-            Aa[rr] = 0.0
-            Dg[rr] = 0.0
-            Ar[rr] = 0.0
-            Pa[rr] = 0.0
-            Pd[rr] = 0.0
-            Pq[rr] = 0.0
-            for c in range(2):
-                Bc[rr, c] = 0.0
-                Cc[rr, c] = 0.0
-                Ec[rr, c] = 0.0
-                Gc[rr, c] = 0.0
-                Kc[rr, c] = 0.0
-                Brc[rr, c] = 0.0
-            # the point term of row rr
-            r = (prr - x2[t, rr]) * w
-            if not np.isfinite(r):
-                cost += _BIG * _BIG
-                r2p += _BIG * _BIG
-                rmax = np.inf
+        R = 6 if has_A else 2
+        for k in range(R):
+            if k < 2:
+                pk = p0 if k == 0 else p1
+                r = (pk - x2[t, k]) * w
+                base = 3 * k
+                val[0] = xs0 * w
+                val[1] = xs1 * w
+                val[2] = xs2 * w
+                val[3] = -pk * val[0]
+                val[4] = -pk * val[1]
+                val[5] = -pk * val[2]
             else:
-                ar = abs(r)
-                if ar > rmax:
-                    rmax = ar
-                cost += r * r
-                r2p += r * r
-                live = True
-                al = w
-                ga = -prr * w
-                Aa[rr] += al * al
-                Dg[rr] += al * ga
-                Ar[rr] += al * r
-                Q += ga * ga
-                Gr += ga * r
-                Pa[rr] = al * al
-                Pd[rr] = al * ga
-                Pq[rr] = ga * ga
-            if not has_A:
-                continue
-            wa = aw[t]
-            f = wa * inv_s
-            for c in range(2):
+                kk = k - 2
+                rr = kk // 2
+                c = kk % 2
+                prr = p0 if rr == 0 else p1
                 h3c = H[2, c]
                 a = (H[rr, c] - h3c * prr) * inv_s
+                wa = aw[t]
                 r = (a - A[t, rr, c]) * wa
-                if not np.isfinite(r):
-                    cost += _BIG * _BIG
-                    rmax = np.inf
-                    continue
-                ar = abs(r)
-                if ar > rmax:
-                    rmax = ar
-                cost += r * r
-                live = True
-                al = -h3c * f
-                be = f
-                ga = (h3c * prr * inv_s - a) * wa
-                de = -prr * f
-                Aa[rr] += al * al
-                Dg[rr] += al * ga
-                Ar[rr] += al * r
-                Bc[rr, c] = al * be
-                Cc[rr, c] = be * be
-                Ec[rr, c] = al * de
-                Gc[rr, c] = be * ga
-                Kc[rr, c] = be * de
-                Brc[rr, c] = be * r
-                Q += ga * ga
-                Gr += ga * r
-                Rc[c] += ga * de
-                Sc[c] += de * de
-                Drc[c] += de * r
-        if not live:
-            continue
-        # expand into the upper triangle of M (row ≤ column) and b
-        for rr in range(2):
-            base = 3 * rr
-            for u in range(3):
-                xu = xs[u]
-                bu = Ar[rr] * xu
-                if u < 2:
-                    bu += Brc[rr, u]
-                b[base + u] += bu
-                for v in range(u, 3):
-                    val = Aa[rr] * xu * xs[v]
-                    if v < 2:
-                        val += Bc[rr, v] * xu
-                    if u < 2:
-                        val += Bc[rr, u] * xs[v]
-                        if u == v:
-                            val += Cc[rr, u]
-                    M[base + u, base + v] += val
-                for v in range(3):
-                    val = Dg[rr] * xu * xs[v]
-                    if v < 2:
-                        val += Ec[rr, v] * xu
-                    if u < 2:
-                        val += Gc[rr, u] * xs[v]
-                        if u == v:
-                            val += Kc[rr, u]
-                    M[base + u, 6 + v] += val
+                f = wa * inv_s
+                base = 3 * rr
+                val[0] = -h3c * f * xs0
+                val[1] = -h3c * f * xs1
+                val[2] = -h3c * f * xs2
+                val[c] += f
+                g = (h3c * prr * inv_s - a) * wa
+                val[3] = g * xs0
+                val[4] = g * xs1
+                val[5] = g * xs2
+                val[3 + c] -= prr * f
+            if not np.isfinite(r):
+                cost += _BIG * _BIG
+                if k < 2:
+                    r2p += _BIG * _BIG
+                rmax = np.inf
+                continue
+            ar = abs(r)
+            if ar > rmax:
+                rmax = ar
+            cost += r * r
+            _add_term(M, b, base, val, r)
+            if k < 2:
+                r2p += r * r
                 if want_point:
-                    for v in range(u, 3):
-                        Mp[base + u, base + v] += Pa[rr] * xu * xs[v]
-                    for v in range(3):
-                        Mp[base + u, 6 + v] += Pd[rr] * xu * xs[v]
-        for u in range(3):
-            xu = xs[u]
-            bu = Gr * xu
-            if u < 2:
-                bu += Drc[u]
-            b[6 + u] += bu
-            for v in range(u, 3):
-                val = Q * xu * xs[v]
-                if v < 2:
-                    val += Rc[v] * xu
-                if u < 2:
-                    val += Rc[u] * xs[v]
-                    if u == v:
-                        val += Sc[u]
-                M[6 + u, 6 + v] += val
-                if want_point:
-                    Mp[6 + u, 6 + v] += (Pq[0] + Pq[1]) * xu * xs[v]
+                    _add_term(Mp, b_unused, base, val, 0.0)
     # only the upper triangle was accumulated (row ≤ column): mirror it
     for i in range(9):
         for j in range(i):
