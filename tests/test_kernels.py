@@ -262,7 +262,7 @@ def test_linear_solve_compiled_equals_reference(method, noise, reference):
         out = {}
         for ref in (False, True):
             reference(ref)
-            out[ref] = pb.solve(idx, scale)
+            out[ref] = pb.solve(idx, scale, compiled=True)
         (H, ok), (Hr, okr) = out[False], out[True]
         assert np.array_equal(ok, okr)
         assert _same_up_to_sign(H, Hr) < TOL
@@ -272,7 +272,7 @@ def test_linear_solve_compiled_equals_reference(method, noise, reference):
     out = {}
     for ref in (False, True):
         reference(ref)
-        out[ref] = pb.reference_fit(np.arange(150))
+        out[ref] = pb.reference_fit(np.arange(150), compiled=True)
     assert _same_up_to_sign(out[False], out[True]) < TOL
 
 
@@ -289,7 +289,7 @@ def test_linear_solve_flags_a_degenerate_sample_as_the_reference_does(reference)
         out = {}
         for ref in (False, True):
             reference(ref)
-            out[ref] = pb.solve(np.array(idx))
+            out[ref] = pb.solve(np.array(idx), compiled=True)
         assert np.array_equal(out[False][1], out[True][1])
         assert not np.any(out[False][1])
 

@@ -117,7 +117,7 @@ class HomographyEstimator:
         -------
         Hn : (B, 3, 3) normalized homographies; ok : (B,) bool.
         """
-        return self.problem.solve(self._global(idx), weighting=self.weighting)
+        return self.problem.solve(self._global(idx), weighting=self.weighting, compiled=True)
 
     def residuals(self, models, out=None):
         """Squared forward transfer errors in pixels².
@@ -244,19 +244,19 @@ class HomographyEstimator:
         pb = self.problem
         scale = None if weights is None else np.sqrt(np.asarray(weights, np.float64)[local])
         if not final:
-            H, ok = pb.solve(idx, scale, self._lo_weighting(idx.size))
+            H, ok = pb.solve(idx, scale, self._lo_weighting(idx.size), compiled=True)
             return H if ok else None
         # Final fit = Problem.fit's steps: the σ estimate on this set, then
         # LM (from the current model, close to the optimum already) or the
         # linear solve with the new weights.
         if repeat and model is not None and self.lm:   # σ kept from the first final fit
             return pb.lm_fit(model, idx, scale, self.weighting)
-        est = pb.estimate_affine_sigma(idx, scale, model, self.weighting)
+        est = pb.estimate_affine_sigma(idx, scale, model, self.weighting, compiled=True)
         self.weighting = est.weighting
         if est.estimated and self.lm and est.fit is not None:
             return est.fit                  # the σ estimate's own LM fit at the new weights
         if model is None or not self.lm:
-            model, ok = pb.solve(idx, scale, self.weighting)
+            model, ok = pb.solve(idx, scale, self.weighting, compiled=True)
             if not ok:
                 return None
         if not self.lm:

@@ -166,11 +166,11 @@ def warm_up() -> float:
     xa = np.array([[0.0, 0.0], [100.0, 0.0], [0.0, 100.0], [100.0, 100.0], [50.0, 20.0]])
     for name in SOLVE_KINDS:
         pb = prepare(xa, xa * 1.1, np.tile(np.eye(2) * 1.1, (5, 1, 1)), F, name)
-        pb.solve(np.array([[0, 1, 2, 3]]))
-        pb.solve(np.tile(np.arange(5), 15))
-        pb.solve(np.arange(4), np.ones(4))
-        pb.reference_fit(np.arange(5))
-        H0 = pb.solve(np.arange(5))[0]
+        pb.solve(np.array([[0, 1, 2, 3]]), compiled=True)
+        pb.solve(np.tile(np.arange(5), 15), compiled=True)
+        pb.solve(np.arange(4), np.ones(4), compiled=True)
+        pb.reference_fit(np.arange(5), compiled=True)
+        H0 = pb.solve(np.arange(5), compiled=True)[0]
         pb.lm_fit(H0, np.arange(5), np.ones(5), pb.initial)
         pb.lm_fit(H0)
         fit_covariance(pb, H0, np.arange(5))

@@ -177,15 +177,20 @@ class Problem:
         x1, x2, A, pw, aw = out
         return x1, x2, A, pw * scale, None if aw is None else aw * scale
 
-    def solve(self, idx=None, scale=None, weighting: AffineWeighting | None = None):
+    def solve(self, idx=None, scale=None, weighting: AffineWeighting | None = None,
+              compiled: bool = False):
         """Linear solve on a subset (k,) or a batch of subsets (B, k).
 
         ``scale`` (k,), optional, multiplies the row weights of the subset's
         correspondences (a weighted fit of one subset); ``weighting`` as in
-        :meth:`take`. Returns H in normalized coordinates (..., 3, 3) and
-        ok (...,).
+        :meth:`take`. ``compiled``: by the kernel
+        :func:`hafpipe.solvers.kernels.linear_solve` when the kernels are on
+        (RANSAC's solves). The one-shot fits keep the numpy solve: their
+        LM (``refine_homography``, scipy, stopping at its tolerance) turns
+        the kernel's different rounding (1e-15) into 1e-6 of H. Returns H in
+        normalized coordinates (..., 3, 3) and ok (...,).
         """
-        if kernels.use_kernels():
+        if compiled and kernels.use_kernels():
             return self._solve_compiled(self.solver.name, idx, scale,
                                         (weighting or self.initial).row_w)
         x1, x2, A, pw, aw = self.take(idx, scale, weighting)
@@ -263,7 +268,8 @@ class Problem:
         return H, wt
 
     def estimate_affine_sigma(self, idx=None, scale=None, start=None,
-                              weighting: AffineWeighting | None = None) -> SigmaEstimate:
+                              weighting: AffineWeighting | None = None,
+                              compiled: bool = False) -> SigmaEstimate:
         """The automatic σ step of :meth:`fit`: re-estimate σ_rel on ``idx``.
 
         Nothing to do (``estimated`` False, ``weighting`` unchanged) unless
@@ -281,6 +287,7 @@ class Problem:
             (the square roots of IRLS weights), used by the fits of both steps.
         start : a normalized H to start the fits from.
         weighting : the weighting to start from (default :attr:`initial`).
+        compiled : the points-only fit by the compiled solve (see :meth:`solve`).
 
         Returns
         -------
@@ -289,7 +296,7 @@ class Problem:
         wt = weighting or self.initial
         if not (self.affine_sigma_auto and self.A is not None):
             return SigmaEstimate(wt, False)
-        ref = self.reference_fit(idx, scale)
+        ref = self.reference_fit(idx, scale, compiled)
         if ref is not None:
             wt = self.make_weighting(wt.sigma, self.gate_affine_outliers(ref, idx, wt.gate),
                                 wt.t_weight)
@@ -414,14 +421,14 @@ class Problem:
             gate[idx] = (r2 <= _CHI2_4_Q99 * s2).astype(np.float64)
         return gate
 
-    def reference_fit(self, idx=None, scale=None):
+    def reference_fit(self, idx=None, scale=None, compiled: bool = False):
         """A fit from the points alone (DLT, or 3PT with F), or None.
 
         Gross affine errors are judged against it (:meth:`gate_affine_outliers`):
         their residuals then measure their own error, not how far a fit
         dominated by them could bend towards them.
         """
-        if kernels.use_kernels():
+        if compiled and kernels.use_kernels():     # see solve
             m = self.n if idx is None else len(idx)
             if m < (4 if self.basis is not None else 6):
                 return None
