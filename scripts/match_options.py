@@ -106,11 +106,14 @@ def score_run(out: Path) -> list[str]:
         Ht = planes[tid]["H"]
         errs = {k: float(np.mean(np.linalg.norm(apply(H, region) - apply(Ht, region), axis=1)))
                 for k, H in p["H"].items() if H is not None}
-        n = np.asarray(p["normal"])
-        angle = np.degrees(np.arccos(min(1.0, abs(float(n @ np.asarray(planes[tid]["normal"]))))))
+        normal = ""
+        if p.get("normal") is not None:   # (a plane without a normal: H errors only)
+            n = np.asarray(p["normal"])
+            angle = np.degrees(np.arccos(min(1.0, abs(float(n @ np.asarray(
+                planes[tid]["normal"]))))))
+            normal = f"; normal ({p.get('normal_method')}) {angle:.3f}°"
         rows.append(f"true plane {tid}: {len(p['inliers'])} inliers; H error (px) "
-                    + ", ".join(f"{k} {v:.3f}" for k, v in errs.items())
-                    + f"; normal ({p['normal_method']}) {angle:.3f}°")
+                    + ", ".join(f"{k} {v:.3f}" for k, v in errs.items()) + normal)
     return [f"{summary['n_matches']} matches, {summary['n_planes']} planes"] + rows
 
 

@@ -73,7 +73,7 @@ def test_epipole_inside_the_image_stays_within_a_hair_of_opencv():
     assert _residual(F, y1, y2).max() < 1e-10
     c1, c2 = cv2.correctMatches(F, x1[None], x2[None])
     theirs = _cost(x1, x2, c1.reshape(-1, 2), c2.reshape(-1, 2))
-    assert np.all(_cost(x1, x2, y1, y2) <= theirs + 1e-3)
+    assert np.all(_cost(x1, x2, y1, y2) <= theirs + 1e-6)
 
 
 def test_pairs_at_the_epipoles_and_empty_input():
@@ -89,3 +89,29 @@ def test_pairs_at_the_epipoles_and_empty_input():
     assert _residual(F, y1, y2).max() < 1e-10
     z1, z2 = optimal_correction(F, np.zeros((0, 2)), np.zeros((0, 2)))
     assert z1.shape == (0, 2) and z2.shape == (0, 2)
+
+
+def test_gross_mismatches_are_never_corrected_worse_than_opencv():
+    """Random pairs (every one a gross mismatch) under random poses: the
+    iteration can stop in a local minimum or find no real root there, so
+    OpenCV's polynomial is tried too and the closer correction kept; a pair
+    off F is one that neither corrects."""
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        R, t = _pose(rng.normal(0, 0.3, 3), rng.normal(0, 1, 3))
+        F = fundamental_from_pose(K, K, R, t)
+        x1, x2 = rng.uniform(0, 640, (200, 2)), rng.uniform(0, 640, (200, 2))
+        y1, y2 = optimal_correction(F, x1, x2)
+        assert np.all(np.isfinite(y1)) and np.all(np.isfinite(y2))
+        ours = _cost(x1, x2, y1, y2)
+        for i in range(len(x1)):
+            try:
+                a, b = cv2.correctMatches(F, x1[None, i:i + 1], x2[None, i:i + 1])
+            except cv2.error:
+                a = b = np.full((1, 1, 2), np.nan)
+            a, b = a.reshape(1, 2), b.reshape(1, 2)
+            if np.all(np.isfinite(a)) and _residual(F, a, b)[0] < 1e-9:
+                assert ours[i] <= _cost(x1[i:i + 1], x2[i:i + 1], a, b)[0] + 1e-6
+                assert _residual(F, y1[i:i + 1], y2[i:i + 1])[0] < 1e-9
+            elif _residual(F, y1[i:i + 1], y2[i:i + 1])[0] >= 1e-9:
+                assert np.array_equal(y1[i], x1[i]) and np.array_equal(y2[i], x2[i])

@@ -95,7 +95,7 @@ def sampson_error(F: np.ndarray, h1: np.ndarray, h2: np.ndarray,
 
 def optimal_correction(F: np.ndarray, x1: np.ndarray, x2: np.ndarray,
                        max_iter: int = 20) -> tuple[np.ndarray, np.ndarray]:
-    """The closest point pairs that satisfy ``x2ᵀ F x1 = 0`` exactly.
+    """Point pairs moved onto ``x2ᵀ F x1 = 0`` at least squared distance.
 
     Minimises ``‖x̂1 − x1‖² + ‖x̂2 − x2‖²`` subject to ``x̂2ᵀ F x̂1 = 0``, the
     cost of optimal two-view triangulation (Hartley & Sturm 1997), by the
@@ -105,12 +105,19 @@ def optimal_correction(F: np.ndarray, x1: np.ndarray, x2: np.ndarray,
     measurements, ``F̃`` the upper-left 2×2 of F), λ is the root of the
     constraint's quadratic nearest zero, and the step is repeated until the
     corrections move by less than 1e-11 px (7–9 steps in the tests; the first
-    two are Lindstrom's ``niter2``). Vectorised over the points: ≈ 1.5 µs a
+    two are Lindstrom's ``niter2``). Vectorised over the points: 1.5–3 µs a
     point, where ``cv2.correctMatches``' polynomial takes 35–130 µs and
-    reaches a cost 1e-8–5e-4 px² higher on many points. Where the epipole is
-    inside the image, a point near it can converge to a local minimum:
-    measured at 1 px noise, within 1.3e-4 px² of Hartley–Sturm's cost
-    (``tests/test_twoview.py``).
+    reaches a cost 1e-8–5e-4 px² higher on many points.
+
+    It finds the stationary point the iteration reaches from the
+    measurement, which for measurement noise is Hartley–Sturm's minimum
+    (``tests/test_optimal_correction.py``: never a higher cost than OpenCV's
+    with the epipoles outside the image, within 1e-6 px² with the epipole
+    inside). A gross mismatch can end in a local minimum, or meet a
+    quadratic with no real root: a pair whose correction exceeds
+    :data:`GROSS_CORRECTION_PX2` is also corrected by ``cv2.correctMatches``
+    and the closer of the two is kept; one that neither corrects keeps its
+    measured coordinates.
 
     Parameters
     ----------
@@ -119,9 +126,7 @@ def optimal_correction(F: np.ndarray, x1: np.ndarray, x2: np.ndarray,
 
     Returns
     -------
-    x1c, x2c : (N, 2) float64. A pair the iteration cannot correct (both
-    points at their epipoles, a constraint with no real root) keeps its
-    measured coordinates.
+    x1c, x2c : (N, 2) float64.
     """
     F = np.asarray(F, dtype=np.float64)
     x1 = np.asarray(x1, dtype=np.float64)
@@ -138,17 +143,54 @@ def optimal_correction(F: np.ndarray, x1: np.ndarray, x2: np.ndarray,
             m2 = n2 - d1 @ Ft.T                      # n2 − F̃ Δ1
             a = np.einsum("ni,ij,nj->n", m2, Ft, m1)
             b = 0.5 * (np.einsum("ni,ni->n", n1, m1) + np.einsum("ni,ni->n", n2, m2))
-            lam = c / (b + np.sqrt(b * b - a * c))   # the root of a λ² − 2bλ + c nearest 0
+            # the root of a λ² − 2bλ + c nearest 0 (b > 0 near the measurement)
+            lam = c / (b + np.copysign(np.sqrt(b * b - a * c), b))
             e1, e2 = lam[:, None] * m1, lam[:, None] * m2
             step = np.max(np.abs(np.concatenate([e1 - d1, e2 - d2], axis=1)), axis=1,
                           initial=0.0)
             d1, d2 = e1, e2
             if not np.any(step > 1e-11):             # (NaN steps do not hold the loop)
                 break
-    bad = ~(np.all(np.isfinite(d1), axis=1) & np.all(np.isfinite(d2), axis=1))
-    d1[bad] = 0.0
-    d2[bad] = 0.0
-    return x1 - d1, x2 - d2
+    y1, y2 = x1 - d1, x2 - d2
+    cost = np.sum(d1 * d1, axis=1) + np.sum(d2 * d2, axis=1)
+    odd = np.flatnonzero(~np.isfinite(cost) | (cost > GROSS_CORRECTION_PX2))
+    if len(odd):   # no real root, or a gross mismatch: OpenCV's too, the better one kept
+        z1, z2 = _opencv_correction(F, x1[odd], x2[odd])
+        theirs = np.sum((z1 - x1[odd]) ** 2, axis=1) + np.sum((z2 - x2[odd]) ** 2, axis=1)
+        on = _on_f(F, z1, z2)
+        take = ~np.isfinite(cost[odd]) & on | (on & (theirs < cost[odd]))
+        y1[odd[take]], y2[odd[take]] = z1[take], z2[take]
+        keep = ~np.isfinite(cost[odd]) & ~take      # neither corrects it: as measured
+        y1[odd[keep]], y2[odd[keep]] = x1[odd[keep]], x2[odd[keep]]
+    return y1, y2
+
+
+#: Corrections above this (px², squared distances summed over both images)
+#: are gross mismatches, where the iteration can stop in a local minimum:
+#: OpenCV's polynomial is also tried on them.
+GROSS_CORRECTION_PX2 = 100.0
+
+
+def _on_f(F, y1, y2) -> np.ndarray:
+    """Pairs that satisfy the (normalized) epipolar constraint to rounding."""
+    r = np.einsum("ni,ni->n", homogeneous(y2), homogeneous(y1) @ F.T)
+    return np.isfinite(r) & (np.abs(r) < 1e-9)
+
+
+def _opencv_correction(F, x1, x2):
+    """``cv2.correctMatches`` point by point; a point it cannot correct
+    (its ``solvePoly`` asserts for some configurations) keeps its coordinates."""
+    import cv2
+
+    y1, y2 = x1.copy(), x2.copy()
+    for i in range(len(x1)):
+        try:
+            a, b = cv2.correctMatches(F, x1[None, i:i + 1], x2[None, i:i + 1])
+        except cv2.error:
+            continue
+        if np.all(np.isfinite(a)) and np.all(np.isfinite(b)):
+            y1[i], y2[i] = a.reshape(2), b.reshape(2)
+    return y1, y2
 
 
 def affine_from_homography(H: np.ndarray, x1: np.ndarray) -> np.ndarray:

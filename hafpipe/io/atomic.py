@@ -231,11 +231,13 @@ def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         for name, arr in arrays.items():
             info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_EPOCH)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            # The member's level: zipfile streams with ZipInfo._compresslevel
+            # (Python 3.7–3.12; 3.13 names it compress_level, keeping the alias).
+            info._compresslevel = NPZ_COMPRESSLEVEL
             info.external_attr = 0o644 << 16
-            member = io.BytesIO()
-            np.lib.format.write_array(member, arr, allow_pickle=False)
-            zf.writestr(info, member.getbuffer(), compress_type=zipfile.ZIP_DEFLATED,
-                        compresslevel=NPZ_COMPRESSLEVEL)
+            with zf.open(info, "w", force_zip64=True) as member:   # streamed: no copy
+                np.lib.format.write_array(member, arr, allow_pickle=False)
     return buf.getvalue()
 
 

@@ -64,11 +64,12 @@ def run(job) -> RenderFiles:
     if section["overlays"]:
         from ..memory import check_memory, overlay_bytes
 
+        at_once = min(workers, len(PICTURES) - 1)   # the overlays (not the 3D scene)
         check_memory("render", match_stage.decode_need(inputs)
-                     + workers * overlay_bytes(shapes),
+                     + at_once * overlay_bytes(shapes),
                      job.cfg, "drawing the overlays at " + " and ".join(
                          f"{w}×{h}" for h, w in shapes) + " px"
-                     + (f", {workers} at a time" if workers > 1 else ""),
+                     + (f", {at_once} at a time" if at_once > 1 else ""),
                      "render.overlay_max_side (or set render.overlays = false)")
     c1, T1 = _display_image(inputs.image_path(1), max_side)
     c2, T2 = _display_image(inputs.image_path(2), max_side)
@@ -142,8 +143,8 @@ def run(job) -> RenderFiles:
     else:
         from concurrent.futures import ThreadPoolExecutor
 
-        # OpenCV's drawing and PNG encoding release the GIL: the pictures
-        # and the scene's build overlap (demo on 2 cores: docs/bench/speed.md).
+        # OpenCV's drawing and PNG encoding release the GIL, so the pictures
+        # and the scene's build can overlap (docs/bench/speed.md, Render).
         with ThreadPoolExecutor(workers, thread_name_prefix="hafpipe-render") as pool:
             results = [future.result() for future in [pool.submit(tasks[name])
                                                       for name in order]]
