@@ -65,6 +65,7 @@ eval: $(STAMP)
 	$(HAFPIPE) eval crossval --option estimate.threshold --values 2,1,1.5,3 --homogr $(DATA)/homogr --oxford $(DATA)/oxford_affine/graf --methods dlt,dlt@refined,ha@asift,ha@refined --seeds 3 --out docs/results
 	$(HAFPIPE) eval crossval --option segment.spatial_weight --values 0.06,0,0.03,0.2 --adelaide $(DATA)/adelaidermf_h --planes $(DATA)/vgg/model_house --seeds 3 --out docs/results
 	$(HAFPIPE) eval crossval --option segment.min_coherence --values 0.5,0,0.3 --adelaide $(DATA)/adelaidermf_h --planes $(DATA)/vgg/model_house --seeds 3 --out docs/results
+	$(HAFPIPE) eval crossval --option segment.merge_label_cost --values 1,0,0.5,2 --adelaide $(DATA)/adelaidermf_h --planes $(DATA)/vgg/model_house --seeds 3 --out docs/results
 	$(HAFPIPE) eval evd $(DATA)/evd --out docs/results --json docs/results/evd.json
 	$(HAFPIPE) eval wadham $(DATA)/vgg/wadham_college --out docs/results --json docs/results/wadham.json
 	$(HAFPIPE) eval planes $(DATA)/vgg/model_house --out docs/results --json docs/results/planes.json
