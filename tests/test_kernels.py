@@ -333,3 +333,29 @@ def test_lm_fit_on_a_subset_compiled_equals_reference(method, noise, reference):
         if noise == 0.0:
             H = out[False] / out[False][2, 2]
             assert _rel(H, Ht / Ht[2, 2]) < 1e-8
+
+
+def test_compiled_paths_check_their_index_sets():
+    """The kernels have no bounds checks: an out-of-range, non-integer or
+    mis-sized subset is an InputError on the compiled paths too (it read
+    past the arrays before), and a boolean mask means its indices."""
+    from hafpipe.errors import InputError
+
+    sc, x1, x2, A = _data(3, n=60)
+    pb = prepare(x1, x2, A, None, "ha")
+    Hn = pb.solve(np.arange(60), compiled=True)[0]
+    with pytest.raises(InputError, match=r"\[0, 60\)"):
+        pb.solve(np.arange(10, 70), compiled=True)
+    with pytest.raises(InputError, match="one value per index"):
+        pb.solve(np.arange(10), np.ones(3), compiled=True)
+    with pytest.raises(InputError, match="integers"):
+        pb.solve(np.arange(10.0), compiled=True)
+    with pytest.raises(InputError, match=r"\[0, 60\)"):
+        fit_covariance(pb, Hn, np.arange(10, 70))
+    with pytest.raises(InputError, match=r"\[0, 60\)"):
+        pb.lm_fit(Hn, np.arange(-1, 20))
+    mask = np.zeros(60, bool)
+    mask[::2] = True
+    got = pb.solve(mask, compiled=True)[0]
+    ref = pb.solve(np.flatnonzero(mask), compiled=True)[0]
+    np.testing.assert_allclose(got / np.linalg.norm(got), ref / np.linalg.norm(ref), atol=1e-12)

@@ -6,7 +6,9 @@ End to end: each run is a child process ``python -m hafpipe run`` of the demo
 default configuration, a fresh run folder), with ``PYTHONPATH`` set to the
 source tree measured: this one, and a git worktree of the older commit
 (``--old REF``, made with ``git worktree add --detach`` and removed after).
-Runs alternate old, new, old, new, … so that both see the same machine load;
+One untimed run of each tree first compiles or loads its numba kernels'
+cache (a once-per-installation cost, reported in docs/bench/speed.md). Runs
+then alternate old, new, old, new, … so that both see the same machine load;
 the wall time of each child and each stage's ``wall_seconds`` from its
 ``summary.json`` are recorded; min and median are reported, with their
 ratios.
@@ -130,6 +132,10 @@ def measure(old_ref: str, runs: int = 3, match_rounds: int = 3, work_dir=None,
     res = SpeedResult(old_ref=old_ref, runs={"old": [], "new": []},
                       match={"old": [], "new": []})
     try:
+        # One untimed run per tree first: it compiles (or loads) the numba
+        # kernels' cache, a once-per-installation cost no user sees twice.
+        for name, root in (("old", old), ("new", new)):
+            _run_once(root, work / f"{name}-warm-up")
         for i in range(runs):
             for name, root in (("old", old), ("new", new)):
                 r = _run_once(root, work / f"{name}-{i}")

@@ -211,9 +211,9 @@ def fit_covariance(problem, Hn, idx=None, weighting=None) -> HomographyCovarianc
 def _fit_covariance_compiled(problem, Hn, idx, weighting):
     """:func:`fit_covariance`'s sums, tests and inverses in one kernel call
     (:func:`hafpipe.solvers.kernels.covariance_core`)."""
-    from .problem import _NO_AFFINES, _NO_E, _NO_M, _NO_WEIGHTS
+    from .problem import _NO_AFFINES, _NO_E, _NO_M, _NO_WEIGHTS, kernel_indices
 
-    idx = np.arange(problem.n) if idx is None else np.asarray(idx, dtype=np.intp)
+    idx = kernel_indices(idx, problem.n)
     has_A = problem.A is not None
     row_w = (weighting or problem.initial).row_w if has_A else None
     M, e = problem.basis if problem.basis is not None else (_NO_M, _NO_E)

@@ -33,13 +33,16 @@ code:
 * :func:`linear_solve` — the weighted linear solves of DLT, 3PT, HA and HAF
   (:meth:`hafpipe.solvers.problem.Problem.solve`: a batch of minimal
   samples, or one set) on index sets of the problem's arrays, with the
-  same rows, the same LAPACK SVD and the same singularity tests as
+  same rows and the same singularity tests as
   :mod:`hafpipe.solvers._linear`; a tall system is reduced by a serial
   Householder QR first (LAPACK's ``dgeqr2`` steps: the threaded LAPACK QR
-  stalled for milliseconds on a loaded machine).
+  stalled for milliseconds on a loaded machine) and the null vector comes
+  from a one-sided Jacobi SVD instead of LAPACK's ``gesdd``.
 
-Same arithmetic as the numpy reference up to the order of summation: the
-tests (``tests/test_kernels.py``) pin both to each other to 1e-9.
+The same formulas as the numpy reference; the order of summation, the QR
+and the SVD round differently: the tests (``tests/test_kernels.py``) pin
+both paths to each other to 1e-9. The kernels have no bounds checks: their
+callers check the index sets first (:func:`hafpipe.solvers.problem.kernel_indices`).
 
 Compilation. The kernels live in :mod:`hafpipe.solvers._kernels_numba`,
 imported (with numba) on the first access to one of them, so commands that

@@ -190,7 +190,7 @@ class Problem:
         the kernel's different rounding (1e-15) into 1e-6 of H. Returns H in
         normalized coordinates (..., 3, 3) and ok (...,).
         """
-        if compiled and kernels.use_kernels():
+        if compiled and kernels.use_kernels() and self.solver.name in kernels.SOLVE_KINDS:
             return self._solve_compiled(self.solver.name, idx, scale,
                                         (weighting or self.initial).row_w)
         x1, x2, A, pw, aw = self.take(idx, scale, weighting)
@@ -199,7 +199,7 @@ class Problem:
     def _solve_compiled(self, name, idx, scale, row_w):
         """:meth:`solve` (or the point solver ``name`` on this problem's
         points) by the compiled kernel :func:`hafpipe.solvers.kernels.linear_solve`."""
-        idx = np.arange(self.n) if idx is None else np.asarray(idx, dtype=np.intp)
+        idx = kernel_indices(idx, self.n, scale)
         single = idx.ndim == 1
         ids = idx[None] if single else idx
         use_A = name in ("ha", "haf")
@@ -220,7 +220,7 @@ class Problem:
         if not kernels.use_kernels():
             x1, x2, A, pw, aw = self.take(idx, scale, weighting)
             return lm_refine(H0, x1, x2, A, self.basis, pw, aw)
-        idx = np.arange(self.n) if idx is None else np.asarray(idx, dtype=np.intp)
+        idx = kernel_indices(idx, self.n, scale)
         has_A = self.A is not None
         has_scale = scale is not None
         M, e = self.basis if self.basis is not None else (_NO_M, _NO_E)
@@ -429,7 +429,8 @@ class Problem:
         dominated by them could bend towards them.
         """
         if compiled and kernels.use_kernels():     # see solve
-            m = self.n if idx is None else len(idx)
+            idx = kernel_indices(idx, self.n, scale)
+            m = idx.shape[-1]
             if m < (4 if self.basis is not None else 6):
                 return None
             H, ok = self._solve_compiled("3pt" if self.basis is not None else "dlt", idx,
@@ -452,6 +453,40 @@ class Problem:
 
 
 # Placeholder arguments of the compiled solve for what a solver does not read.
+def kernel_indices(idx, n: int, scale=None) -> np.ndarray:
+    """``idx`` as the compiled kernels index with it, checked (they have no
+    bounds checks): None → every row; a boolean mask of the ``n`` rows → its
+    indices; integers must lie in ``[0, n)``, and ``scale`` (if given) must
+    have one value per index of a subset.
+
+    Raises
+    ------
+    InputError
+        A mask of another length, non-integer or out-of-range indices, or a
+        ``scale`` of the wrong length.
+    """
+    if idx is None:
+        out = np.arange(n)
+    else:
+        a = np.asarray(idx)
+        if a.dtype == bool:
+            if a.shape != (n,):
+                raise InputError(f"a boolean subset must have one value per correspondence "
+                                 f"({n}), got shape {a.shape}")
+            out = np.flatnonzero(a)
+        elif a.size and not np.issubdtype(a.dtype, np.integer):
+            raise InputError(f"subset indices must be integers, got dtype {a.dtype}")
+        else:
+            out = a.astype(np.intp, copy=False)
+            if out.size and (out.min() < 0 or out.max() >= n):
+                raise InputError(f"subset indices must lie in [0, {n}), "
+                                 f"got {out.min()}…{out.max()}")
+    if scale is not None and np.shape(scale) != out.shape[-1:]:
+        raise InputError(f"scale must have one value per index of the subset "
+                         f"({out.shape[-1]}), got shape {np.shape(scale)}")
+    return out
+
+
 _NO_AFFINES = np.zeros((1, 2, 2))
 _NO_WEIGHTS = np.zeros(1)
 _NO_M, _NO_E = np.zeros((3, 3)), np.zeros(3)
