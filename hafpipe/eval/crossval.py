@@ -140,12 +140,7 @@ def evaluate(option: str, values, datasets: dict, methods, *, seeds: int = 1, pr
     """
     section, key, default = _parse_option(option)
     values = _check_values(option, values, preset)
-    if not datasets:
-        raise InputError("give at least one data set (--homogr DIR, --oxford DIR)")
-    for name, (kind, _) in datasets.items():
-        if kind not in DATASET_KINDS:
-            raise InputError(f"data set {name!r}: unknown kind {kind!r} "
-                             f"(one of {', '.join(DATASET_KINDS)})")
+    _check_datasets(datasets, DATASET_KINDS, "--homogr DIR, --oxford DIR")
     methods = list(methods)
     result = CrossvalResult(command=command, option=option, values=values, default=default,
                             methods=methods, datasets={n: k for n, (k, _) in datasets.items()},
@@ -174,6 +169,17 @@ def evaluate(option: str, values, datasets: dict, methods, *, seeds: int = 1, pr
                     for m in methods))
     result.seconds = time.perf_counter() - t0
     return result
+
+
+def _check_datasets(datasets: dict, kinds, flags: str) -> None:
+    """InputError unless there is a data set and each is of one of ``kinds``
+    (``flags``: the command-line options that give them, for the message)."""
+    if not datasets:
+        raise InputError(f"give at least one data set ({flags})")
+    for name, (kind, _) in datasets.items():
+        if kind not in kinds:
+            raise InputError(f"data set {name!r}: unknown kind {kind!r} "
+                             f"(one of {', '.join(kinds)})")
 
 
 def _check_values(option: str, values, preset) -> list:

@@ -136,21 +136,16 @@ def evaluate(option: str, values, datasets: dict, *, seeds: int = 3, preset=None
         (those of ``eval planes``).
     command, progress : for the report; ``progress(message)``.
     """
-    from .crossval import _check_values, _parse_option
+    from .crossval import _check_datasets, _check_values, _parse_option
 
     section, key, default = _parse_option(option)
     if section != "segment":
         raise InputError(f"the segmentation data sets cross-validate [segment] options, "
                          f"not {option}")
     values = _check_values(option, values, preset)
-    if not datasets:
-        raise InputError("give at least one data set (--adelaide DIR, --planes DIR)")
-    for name, (kind, _) in datasets.items():
-        if kind not in SEGMENT_KINDS:
-            raise InputError(f"data set {name!r}: unknown kind {kind!r} "
-                             f"(one of {', '.join(SEGMENT_KINDS)})")
-        if kind == "adelaide":
-            _check_adelaide_option(key)
+    _check_datasets(datasets, SEGMENT_KINDS, "--adelaide DIR, --planes DIR")
+    if any(kind == "adelaide" for kind, _ in datasets.values()):
+        _check_adelaide_option(key)
     result = SegmentCrossvalResult(command=command, option=option, values=values,
                                    default=default,
                                    datasets={n: k for n, (k, _) in datasets.items()},

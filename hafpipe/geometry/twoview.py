@@ -157,10 +157,10 @@ def optimal_correction(F: np.ndarray, x1: np.ndarray, x2: np.ndarray,
     if len(odd):   # no real root, or a gross mismatch: OpenCV's too, the better one kept
         z1, z2 = _opencv_correction(F, x1[odd], x2[odd])
         theirs = np.sum((z1 - x1[odd]) ** 2, axis=1) + np.sum((z2 - x2[odd]) ** 2, axis=1)
-        on = _on_f(F, z1, z2)
-        take = ~np.isfinite(cost[odd]) & on | (on & (theirs < cost[odd]))
+        ours_failed = ~np.isfinite(cost[odd])
+        take = _on_f(F, z1, z2) & (ours_failed | (theirs < cost[odd]))
         y1[odd[take]], y2[odd[take]] = z1[take], z2[take]
-        keep = ~np.isfinite(cost[odd]) & ~take      # neither corrects it: as measured
+        keep = ours_failed & ~take                   # neither corrects it: as measured
         y1[odd[keep]], y2[odd[keep]] = x1[odd[keep]], x2[odd[keep]]
     return y1, y2
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ._linear import QR_FIRST_ROWS, RANK_TOL
+
 _BIG = 1e6          # the residual of a point mapped to infinity (refine._residuals)
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
@@ -399,6 +401,27 @@ LOSS_MSAC, LOSS_TABLE = 0, 1
 
 
 @njit(**_JIT)
+def _transfer2(h, X1, u2, v2, inv_k2, t):
+    """The squared transfer error (px²) of point ``t`` under the normalized ``h``."""
+    x, y, z = X1[0, t], X1[1, t], X1[2, t]
+    w = inv_k2 / (h[2, 0] * x + h[2, 1] * y + h[2, 2] * z)
+    du = (h[0, 0] * x + h[0, 1] * y + h[0, 2] * z) * w - u2[t]
+    dv = (h[1, 0] * x + h[1, 1] * y + h[1, 2] * z) * w - v2[t]
+    return du * du + dv * dv
+
+
+@njit(**_JIT)
+def _table_slot(r2, inv_t2, m):
+    """The cell ``i`` of a loss table of ``m`` cells on [0, 1] that holds
+    ``r2 / t2`` (< 1), and the position ``sx`` ∈ [0, 1) inside it."""
+    sx = r2 * inv_t2 * m
+    i = int(sx)
+    if i > m - 1:
+        i = m - 1
+    return i, sx - i
+
+
+@njit(**_JIT)
 def score_transfer(models, X1, u2, v2, inv_k2, kind, t2, table, out):
     """Loss rows (B, N) into ``out`` and their sums (B,) of squared transfer errors.
 
@@ -418,19 +441,11 @@ def score_transfer(models, X1, u2, v2, inv_k2, kind, t2, table, out):
         h = models[bi]
         acc = 0.0
         for t in range(n):
-            x, y, z = X1[0, t], X1[1, t], X1[2, t]
-            w = inv_k2 / (h[2, 0] * x + h[2, 1] * y + h[2, 2] * z)
-            du = (h[0, 0] * x + h[0, 1] * y + h[0, 2] * z) * w - u2[t]
-            dv = (h[1, 0] * x + h[1, 1] * y + h[1, 2] * z) * w - v2[t]
-            r2 = du * du + dv * dv
+            r2 = _transfer2(h, X1, u2, v2, inv_k2, t)
             if kind == LOSS_MSAC:
                 c = r2 if r2 < t2 else t2
             elif r2 < t2:
-                sx = r2 * inv_t2 * m
-                i = int(sx)
-                if i > m - 1:
-                    i = m - 1
-                sx -= i
+                i, sx = _table_slot(r2, inv_t2, m)
                 lo = table[i]
                 c = (lo + sx * (table[i + 1] - lo)) * t2
             else:
@@ -470,8 +485,8 @@ def affine_residuals2(H, x1, A, scale):
 # --------------------------------------------------------------------------
 #: Solver kinds of :func:`linear_solve` (see :data:`hafpipe.solvers.kernels.SOLVE_KINDS`).
 SOLVE_DLT, SOLVE_3PT, SOLVE_HA, SOLVE_HAF = 0, 1, 2, 3
-_RANK_TOL = 1e-10      # _linear.RANK_TOL
-_QR_FIRST_ROWS = 64    # _linear.QR_FIRST_ROWS
+_RANK_TOL = RANK_TOL            # (numba reads module globals as constants)
+_QR_FIRST_ROWS = QR_FIRST_ROWS
 
 
 @njit(**_JIT)
@@ -768,11 +783,7 @@ def evaluate_transfer(h, X1, u2, v2, inv_k2, kind, t2, rho, wtab, inlier_t2):
     acc = 0.0
     n_in = 0
     for t in range(n):
-        x, y, z = X1[0, t], X1[1, t], X1[2, t]
-        w = inv_k2 / (h[2, 0] * x + h[2, 1] * y + h[2, 2] * z)
-        du = (h[0, 0] * x + h[0, 1] * y + h[0, 2] * z) * w - u2[t]
-        dv = (h[1, 0] * x + h[1, 1] * y + h[1, 2] * z) * w - v2[t]
-        r2 = du * du + dv * dv
+        r2 = _transfer2(h, X1, u2, v2, inv_k2, t)
         raw[t] = r2
         if r2 < inlier_t2:
             n_in += 1
@@ -780,11 +791,7 @@ def evaluate_transfer(h, X1, u2, v2, inv_k2, kind, t2, rho, wtab, inlier_t2):
             c = r2 if r2 < t2 else t2
             wt = 1.0 if r2 < t2 else 0.0
         elif r2 < t2:
-            sx = r2 * inv_t2 * m
-            i = int(sx)
-            if i > m - 1:
-                i = m - 1
-            sx -= i
+            i, sx = _table_slot(r2, inv_t2, m)
             lo = rho[i]
             c = (lo + sx * (rho[i + 1] - lo)) * t2
             lo = wtab[i]
@@ -799,11 +806,11 @@ def evaluate_transfer(h, X1, u2, v2, inv_k2, kind, t2, rho, wtab, inlier_t2):
 
 
 @njit(**_JIT)
-def lm_refine_on(H0, has_basis, Mb, e, x1, x2, A, has_A, pw, aw, idx, scale, has_scale,
-                 max_iterations, rtol):
-    """``lm_refine(H0, x1[idx], x2[idx], A[idx], basis, pw[idx]·scale, aw[idx]·scale)``
-    (no factors): the chart at H0, the LM loop, and H0 back unless the cost
-    dropped. Returns H (3, 3)."""
+def _gather(x1, x2, A, has_A, pw, aw, idx, scale, has_scale):
+    """The rows ``idx`` of the problem's arrays as the LM and covariance kernels
+    take them: X (n, 3) homogeneous, y (n, 2), A (n, 2, 2) and the point and
+    affine weights, times ``scale`` when ``has_scale`` (placeholders of one
+    row without affines)."""
     n = idx.shape[0]
     X = np.empty((n, 3))
     y = np.empty((n, 2))
@@ -812,21 +819,30 @@ def lm_refine_on(H0, has_basis, Mb, e, x1, x2, A, has_A, pw, aw, idx, scale, has
     ak = np.empty(n if has_A else 1)
     for i in range(n):
         t = idx[i]
-        f = scale[i] if has_scale else 1.0
         X[i, 0] = x1[t, 0]
         X[i, 1] = x1[t, 1]
         X[i, 2] = 1.0
         y[i, 0] = x2[t, 0]
         y[i, 1] = x2[t, 1]
-        pk[i] = pw[t] * f
+        pk[i] = pw[t] * scale[i] if has_scale else pw[t]
         if has_A:
-            ak[i] = aw[t] * f
+            ak[i] = aw[t] * scale[i] if has_scale else aw[t]
             for r in range(2):
                 for c in range(2):
                     Ak[i, r, c] = A[t, r, c]
     if not has_A:
         Ak[0, 0, 0] = 0.0
         ak[0] = 0.0
+    return X, y, Ak, pk, ak
+
+
+@njit(**_JIT)
+def lm_refine_on(H0, has_basis, Mb, e, x1, x2, A, has_A, pw, aw, idx, scale, has_scale,
+                 max_iterations, rtol):
+    """``lm_refine(H0, x1[idx], x2[idx], A[idx], basis, pw[idx]·scale, aw[idx]·scale)``
+    (no factors): the chart at H0, the LM loop, and H0 back unless the cost
+    dropped. Returns H (3, 3)."""
+    X, y, Ak, pk, ak = _gather(x1, x2, A, has_A, pw, aw, idx, scale, has_scale)
     base, P = _chart_k(H0, has_basis, Mb, e)
     x, cost0, cost, N, r2p, Np, status = lm_loop(base, P, X, y, Ak, has_A, pk,
                                                  pk if not has_A else ak,
@@ -845,28 +861,7 @@ def covariance_core(Hn, has_basis, Mb, e, x1, x2, A, has_A, pw, aw, idx):
     x[idx] at the normalized ``Hn``: (status, base (9,), P (9, p), N⁻¹ (p, p),
     r2_point, r2_all, f_point (NaN for None)); status 0 ok, 1 a point mapped
     to infinity (max |r| ≥ 1e6), 2 a singular normal matrix."""
-    n = idx.shape[0]
-    X = np.empty((n, 3))
-    y = np.empty((n, 2))
-    Ak = np.empty((n if has_A else 1, 2, 2))
-    pk = np.empty(n)
-    ak = np.empty(n if has_A else 1)
-    for i in range(n):
-        t = idx[i]
-        X[i, 0] = x1[t, 0]
-        X[i, 1] = x1[t, 1]
-        X[i, 2] = 1.0
-        y[i, 0] = x2[t, 0]
-        y[i, 1] = x2[t, 1]
-        pk[i] = pw[t]
-        if has_A:
-            ak[i] = aw[t]
-            for r in range(2):
-                for c in range(2):
-                    Ak[i, r, c] = A[t, r, c]
-    if not has_A:
-        Ak[0, 0, 0] = 0.0
-        ak[0] = 0.0
+    X, y, Ak, pk, ak = _gather(x1, x2, A, has_A, pw, aw, idx, pw, False)
     H1 = Hn / np.sqrt(np.sum(Hn * Hn))
     base, P = _chart_k(H1, has_basis, Mb, e)
     p = P.shape[1]
