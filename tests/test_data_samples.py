@@ -319,9 +319,10 @@ def test_same_json_tolerates_the_last_digits_only():
 @pytest.mark.slow
 def test_make_data_samples_reproduces_files(tmp_path):
     """Regenerating (``scripts/make_data_samples.py``'s renderer, ~10 s) gives
-    the same files: images byte for byte, cameras and truth.json to the
-    last digits (floats differ there across CPUs), their structure and
-    strings exactly."""
+    the same files: images pixel for pixel up to one grey level on a few
+    pixels, label maps on all but a few pixels (the renderer's float
+    interpolation may round differently on another CPU), cameras and truth.json to the last digits, their structure
+    and strings exactly."""
     import json
 
     written = S.write_scene(tmp_path)
@@ -329,7 +330,15 @@ def test_make_data_samples_reproduces_files(tmp_path):
     for p in written:
         kept = DATA / p.name
         if p.suffix == ".png":
-            assert p.read_bytes() == kept.read_bytes(), p.name
+            import cv2
+
+            a = cv2.imread(str(p), cv2.IMREAD_UNCHANGED).astype(np.int16)
+            b = cv2.imread(str(kept), cv2.IMREAD_UNCHANGED).astype(np.int16)
+            assert a.shape == b.shape, p.name
+            d = np.abs(a - b)
+            assert np.mean(d > 0) < 1e-3, (p.name, np.mean(d > 0))
+            if not p.name.startswith("labels_"):   # a label that differs is another plane
+                assert d.max() <= 1, (p.name, d.max())
         elif p.suffix == ".P":
             new, old = np.loadtxt(p), np.loadtxt(kept)
             assert new.shape == old.shape == (3, 4)
