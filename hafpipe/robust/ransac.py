@@ -98,6 +98,11 @@ class Estimator(Protocol):
         written into ``out`` (B, N) — what ``loss.cost_(residuals(models))``
         gives — and their sums, in one pass (a compiled kernel); None when
         it cannot (then :func:`ransac` uses ``residuals`` and the loss).
+    evaluate(model, loss) -> tuple or None
+        Optional, speed only: for one model, ``(r² (N,), loss row (N,),
+        IRLS weights (N,) or None, Σ loss, number of inliers)`` — what
+        ``residuals``, ``loss.cost_`` and ``loss.weights`` give — used by
+        the local optimisation and the final fit; None when it cannot.
     """
 
     sample_size: int
