@@ -452,7 +452,6 @@ class Problem:
         return normalize_homography(self.norm.denormalize_homography(Hn))
 
 
-# Placeholder arguments of the compiled solve for what a solver does not read.
 def kernel_indices(idx, n: int, scale=None) -> np.ndarray:
     """``idx`` as the compiled kernels index with it, checked (they have no
     bounds checks): None → every row; a boolean mask of the ``n`` rows → its
@@ -487,6 +486,7 @@ def kernel_indices(idx, n: int, scale=None) -> np.ndarray:
     return out
 
 
+# Placeholder arguments of the compiled solve for what a solver does not read.
 _NO_AFFINES = np.zeros((1, 2, 2))
 _NO_WEIGHTS = np.zeros(1)
 _NO_M, _NO_E = np.zeros((3, 3)), np.zeros(3)
